@@ -1,0 +1,157 @@
+// Portable reference kernels: the ground truth every SIMD variant is tested against.
+//
+// Conventions (docs/KERNELS.md):
+// - Row-major float32. Token matrices are [rows, cols] with a leading dimension (ld) in elements.
+// - Feature maps are NHWC without the N: [height][width][channels], channels contiguous.
+// - Linear weights are [out, in] (PyTorch layout). Conv2d weights are OHWI [Cout][kh][kw][Cin].
+//   ConvTranspose2d weights are [kh][kw][Cout][Cin].
+// - Every kernel works on a range of output rows [begin, end) so the runtime can split it across
+//   threads; a kernel never allocates, never keeps state, and writes only its own rows.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+namespace dvo::kernels::ref {
+
+// ---- GEMM -------------------------------------------------------------------------------------
+// c[m][n] = alpha * (sum_k a[m][k] * w[n][k] + bias[n]) + (accumulate ? c[m][n] : 0)
+// for rows m in [m_begin, m_end) and all n in [0, n_cols). bias may be null.
+struct GemmArgs {
+  const float* a = nullptr;
+  int lda = 0;
+  const float* w = nullptr;  // [n_cols][k]
+  int ldw = 0;
+  const float* bias = nullptr;
+  float* c = nullptr;
+  int ldc = 0;
+  int n_cols = 0;
+  int k = 0;
+  float alpha = 1.0f;
+  bool accumulate = false;
+};
+void gemm_f32(const GemmArgs& args, int m_begin, int m_end);
+
+// ---- normalisation and element-wise ------------------------------------------------------------
+// y[r] = (x[r] - mean(x[r])) / sqrt(var(x[r]) + eps) * gamma + beta, biased variance (PyTorch).
+// y may alias x.
+void layer_norm_f32(const float* x, int ldx, const float* gamma, const float* beta, float eps,
+                    float* y, int ldy, int dim, int row_begin, int row_end);
+
+// Exact GELU: 0.5 * x * (1 + erf(x / sqrt(2))), in place on n values.
+void gelu_f32(float* x, std::size_t n);
+void relu_f32(float* x, std::size_t n);
+// y = relu(x), out of place.
+void relu_copy_f32(const float* x, float* y, std::size_t n);
+// y[i] += x[i]
+void add_f32(const float* x, float* y, std::size_t n);
+
+// ---- attention ---------------------------------------------------------------------------------
+// For one head h and query rows [q_begin, q_end):
+//   out[q][h*hd + j] = sum_t softmax_t(scale * <q[q][h*hd..], k[t][h*hd..]>) * v[t][h*hd + j]
+// Q, K, V and out are token matrices (head h occupies columns [h*hd, (h+1)*hd)); n_keys rows of K, V.
+// scratch holds n_keys floats: one row of scores at a time, never an n_q x n_keys matrix.
+struct AttentionArgs {
+  const float* q = nullptr;
+  int ldq = 0;
+  const float* k = nullptr;
+  int ldk = 0;
+  const float* v = nullptr;
+  int ldv = 0;
+  float* out = nullptr;
+  int ldo = 0;
+  int n_keys = 0;
+  int head_dim = 0;
+  float scale = 1.0f;
+};
+void attention_f32(const AttentionArgs& args, int head, int q_begin, int q_end, float* scratch);
+
+// ---- positional embeddings ---------------------------------------------------------------------
+// RoPE-2D (CroCo convention) in place on token rows [row_begin, row_end) of x (ld columns),
+// `heads` heads of head_dim each. Token r sits at patch (pos_y[r], pos_x[r]). In each head the first
+// head_dim/2 channels are rotated by the row index, the second half by the column index; a half of
+// size d rotates pairs (i, i + d/2) by angle pos * inv_freq[i] (rotate-half convention).
+// cos_table/sin_table are [max_pos][head_dim/4]: cos(p * inv_freq[i]).
+struct Rope2dArgs {
+  float* x = nullptr;
+  int ld = 0;
+  int heads = 0;
+  int head_dim = 0;
+  const int32_t* pos_y = nullptr;
+  const int32_t* pos_x = nullptr;
+  const float* cos_table = nullptr;
+  const float* sin_table = nullptr;
+};
+void rope2d_f32(const Rope2dArgs& args, int row_begin, int row_end);
+// Fills the tables for positions [0, max_pos): inv_freq[i] = f0 / base^(2i / (head_dim/2)).
+void rope2d_tables(int head_dim, int max_pos, float base, float f0, float* cos_table, float* sin_table);
+
+// MAE 2-D sin-cos embedding for a grid_h x grid_w grid, [grid_h*grid_w][dim]: the first dim/2
+// channels encode the column, the second dim/2 the row, each as [sin(p w_k), cos(p w_k)],
+// w_k = 10000^(-k / (dim/4)).
+void cosine_pos_embed_2d(int dim, int grid_h, int grid_w, float* out);
+
+// ---- convolutions (NHWC) -----------------------------------------------------------------------
+// out[oy][ox][co] = bias[co] + sum in[oy*s + ky - pad][ox*s + kx - pad][ci] * w[co][ky][kx][ci]
+//                   (+ residual[oy][ox][co] when residual is not null), zero padding.
+// Output rows [oy_begin, oy_end). Output size: (in + 2 pad - k) / s + 1.
+struct Conv2dArgs {
+  const float* in = nullptr;
+  int in_h = 0, in_w = 0, in_c = 0;
+  const float* w = nullptr;
+  const float* bias = nullptr;  // may be null
+  int out_c = 0;
+  int kernel = 1, stride = 1, pad = 0;
+  float* out = nullptr;         // [out_h][out_w][out_c]
+  const float* residual = nullptr;
+};
+int conv2d_out_size(int in, int kernel, int stride, int pad);
+void conv2d_nhwc_f32(const Conv2dArgs& args, int oy_begin, int oy_end);
+
+// Transposed convolution without padding: out[iy*s + ky][ix*s + kx][co] +=
+//   sum_ci in[iy][ix][ci] * w[ky][kx][co][ci], plus bias once per output pixel.
+// Output size (in - 1) * s + k. Output rows [oy_begin, oy_end) are computed completely (gathered
+// from every input row that reaches them), so ranges can run on different threads.
+struct ConvTranspose2dArgs {
+  const float* in = nullptr;
+  int in_h = 0, in_w = 0, in_c = 0;
+  const float* w = nullptr;
+  const float* bias = nullptr;
+  int out_c = 0;
+  int kernel = 2, stride = 2;
+  float* out = nullptr;
+};
+int conv_transpose2d_out_size(int in, int kernel, int stride);
+void conv_transpose2d_nhwc_f32(const ConvTranspose2dArgs& args, int oy_begin, int oy_end);
+
+// Bilinear resize of an NHWC map, output rows [oy_begin, oy_end).
+// align_corners=true:  src = dst * (in - 1) / (out - 1)   (DPT upsampling)
+// align_corners=false: src = (dst + 0.5) * in / out - 0.5, clamped at 0 (PyTorch, no antialias)
+void resize_bilinear_nhwc_f32(const float* in, int in_h, int in_w, int channels, float* out,
+                              int out_h, int out_w, bool align_corners, int oy_begin, int oy_end);
+
+// ---- input -------------------------------------------------------------------------------------
+// An 8-bit RGB or BGR image (3 bytes a pixel, rows `stride` bytes apart) to the patch matrix the
+// patch-embedding GEMM reads: row t = patch (t / grid_w, t % grid_w), columns (ky, kx, c) with c in
+// RGB order, value (pixel / 255 - mean[c]) / std[c]. When the image size differs from the model's
+// (grid * patch) it is resized bilinearly (align_corners=false, as PyTorch without antialias) on the
+// [0, 1] values first. Patch rows [t_begin, t_end).
+struct PatchifyArgs {
+  const uint8_t* image = nullptr;
+  int width = 0, height = 0;
+  std::ptrdiff_t stride = 0;  // bytes between rows
+  bool bgr = false;
+  int patch = 16;
+  int grid_h = 0, grid_w = 0;
+  const float* mean = nullptr;  // 3 values
+  const float* std = nullptr;   // 3 values
+  float* patches = nullptr;     // [grid_h*grid_w][patch*patch*3]
+};
+void patchify_image(const PatchifyArgs& args, int t_begin, int t_end);
+
+// ---- depth -------------------------------------------------------------------------------------
+// depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) * sigmoid(x)), out of place; n values.
+void sigmoid_disparity_to_depth(const float* x, float* depth, std::size_t n, float min_depth,
+                                float max_depth);
+
+}  // namespace dvo::kernels::ref

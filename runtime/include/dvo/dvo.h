@@ -1,0 +1,173 @@
+/* CroCo-DVO runtime: monocular depth and visual odometry from a video stream.
+ *
+ * The one public header. C99, opaque handles, status codes; nothing here throws.
+ *
+ *   dvo_model*   an opened .dvo file (or a caller's buffer holding one). Read-only once opened:
+ *                several sessions, on several threads, may share one model.
+ *   dvo_session* one video stream: an arena holding every buffer, a thread pool, the previous
+ *                frame's tokens. push_frame returns the new frame's depth and the camera motion
+ *                since the previous frame. One thread at a time per session.
+ *
+ * Errors: every call that can fail returns a dvo_status; dvo_last_error() gives a readable message
+ * for the last failure on the calling thread (valid until that thread's next failing call).
+ *
+ * Conventions (docs/API.md):
+ *   Depth: float per pixel, row-major, in the model's units. A self-supervised monocular model
+ *     predicts depth up to an unknown scale: treat it as relative unless the model was trained
+ *     with metric supervision. Values lie in [min_depth, max_depth] of the model (dvo_model_info).
+ *   Pose: T_prev_cur, the current camera's pose in the previous camera's frame:
+ *     X_prev = R * X_cur + t (camera axes x right, y down, z forward). A trajectory is the
+ *     running product T_world_cur = T_world_prev * T_prev_cur.
+ *     Given as a 4x4 row-major matrix and as 6 numbers (axis-angle rx ry rz in radians, tx ty tz).
+ *   First frame of a stream (and after dvo_session_reset): there is no previous frame, so the
+ *     frame is decoded against itself (cross view = the same frame), the pose is the identity,
+ *     and result.is_first_frame = 1.
+ */
+#ifndef DVO_DVO_H
+#define DVO_DVO_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#if defined(_WIN32)
+#define DVO_API
+#else
+#define DVO_API __attribute__((visibility("default")))
+#endif
+
+#define DVO_VERSION_MAJOR 0
+#define DVO_VERSION_MINOR 1
+#define DVO_VERSION_PATCH 0
+
+/* The .dvo format version this runtime writes and reads (newer minors read, newer majors refused). */
+#define DVO_FORMAT_VERSION_MAJOR 1
+#define DVO_FORMAT_VERSION_MINOR 0
+
+/* Buffers passed to the runtime (a model in memory, an arena) must be aligned to this. */
+#define DVO_ALIGNMENT 64
+
+typedef enum dvo_status {
+  DVO_OK = 0,
+  DVO_ERROR_INVALID_ARGUMENT = 1, /* null pointer, bad size, stride or option */
+  DVO_ERROR_IO = 2,               /* file cannot be opened, read or mapped */
+  DVO_ERROR_INVALID_MODEL = 3,    /* not a .dvo file, truncated, corrupt, inconsistent */
+  DVO_ERROR_UNSUPPORTED = 4,      /* newer format major version, or a feature this build lacks */
+  DVO_ERROR_OUT_OF_MEMORY = 5,
+  DVO_ERROR_BUFFER_TOO_SMALL = 6, /* caller's arena smaller than dvo_session_arena_size says */
+  DVO_ERROR_INTERNAL = 7
+} dvo_status;
+
+typedef struct dvo_model dvo_model;
+typedef struct dvo_session dvo_session;
+
+typedef enum dvo_pixel_format { DVO_PIXEL_RGB8 = 0, DVO_PIXEL_BGR8 = 1 } dvo_pixel_format;
+
+DVO_API const char* dvo_status_name(dvo_status status);
+/* Message of the last failing call on this thread, "" if none. */
+DVO_API const char* dvo_last_error(void);
+/* Runtime library version, "MAJOR.MINOR.PATCH". */
+DVO_API const char* dvo_version_string(void);
+
+/* ---- model -------------------------------------------------------------------------------- */
+
+/* Opens and verifies a .dvo file; weights are used in place from a read-only memory map. */
+DVO_API dvo_status dvo_model_open_file(const char* path, dvo_model** out_model);
+/* Same from the caller's memory (zero copy): `data` must be DVO_ALIGNMENT-aligned and stay valid
+ * and unchanged until dvo_model_close. */
+DVO_API dvo_status dvo_model_open_memory(const void* data, size_t size, dvo_model** out_model);
+/* Closes a model; every session created from it must have been destroyed. Null is ignored. */
+DVO_API void dvo_model_close(dvo_model* model);
+
+typedef struct dvo_model_info {
+  int format_version_major;
+  int format_version_minor;
+  int width;  /* the resolution the model runs at */
+  int height;
+  int patch_size;
+  int enc_dim, enc_depth, enc_heads;
+  int dec_dim, dec_depth, dec_heads;
+  int rope;        /* 1: RoPE positions, 0: cosine embeddings */
+  int dpt;         /* 1: DPT depth head, 0: linear head */
+  int adapter_dim; /* 0: no adapters */
+  float min_depth, max_depth;
+  size_t weight_bytes;
+  int num_tensors;
+  char name[64];
+  char variant[32];
+} dvo_model_info;
+
+DVO_API dvo_status dvo_model_get_info(const dvo_model* model, dvo_model_info* out_info);
+
+/* ---- session ------------------------------------------------------------------------------ */
+
+typedef struct dvo_session_options {
+  int num_threads;                 /* default 2; 1 runs on the calling thread, no thread created */
+  int input_width, input_height;   /* frames' size; 0 = the model's. Other sizes are resized. */
+  dvo_pixel_format pixel_format;   /* default DVO_PIXEL_RGB8 */
+  void* arena;                     /* optional caller memory, DVO_ALIGNMENT-aligned; null: the
+                                      session allocates its own, once, at creation */
+  size_t arena_size;               /* bytes at `arena`; at least dvo_session_arena_size's figure */
+} dvo_session_options;
+
+DVO_API dvo_session_options dvo_session_default_options(void);
+
+typedef struct dvo_arena_info {
+  size_t arena_bytes;        /* what a session with these options uses, exactly */
+  size_t lower_bound_bytes;  /* the liveness lower bound: peak of simultaneously live buffers */
+  size_t persistent_bytes;   /* part kept across frames (token cache, outputs) */
+  int num_buffers;           /* buffers placed in the arena */
+} dvo_arena_info;
+
+/* The arena a session would use, without creating it. */
+DVO_API dvo_status dvo_session_arena_size(const dvo_model* model, const dvo_session_options* options,
+                                          dvo_arena_info* out_info);
+
+DVO_API dvo_status dvo_session_create(const dvo_model* model, const dvo_session_options* options,
+                                      dvo_session** out_session);
+/* Stops the session's threads and frees what it allocated. Null is ignored. */
+DVO_API void dvo_session_destroy(dvo_session* session);
+/* Forgets the previous frame: the next push_frame starts a new stream. */
+DVO_API dvo_status dvo_session_reset(dvo_session* session);
+
+typedef struct dvo_image {
+  const uint8_t* data;
+  int width, height;    /* must equal the session's input size */
+  int stride_bytes;     /* bytes from one row to the next, >= 3 * width */
+} dvo_image;
+
+typedef struct dvo_frame_result {
+  const float* depth;   /* owned by the session, valid until the next push_frame/reset/destroy */
+  int depth_width, depth_height;
+  int depth_stride;     /* floats between rows */
+  float pose[16];       /* T_prev_cur, 4x4 row-major */
+  float pose6[6];       /* rx ry rz (axis-angle, radians), tx ty tz */
+  int is_first_frame;
+  uint64_t frame_index; /* 0-based since creation or reset */
+} dvo_frame_result;
+
+/* Runs the encoder once on the new frame, decodes it against the previous frame's cached tokens,
+ * and estimates the relative pose. No heap allocation. */
+DVO_API dvo_status dvo_session_push_frame(dvo_session* session, const dvo_image* image,
+                                          dvo_frame_result* out_result);
+
+typedef struct dvo_session_stats {
+  uint64_t frames;           /* frames pushed since creation */
+  uint64_t encoder_runs;     /* encoder passes since creation: one per frame */
+  size_t arena_bytes;        /* bytes the session's buffers span */
+  size_t lower_bound_bytes;
+  int num_threads;
+  /* wall time of the last frame per stage, milliseconds */
+  double last_preprocess_ms, last_encoder_ms, last_decoder_ms, last_depth_head_ms, last_pose_head_ms;
+} dvo_session_stats;
+
+DVO_API dvo_status dvo_session_get_stats(const dvo_session* session, dvo_session_stats* out_stats);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DVO_DVO_H */
