@@ -143,10 +143,10 @@ _BACKBONES = {
                                 dec_mlp_dim=3072),
     # Demo and bench-sized model: runs in milliseconds, a few MB.
     "crocodvo-small": DVOConfig(name="crocodvo-small", img_height=128, img_width=160,
-                                enc_dim=64, enc_depth=4, enc_heads=2, enc_mlp_dim=256,
-                                dec_dim=64, dec_depth=4, dec_heads=2, dec_mlp_dim=256,
-                                dpt_layer_dims=(16, 32, 64, 64), dpt_feature_dim=32, dpt_last_dim=16,
-                                adapter_dim=8, pose_hidden_dim=64),
+                                enc_dim=48, enc_depth=4, enc_heads=2, enc_mlp_dim=192,
+                                dec_dim=48, dec_depth=4, dec_heads=2, dec_mlp_dim=192,
+                                dpt_layer_dims=(12, 24, 48, 48), dpt_feature_dim=24, dpt_last_dim=12,
+                                adapter_dim=8, pose_hidden_dim=48),
     # Test-sized model: odd 7x5 patch grid and odd-ish widths to exercise every tail.
     "crocodvo-tiny": DVOConfig(name="crocodvo-tiny", img_height=80, img_width=112,
                                enc_dim=24, enc_depth=4, enc_heads=2, enc_mlp_dim=40,
