@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.18)
+project(crocodvo VERSION 0.1.0 LANGUAGES C CXX)
+
+# The runtime core (runtime/ + kernels/) depends on the flatbuffers headers only. OpenCV is for
+# the tools (dvo_run), GoogleTest for the tests; both are optional so the core builds alone.
+option(DVO_BUILD_TOOLS "Build dvo_run (needs OpenCV)" ON)
+option(DVO_BUILD_TESTS "Build the C++ test suite (needs GoogleTest)" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+set(DVO_ROOT ${CMAKE_CURRENT_SOURCE_DIR})
+
+find_package(Threads REQUIRED)
+
+# ---- schema: flatc generates the C++ reader header into the build tree -------------------------
+find_program(DVO_FLATC flatc REQUIRED)
+find_path(DVO_FLATBUFFERS_INCLUDE flatbuffers/flatbuffers.h REQUIRED)
+set(DVO_SCHEMA ${DVO_ROOT}/runtime/schema/dvo_model.fbs)
+set(DVO_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/generated)
+add_custom_command(
+  OUTPUT ${DVO_GEN_DIR}/dvo_model_generated.h
+  COMMAND ${DVO_FLATC} --cpp --scoped-enums --gen-object-api -o ${DVO_GEN_DIR} ${DVO_SCHEMA}
+  DEPENDS ${DVO_SCHEMA}
+  COMMENT "flatc: generating the .dvo schema reader")
+add_custom_target(dvo_schema DEPENDS ${DVO_GEN_DIR}/dvo_model_generated.h)
+
+add_subdirectory(kernels)
+add_subdirectory(runtime)
+
+if(DVO_BUILD_TOOLS)
+  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+  if(OpenCV_FOUND)
+    add_subdirectory(tools)
+  else()
+    message(STATUS "OpenCV not found: dvo_run is not built")
+  endif()
+endif()
+
+if(DVO_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

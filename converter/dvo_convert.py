@@ -1,0 +1,497 @@
+"""dvo_convert: a PyTorch CroCo-DVO checkpoint -> the versioned .dvo model file.
+
+    dvo_convert CHECKPOINT -o OUT.dvo [--precision fp32] [--height H --width W] [--variant V]
+                [--dpt-hooks a,b,c,d] [--name NAME] [--quiet]
+    dvo_convert --inspect FILE.dvo
+
+Checkpoint layouts accepted (docs/MODEL_FORMAT.md, "Converting"):
+  training   {'model', 'dvo_config'}       written by models/crocodvo/checkpoint.py
+  croco_kwargs {'model', 'croco_kwargs'}   CroCo v2 releases
+  args       {'model', 'args'}             official pretraining runs (args.model = "CroCoNet(...)")
+  v1         {'model'}                     CroCo v1 defaults
+  bare       a state dict itself           treated as the v1 ("neither") case
+In the official layouts the CroCo-DVO fields (heads, adapters, DPT dims and hooks) are inferred
+from the tensors present and from --variant / --dpt-hooks.  The expected tensor names and shapes
+are those of crocodvo.model.CroCoDVO(cfg).state_dict(); anything missing, unexpected or
+mis-shaped is an error that names the tensor (exit status 2, one line on stderr).
+
+Python: convert(ckpt_obj_or_path, out_path, **options) -> ConvertResult.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_MODELS = os.path.join(os.path.dirname(_HERE), "models")   # the crocodvo package, as the tests import it
+for _p in (_HERE, _MODELS):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+import numpy as np  # noqa: E402
+
+import dvo_format  # noqa: E402
+
+PRODUCER = dvo_format.DEFAULT_PRODUCER
+PRECISIONS = ("fp32", "fp16", "int8")
+POS_EMBED_BUFFERS = ("enc_pos_embed", "dec_pos_embed")
+
+
+class ConvertError(ValueError):
+    """A checkpoint that cannot be converted; the message is one line naming the cause."""
+
+
+class ConvertResult(NamedTuple):
+    path: str
+    cfg: Any               # the DVOConfig written into the file (target resolution)
+    layout: str            # training | croco_kwargs | args | v1 | bare
+    tensors: int
+    parameters: int
+    file_size: int
+    notes: List[str]       # dropped keys, recomputed embeddings, inferred fields
+
+
+# ---- loading and layout detection ---------------------------------------------------------
+
+def _torch():
+    import torch
+    return torch
+
+
+def _is_tensor(x) -> bool:
+    return isinstance(x, _torch().Tensor)
+
+
+def _load(src) -> Tuple[Any, str]:
+    """(checkpoint object, label for messages and the file's description)."""
+    if isinstance(src, (str, os.PathLike)):
+        path = os.fspath(src)
+        if not os.path.isfile(path):
+            raise ConvertError(f"{path}: no such checkpoint file")
+        try:
+            obj = _torch().load(path, map_location="cpu")
+        except Exception as e:  # pickle / zip errors: one line, no traceback
+            raise ConvertError(f"{path}: cannot load as a PyTorch checkpoint ({type(e).__name__}: {e})") from None
+        return obj, os.path.basename(path)
+    return src, "<in-memory checkpoint>"
+
+
+def detect_layout(obj) -> str:
+    if isinstance(obj, Mapping) and "model" in obj:
+        if not isinstance(obj["model"], Mapping):
+            raise ConvertError(f"checkpoint['model'] is a {type(obj['model']).__name__}, expected a state dict")
+        if "dvo_config" in obj:
+            return "training"
+        if "croco_kwargs" in obj:
+            return "croco_kwargs"
+        if "args" in obj:
+            return "args"
+        return "v1"
+    if isinstance(obj, Mapping) and obj and all(_is_tensor(v) for v in obj.values()):
+        return "bare"
+    keys = ", ".join(sorted(map(str, obj))[:8]) if isinstance(obj, Mapping) else type(obj).__name__
+    raise ConvertError(f"unrecognised checkpoint: expected a dict with 'model' or a state dict, got {keys}")
+
+
+def _clean_state_dict(sd: Mapping[str, Any], notes: List[str]) -> Dict[str, Any]:
+    """Strips DDP 'module.' prefixes and drops pretraining-only tensors (with a note)."""
+    out: Dict[str, Any] = {}
+    stripped = 0
+    dropped: List[str] = []
+    for k, v in sd.items():
+        k = str(k)
+        name = k
+        while name.startswith("module."):
+            name = name[len("module."):]
+        if name != k:
+            stripped += 1
+        if name in out:
+            raise ConvertError(f"tensor {name!r} appears twice (with and without a 'module.' prefix)")
+        if name == "mask_token" or name.startswith("prediction_head."):   # CroCo pretraining only
+            dropped.append(name)
+            continue
+        if not _is_tensor(v):
+            raise ConvertError(f"state-dict entry {name!r} is a {type(v).__name__}, not a tensor")
+        out[name] = v
+    if stripped:
+        notes.append(f"stripped the DDP 'module.' prefix from {stripped} names")
+    if dropped:
+        notes.append(f"dropped {len(dropped)} pretraining-only tensors ({', '.join(_summarise(dropped))})")
+    return out
+
+
+def _summarise(names: Sequence[str], limit: int = 4) -> List[str]:
+    names = list(names)
+    return names[:limit] + ([f"... {len(names) - limit} more"] if len(names) > limit else [])
+
+
+# ---- configuration ------------------------------------------------------------------------
+
+def _parse_hooks(hooks) -> Optional[Tuple[int, ...]]:
+    if hooks is None:
+        return None
+    if isinstance(hooks, str):
+        try:
+            hooks = [int(h) for h in hooks.replace(" ", "").split(",") if h != ""]
+        except ValueError:
+            raise ConvertError(f"--dpt-hooks {hooks!r}: expected four comma-separated integers") from None
+    hooks = tuple(int(h) for h in hooks)
+    if len(hooks) != 4:
+        raise ConvertError(f"--dpt-hooks: expected 4 hook indices, got {len(hooks)}")
+    return hooks
+
+
+def _variant_structure(variant: str) -> Tuple[str, bool]:
+    """(depth head, adapters) a variant name implies."""
+    return ("dpt" if "dpt" in variant else "linear"), variant.endswith("+ad")
+
+
+def _check_variant_matches(variant: str, head: str, adapter_dim: int, where: str) -> None:
+    from crocodvo.config import VARIANTS
+    if variant not in VARIANTS:
+        raise ConvertError(f"--variant {variant!r}: unknown; known: {', '.join(VARIANTS)}")
+    want_head, want_ad = _variant_structure(variant)
+    if want_head != head:
+        have = "a DPT head (depth_head.act_postprocess.*)" if head == "dpt" else "a linear head (depth_head.proj.*)"
+        raise ConvertError(f"--variant {variant} needs a {'DPT' if want_head == 'dpt' else 'linear'} depth head, "
+                           f"but {where} has {have}")
+    if want_ad != (adapter_dim > 0):
+        have = f"adapters of width {adapter_dim}" if adapter_dim else "no adapters"
+        raise ConvertError(f"--variant {variant} {'needs' if want_ad else 'has no'} adapters, but {where} has {have}")
+
+
+def infer_dvo_fields(sd: Mapping[str, Any], backbone, variant: Optional[str], notes: List[str]) -> Dict[str, Any]:
+    """CroCo-DVO fields of an official-layout checkpoint from its tensors and --variant:
+    variant (whose rule gives the DPT hooks), adapter_dim, pose_hidden_dim, DPT dims."""
+    has_linear = "depth_head.proj.weight" in sd
+    has_dpt = any(k.startswith(("depth_head.act_postprocess.", "depth_head.scratch.", "depth_head.head.")) for k in sd)
+    if has_linear and has_dpt:
+        raise ConvertError("checkpoint has both a linear (depth_head.proj.*) and a DPT (depth_head.act_postprocess.*) head")
+    if not (has_linear or has_dpt):
+        if variant is None:
+            raise ConvertError("checkpoint has no depth head (no depth_head.* tensors): a CroCo backbone, not a "
+                               "CroCo-DVO model; finetune it first (models/crocodvo) or pass --variant to list what is missing")
+        head = _variant_structure(variant)[0]
+    else:
+        head = "dpt" if has_dpt else "linear"
+
+    f: Dict[str, Any] = {}
+    ad = sorted(k for k in sd if k.endswith(".adapter.down_proj.weight"))
+    f["adapter_dim"] = int(sd[ad[0]].shape[0]) if ad else 0
+    if "pose_head.fc1.weight" in sd:
+        f["pose_hidden_dim"] = int(sd["pose_head.fc1.weight"].shape[0])
+    posts = [sd.get(f"depth_head.act_postprocess.{i}.0.weight") for i in range(4)]
+    if head == "dpt":
+        if all(d is not None and d.dim() == 4 for d in posts):
+            f["dpt_layer_dims"] = tuple(int(d.shape[0]) for d in posts)
+        if "depth_head.scratch.layer1_rn.weight" in sd:
+            f["dpt_feature_dim"] = int(sd["depth_head.scratch.layer1_rn.weight"].shape[0])
+        if "depth_head.head.2.weight" in sd:
+            f["dpt_last_dim"] = int(sd["depth_head.head.2.weight"].shape[0])
+
+    if variant is not None:
+        _check_variant_matches(variant, head, f["adapter_dim"], "the checkpoint")
+        f["variant"] = variant
+        return f
+    encoder_hooks = False
+    if head == "dpt" and all(d is not None and d.dim() == 4 for d in posts):
+        # The 1x1 convs' input widths tell encoder from decoder hooks when the widths differ.
+        ins = [int(d.shape[1]) for d in posts]
+        if backbone.enc_dim != backbone.dec_dim:
+            encoder_hooks = all(c == backbone.enc_dim for c in ins)
+        else:
+            notes.append("DPT hooks cannot be told from the shapes (enc_dim == dec_dim): using the paper's "
+                         "decoder hooks; pass --dpt-hooks or --variant otherwise")
+    if head == "dpt" and encoder_hooks:
+        f["variant"] = "dvo-dpt(e)" if not f["adapter_dim"] else "dvo+dpt(e)+ad"
+        notes.append(f"DPT hooks read the encoder (input width {backbone.enc_dim}): variant {f['variant']}")
+    else:
+        f["variant"] = "dvo" + ("+dpt" if head == "dpt" else "") + ("+ad" if f["adapter_dim"] else "")
+    return f
+
+
+def _config_from_dict(d) -> Any:
+    from crocodvo.config import config_from_dict
+    if hasattr(d, "validate") and hasattr(d, "replace"):  # a DVOConfig already
+        return d
+    if not isinstance(d, Mapping):
+        raise ConvertError(f"checkpoint['dvo_config'] is a {type(d).__name__}, expected a dict")
+    return config_from_dict(dict(d))
+
+
+def _img_size(kwargs: Mapping[str, Any]) -> Tuple[int, int]:
+    """CroCo's img_size (an int or (H, W), timm's to_2tuple) -> (height, width)."""
+    s = kwargs.get("img_size", 224)
+    if isinstance(s, (int, float)):
+        return int(s), int(s)
+    s = tuple(int(v) for v in s)
+    if len(s) != 2:
+        raise ConvertError(f"croco img_size {s!r}: expected an int or (height, width)")
+    return s
+
+
+def _known_name(cfg) -> str:
+    """The named configuration whose backbone the checkpoint has, else crocodvo-custom."""
+    from crocodvo.config import CONFIG_NAMES, get_config
+    keys = ("patch_size", "enc_dim", "enc_depth", "enc_heads", "enc_mlp_dim", "dec_dim", "dec_depth",
+            "dec_heads", "dec_mlp_dim")
+    for n in CONFIG_NAMES:
+        ref = get_config(n, "dvo")
+        if all(getattr(ref, k) == getattr(cfg, k) for k in keys):
+            return n
+    return "crocodvo-custom"
+
+
+def _replace(cfg, **changes):
+    try:
+        new = dataclasses.replace(cfg, **changes)
+        new.validate()
+    except (TypeError, ValueError) as e:
+        raise ConvertError(str(e)) from None
+    return new
+
+
+def build_config(obj, layout: str, sd: Mapping[str, Any], *, variant=None, dpt_hooks=None, name=None,
+                 notes: List[str]):
+    """The DVOConfig of the checkpoint at its own resolution (before --height/--width)."""
+    from crocodvo.config import _variant_fields
+    hooks = _parse_hooks(dpt_hooks)
+    try:
+        if layout == "training":
+            cfg = _config_from_dict(obj["dvo_config"])
+            if variant is not None and variant != cfg.variant:
+                _check_variant_matches(variant, cfg.depth_head, cfg.adapter_dim, f"its dvo_config ({cfg.variant})")
+                notes.append(f"variant {cfg.variant} -> {variant} (--variant)")
+                cfg = _variant_fields(cfg, variant)   # same structure; re-derives the DPT hooks
+        else:
+            from crocodvo.checkpoint import config_from_croco, parse_croco_kwargs
+            kwargs = parse_croco_kwargs(obj if layout != "bare" else {})
+            h, w = _img_size(kwargs)
+            backbone = config_from_croco(kwargs, variant="dvo", img_height=h, img_width=w)
+            fields = infer_dvo_fields(sd, backbone, variant, notes)
+            cfg = config_from_croco(kwargs, img_height=h, img_width=w, name=_known_name(backbone), **fields)
+        if hooks is not None:
+            if cfg.depth_head != "dpt":
+                raise ConvertError(f"--dpt-hooks given, but the model ({cfg.variant}) has a linear depth head")
+            cfg = _replace(cfg, dpt_hooks=hooks)
+        cfg.validate()
+    except ConvertError:
+        raise
+    except (ValueError, TypeError, KeyError) as e:
+        raise ConvertError(f"checkpoint configuration: {e}") from None
+    if name is not None:
+        cfg = _replace(cfg, name=name)
+    return cfg
+
+
+# ---- tensors ------------------------------------------------------------------------------
+
+def expected_model(cfg):
+    """CroCoDVO(cfg) for its state-dict names, shapes and module types only.
+
+    Parameters are created on the meta device (torch.empty intercepted), which skips the
+    seconds that initialising a ViT-B costs; buffers (the cosine embeddings) are real. Falls
+    back to a plain construction if this torch cannot do that.
+    """
+    torch = _torch()
+    from crocodvo.model import CroCoDVO
+    try:
+        from torch.overrides import TorchFunctionMode
+
+        class _MetaParameters(TorchFunctionMode):
+            def __torch_function__(self, func, types, args=(), kwargs=None):
+                kwargs = dict(kwargs or {})
+                if func is torch.empty and kwargs.get("device") is None:
+                    kwargs["device"] = "meta"
+                return func(*args, **kwargs)
+
+        with _MetaParameters():
+            return CroCoDVO(cfg)
+    except Exception:  # pragma: no cover - older/newer torch without the mode API
+        return CroCoDVO(cfg)
+
+
+def stored_layouts(model) -> Dict[str, str]:
+    """state-dict weight name -> 'conv' | 'convT' for every Conv2d / ConvTranspose2d weight."""
+    nn = _torch().nn
+    out = {}
+    for mname, m in model.named_modules():
+        key = f"{mname}.weight" if mname else "weight"
+        if isinstance(m, nn.ConvTranspose2d):
+            out[key] = "convT"
+        elif isinstance(m, nn.Conv2d):
+            out[key] = "conv"
+        elif isinstance(m, (nn.Conv1d, nn.Conv3d, nn.ConvTranspose1d, nn.ConvTranspose3d)):
+            raise ConvertError(f"{mname}: {type(m).__name__} has no stored layout in format 1.0")
+    return out
+
+
+def to_stored_layout(kind: Optional[str], a: np.ndarray) -> np.ndarray:
+    """PyTorch layout -> the .dvo stored layout (docs/MODEL_FORMAT.md, "Stored layouts")."""
+    if kind == "conv":    # OIHW -> OHWI
+        return np.ascontiguousarray(a.transpose(0, 2, 3, 1))
+    if kind == "convT":   # [I, O, kh, kw] -> [kh, kw, O, I]
+        return np.ascontiguousarray(a.transpose(2, 3, 1, 0))
+    return np.ascontiguousarray(a)
+
+
+def from_stored_layout(kind: Optional[str], a: np.ndarray) -> np.ndarray:
+    """The inverse of to_stored_layout (for tools and tests)."""
+    if kind == "conv":    # OHWI -> OIHW
+        return np.ascontiguousarray(a.transpose(0, 3, 1, 2))
+    if kind == "convT":   # [kh, kw, O, I] -> [I, O, kh, kw]
+        return np.ascontiguousarray(a.transpose(3, 2, 0, 1))
+    return np.ascontiguousarray(a)
+
+
+def _shape(t) -> List[int]:
+    return [int(s) for s in t.shape]
+
+
+def check_tensors(sd: Mapping[str, Any], expected: Mapping[str, Any], what: str) -> None:
+    """Raises ConvertError naming the first mis-shaped, missing or unexpected tensor (in that
+    order: a mis-shaped tensor is the clearest sign of a configuration mismatch)."""
+    for k, ref in expected.items():
+        if k in sd and _shape(sd[k]) != _shape(ref):
+            raise ConvertError(f"tensor {k!r} has shape {_shape(sd[k])} in the checkpoint, {what} expects {_shape(ref)}")
+    missing = [k for k in expected if k not in sd]
+    unexpected = [k for k in sd if k not in expected]
+    if missing:
+        k = missing[0]
+        more = f" (and {len(missing) - 1} more: {', '.join(_summarise(missing[1:], 3))})" if len(missing) > 1 else ""
+        raise ConvertError(f"missing tensor {k!r} {_shape(expected[k])} needed by {what}{more}")
+    if unexpected:
+        k = unexpected[0]
+        more = f" (and {len(unexpected) - 1} more: {', '.join(_summarise(unexpected[1:], 3))})" if len(unexpected) > 1 else ""
+        raise ConvertError(f"unexpected tensor {k!r} {_shape(sd[k])}: not part of {what}{more}")
+    for k in expected:
+        if not sd[k].is_floating_point():
+            raise ConvertError(f"tensor {k!r} has dtype {sd[k].dtype}, expected a floating-point tensor")
+
+
+def _describe_cfg(cfg) -> str:
+    return f"{cfg.name} {cfg.variant} ({cfg.pos_embed}, {cfg.depth_head} head, adapters {cfg.adapter_dim})"
+
+
+# ---- conversion ---------------------------------------------------------------------------
+
+def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[int] = None,
+            width: Optional[int] = None, variant: Optional[str] = None, dpt_hooks=None,
+            name: Optional[str] = None, quiet: bool = True, log=None) -> ConvertResult:
+    """Converts a checkpoint (a path or an already-loaded object) to OUT_PATH.
+
+    Options mirror the CLI flags.  Raises ConvertError (a ValueError) with a one-line message.
+    With quiet=False the summary line goes to `log` (default stdout) and notes to stderr.
+    """
+    if precision not in PRECISIONS:
+        raise ConvertError(f"--precision {precision}: expected one of {', '.join(PRECISIONS)}")
+    if precision != "fp32":
+        raise ConvertError(f"--precision {precision} is not supported yet (format 1.0 converts fp32 only)")
+    torch = _torch()
+    from crocodvo.pos_embed import cosine_pos_embed_2d
+
+    notes: List[str] = []
+    obj, label = _load(ckpt)
+    layout = detect_layout(obj)
+    sd = _clean_state_dict(obj if layout == "bare" else obj["model"], notes)
+    cfg = build_config(obj, layout, sd, variant=variant, dpt_hooks=dpt_hooks, name=name, notes=notes)
+
+    model = expected_model(cfg)
+    expected = model.state_dict()
+    check_tensors(sd, expected, f"{cfg.name} {cfg.variant}")
+    kinds = stored_layouts(model)
+    del model
+
+    if (height is not None or width is not None):
+        h = cfg.img_height if height is None else int(height)
+        w = cfg.img_width if width is None else int(width)
+        if h <= 0 or w <= 0 or h % cfg.patch_size or w % cfg.patch_size:
+            raise ConvertError(f"--height/--width {w}x{h}: both must be positive multiples of the patch size "
+                               f"{cfg.patch_size}")
+        target = _replace(cfg, img_height=h, img_width=w)
+    else:
+        target = cfg
+    regrid = (target.grid_h, target.grid_w) != (cfg.grid_h, cfg.grid_w)
+
+    tensors: List[Tuple[str, np.ndarray]] = []
+    for k in expected:
+        if target.pos_embed == "cosine" and k in POS_EMBED_BUFFERS and regrid:
+            dim = target.enc_dim if k == "enc_pos_embed" else target.dec_dim
+            a = cosine_pos_embed_2d(dim, target.grid_h, target.grid_w).numpy().astype(np.float32)
+        else:
+            a = sd[k].detach().to(device="cpu", dtype=torch.float32).contiguous().numpy()
+        tensors.append((k, to_stored_layout(kinds.get(k), a)))
+    if target.pos_embed == "cosine":
+        if regrid:
+            notes.append(f"recomputed enc/dec_pos_embed for the {target.grid_w}x{target.grid_h} patch grid "
+                         f"(checkpoint: {cfg.grid_w}x{cfg.grid_h})")
+
+    desc = (f"converted from {label} ({layout} layout) at {target.img_width}x{target.img_height}, fp32; "
+            f"stored layouts: Linear [out,in], Conv2d OHWI, ConvTranspose2d [kh,kw,O,I]")
+    info = dvo_format.write_dvo(out_path, target, tensors, name=target.name, variant=target.variant,
+                                producer=PRODUCER, description=desc)
+    params = int(sum(a.size for _, a in tensors))
+    res = ConvertResult(out_path, target, layout, info["tensors"], params, info["file_size"], notes)
+    if not quiet:
+        for n in notes:
+            print(f"dvo_convert: note: {n}", file=sys.stderr)
+        print(f"dvo_convert: wrote {out_path}: {res.tensors} tensors, {params} parameters, {res.file_size} bytes; "
+              f"{_describe_cfg(target)}, {target.img_width}x{target.img_height}, fp32; from {label} ({layout})",
+              file=log or sys.stdout)
+    return res
+
+
+# ---- CLI ----------------------------------------------------------------------------------
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse's own usage dump is noise here)
+        self.exit(2, f"dvo_convert: error: {message} (see --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="dvo_convert", description="Convert a PyTorch CroCo-DVO checkpoint to a .dvo model file.",
+                epilog="Layouts: training {'model','dvo_config'}, {'model','croco_kwargs'}, {'model','args'}, "
+                       "{'model'} (CroCo v1 defaults), or a bare state dict. See docs/MODEL_FORMAT.md.")
+    p.add_argument("checkpoint", nargs="?", help="PyTorch checkpoint (.pth)")
+    p.add_argument("-o", "--output", help="output .dvo file")
+    p.add_argument("--precision", default="fp32", help="fp32 (fp16/int8: not supported yet)")
+    p.add_argument("--height", type=int, help="target image height (multiple of the patch); default: the checkpoint's")
+    p.add_argument("--width", type=int, help="target image width (multiple of the patch); default: the checkpoint's")
+    p.add_argument("--variant", help="variant name (dvo, dvo+ad, dvo+dpt, dvo+dpt+ad, dvo-dpt(e), dvo+dpt(e)+ad); "
+                                     "official layouts: also selects the DPT hooks")
+    p.add_argument("--dpt-hooks", help="four DPT hook indices a,b,c,d into [enc blocks, dec blocks]")
+    p.add_argument("--name", help="model name stored in the file (default: the config's)")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--inspect", metavar="FILE.dvo", help="print a .dvo file's preamble, hparams and tensor table")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.inspect:
+            if args.checkpoint:
+                raise ConvertError("--inspect takes a .dvo file and no checkpoint")
+            print(dvo_format.describe(args.inspect))
+            return 0
+        if not args.checkpoint:
+            raise ConvertError("no checkpoint given (usage: dvo_convert CHECKPOINT -o OUT.dvo)")
+        if not args.output:
+            raise ConvertError("no output file given (-o OUT.dvo)")
+        convert(args.checkpoint, args.output, precision=args.precision, height=args.height, width=args.width,
+                variant=args.variant, dpt_hooks=args.dpt_hooks, name=args.name, quiet=args.quiet)
+    except BrokenPipeError:  # `dvo_convert --inspect F | head`: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (ConvertError, ValueError, OSError) as e:
+        msg = " ".join(str(e).split())
+        print(f"dvo_convert: error: {msg}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

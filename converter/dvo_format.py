@@ -1,0 +1,428 @@
+"""The .dvo model file: writer and reader of the exact layout of docs/MODEL_FORMAT.md.
+
+    [0, 64)                      little-endian preamble (magic, version, section offsets, crc32)
+    [64, 64 + flatbuffer_size)   flatbuffer, root table dvo.fb.Model, file identifier "DVOM"
+    zero padding
+    [data_offset, file_size)     tensor bytes; data_offset and every tensor offset are multiples of 64
+
+This module depends on numpy and the generated bindings under converter/dvo/fb only (no torch),
+so tools and tests can read a file without the PyTorch reference.  `python3 dvo_format.py FILE`
+prints the preamble, the hyper-parameters and the tensor table.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import sys
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, Dict, Iterable, List, Mapping, Sequence, Tuple
+
+import numpy as np
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+if _HERE not in sys.path:
+    sys.path.insert(0, _HERE)
+
+import flatbuffers  # noqa: E402
+from dvo.fb import DType as _DType  # noqa: E402
+from dvo.fb import HyperParams as _HP  # noqa: E402
+from dvo.fb import Model as _Model  # noqa: E402
+from dvo.fb import Tensor as _Tensor  # noqa: E402
+
+MAGIC = b"CROCODVO"
+VERSION_MAJOR = 1
+VERSION_MINOR = 0
+PREAMBLE_SIZE = 64
+ALIGN = 64
+FILE_IDENTIFIER = b"DVOM"
+DEFAULT_PRODUCER = "dvo_convert 0.1"
+
+# magic, major, minor, preamble_size, fb_offset, fb_size, data_offset, data_size, file_size, flags
+_PREAMBLE = struct.Struct("<8sHHIQQQQQI")
+assert _PREAMBLE.size == 60
+
+_DTYPES = {  # schema DType -> (name, numpy dtype, bytes per element)
+    _DType.DType.F32: ("F32", np.dtype("<f4"), 4),
+    _DType.DType.F16: ("F16", np.dtype("<f2"), 2),
+    _DType.DType.I8: ("I8", np.dtype("i1"), 1),
+    _DType.DType.U8: ("U8", np.dtype("u1"), 1),
+    _DType.DType.I32: ("I32", np.dtype("<i4"), 4),
+}
+# What this reader returns as arrays (a later version adds quantised dtypes).
+_READABLE_DTYPES = {_DType.DType.F32}
+
+_POS_EMBED = {"cosine": 0, "RoPE": 1}
+_DEPTH_HEAD = {"linear": 0, "dpt": 1}
+_DEPTH_ACTIVATION = {"sigmoid_disparity": 0}
+
+# HyperParams scalar fields in schema order: (field, kind); kind "i" int32, "f" float32.
+_HP_SCALARS = (
+    ("img_height", "i"), ("img_width", "i"), ("patch_size", "i"),
+    ("enc_dim", "i"), ("enc_depth", "i"), ("enc_heads", "i"), ("enc_mlp_dim", "i"),
+    ("dec_dim", "i"), ("dec_depth", "i"), ("dec_heads", "i"), ("dec_mlp_dim", "i"),
+    ("norm_eps", "f"), ("rope_f0", "f"),
+    ("dpt_feature_dim", "i"), ("dpt_last_dim", "i"),
+    ("adapter_dim", "i"), ("adapter_scale", "f"),
+    ("pose_hidden_dim", "i"), ("pose_rot_scale", "f"), ("pose_trans_scale", "f"),
+    ("min_depth", "f"), ("max_depth", "f"),
+)
+_HP_VECTORS = (("dpt_hooks", "i"), ("dpt_layer_dims", "i"), ("mean", "f"), ("std", "f"))
+
+
+def align_up(n: int, a: int = ALIGN) -> int:
+    return (n + a - 1) // a * a
+
+
+def _camel(field_name: str) -> str:
+    return "".join(p[:1].upper() + p[1:] for p in field_name.split("_"))
+
+
+def _f32_value(x: float) -> float:
+    """The shortest decimal that round-trips through float32: 1e-6 comes back as 1e-06."""
+    return float(str(np.float32(x)))
+
+
+def format_rope(base: float) -> str:
+    """pos_embed string of DVOConfig for a RoPE base: 100 -> "RoPE100"."""
+    return "RoPE" + (str(int(base)) if float(base).is_integer() else repr(float(base)))
+
+
+# ---- preamble ------------------------------------------------------------------------------
+
+def pack_preamble(fb_size: int, data_offset: int, data_size: int, *,
+                  version: Tuple[int, int] = (VERSION_MAJOR, VERSION_MINOR), flags: int = 0,
+                  fb_offset: int = PREAMBLE_SIZE) -> bytes:
+    head = _PREAMBLE.pack(MAGIC, version[0], version[1], PREAMBLE_SIZE, fb_offset, fb_size,
+                          data_offset, data_size, data_offset + data_size, flags)
+    return head + struct.pack("<I", zlib.crc32(head) & 0xFFFFFFFF)
+
+
+def parse_preamble(raw: bytes) -> Dict[str, Any]:
+    """Decodes the 64-byte preamble without validating it (see read_dvo for the checks)."""
+    if len(raw) < PREAMBLE_SIZE:
+        raise ValueError(f"not a .dvo file: {len(raw)} bytes, shorter than the {PREAMBLE_SIZE}-byte preamble")
+    (magic, major, minor, psize, fb_off, fb_size, d_off, d_size, f_size, flags) = _PREAMBLE.unpack_from(raw, 0)
+    (crc,) = struct.unpack_from("<I", raw, 60)
+    return {"magic": magic, "version_major": major, "version_minor": minor, "preamble_size": psize,
+            "flatbuffer_offset": fb_off, "flatbuffer_size": fb_size, "data_offset": d_off,
+            "data_size": d_size, "file_size": f_size, "flags": flags, "preamble_crc32": crc}
+
+
+# ---- hyper-parameters ----------------------------------------------------------------------
+
+def hparams_from_config(cfg: Any) -> Dict[str, Any]:
+    """The HyperParams of a DVOConfig (or a mapping with its field names), config-level values.
+
+    Keys are the schema's HyperParams fields; pos_embed is "cosine" or "RoPE" (rope_base carries
+    the base), depth_head "linear"/"dpt", depth_activation "sigmoid_disparity", vectors tuples.
+    """
+    get = (lambda k: cfg[k]) if isinstance(cfg, Mapping) else (lambda k: getattr(cfg, k))
+    out: Dict[str, Any] = {}
+    for k, kind in _HP_SCALARS:
+        out[k] = int(get(k)) if kind == "i" else float(get(k))
+    for k, kind in _HP_VECTORS:
+        out[k] = tuple(int(v) if kind == "i" else float(v) for v in get(k))
+    pe = str(get("pos_embed"))
+    if pe == "cosine":
+        out["pos_embed"], out["rope_base"] = "cosine", 0.0
+    elif pe.startswith("RoPE"):
+        try:
+            out["pos_embed"], out["rope_base"] = "RoPE", float(pe[len("RoPE"):])
+        except ValueError:
+            raise ValueError(f"pos_embed {pe!r}: expected 'cosine' or 'RoPE<base>'") from None
+    else:
+        raise ValueError(f"pos_embed {pe!r}: expected 'cosine' or 'RoPE<base>'")
+    out["depth_head"] = str(get("depth_head"))
+    out["depth_activation"] = str(get("depth_activation"))
+    if out["depth_head"] not in _DEPTH_HEAD:
+        raise ValueError(f"depth_head {out['depth_head']!r} has no schema enum value")
+    if out["depth_activation"] not in _DEPTH_ACTIVATION:
+        raise ValueError(f"depth_activation {out['depth_activation']!r} has no schema enum value")
+    return out
+
+
+def config_dict_from_hparams(hp: Mapping[str, Any], name: str, variant: str) -> Dict[str, Any]:
+    """The inverse of hparams_from_config: a dict for models.crocodvo.config.config_from_dict."""
+    d = {k: v for k, v in hp.items() if k != "rope_base"}
+    d["pos_embed"] = "cosine" if hp["pos_embed"] == "cosine" else format_rope(hp["rope_base"])
+    d["name"], d["variant"] = name, variant
+    return d
+
+
+def _build_flatbuffer(hp: Mapping[str, Any], table: Sequence[Tuple[str, Tuple[int, ...], int, int]],
+                      name: str, variant: str, producer: str, description: str) -> bytes:
+    b = flatbuffers.Builder(4096)
+    b.ForceDefaults(True)  # every scalar is present: a reader never depends on schema defaults
+    t_offs = []
+    for tname, shape, off, size in table:
+        s_name = b.CreateString(tname)
+        s_shape = b.CreateNumpyVector(np.asarray(shape, dtype="<i8").reshape(-1))
+        _Tensor.Start(b)
+        _Tensor.AddName(b, s_name)
+        _Tensor.AddShape(b, s_shape)
+        _Tensor.AddDtype(b, _DType.DType.F32)
+        _Tensor.AddDataOffset(b, off)
+        _Tensor.AddDataSize(b, size)
+        t_offs.append(_Tensor.End(b))
+    _Model.StartTensorsVector(b, len(t_offs))
+    for o in reversed(t_offs):
+        b.PrependUOffsetTRelative(o)
+    v_tensors = b.EndVector()
+
+    vecs = {k: b.CreateNumpyVector(np.asarray(hp[k], dtype="<i4" if kind == "i" else "<f4").reshape(-1))
+            for k, kind in _HP_VECTORS}
+    _HP.Start(b)
+    for k, kind in _HP_SCALARS:
+        getattr(_HP, "Add" + _camel(k))(b, hp[k])
+    _HP.AddPosEmbed(b, _POS_EMBED[hp["pos_embed"]])
+    _HP.AddRopeBase(b, hp["rope_base"])
+    _HP.AddDepthHead(b, _DEPTH_HEAD[hp["depth_head"]])
+    _HP.AddDepthActivation(b, _DEPTH_ACTIVATION[hp["depth_activation"]])
+    for k, _ in _HP_VECTORS:
+        getattr(_HP, "Add" + _camel(k))(b, vecs[k])
+    o_hp = _HP.End(b)
+
+    strs = [b.CreateString(s) for s in (name, variant, producer, description)]
+    _Model.Start(b)
+    _Model.AddName(b, strs[0])
+    _Model.AddVariant(b, strs[1])
+    _Model.AddProducer(b, strs[2])
+    _Model.AddDescription(b, strs[3])
+    _Model.AddHparams(b, o_hp)
+    _Model.AddTensors(b, v_tensors)
+    b.Finish(_Model.End(b), file_identifier=FILE_IDENTIFIER)
+    return bytes(b.Output())
+
+
+# ---- writer --------------------------------------------------------------------------------
+
+def write_dvo(path: str, cfg: Any, tensors: Iterable[Tuple[str, np.ndarray]], name: str = None,
+              variant: str = None, producer: str = DEFAULT_PRODUCER, description: str = "") -> Dict[str, int]:
+    """Writes a .dvo file; returns {"tensors", "file_size", "data_size", "flatbuffer_size"}.
+
+    cfg: a DVOConfig or a mapping with its field names.  tensors: (state-dict name, float32
+    array already in the stored layout), written in the given order.  name/variant default to
+    cfg's.  The output is a pure function of the arguments (no timestamps), so conversion is
+    reproducible byte for byte.  The file is written to PATH.tmp and renamed into place.
+    """
+    get = (lambda k: cfg[k]) if isinstance(cfg, Mapping) else (lambda k: getattr(cfg, k))
+    name = get("name") if name is None else name
+    variant = get("variant") if variant is None else variant
+    hp = hparams_from_config(cfg)
+
+    arrays: List[Tuple[str, np.ndarray]] = []
+    seen = set()
+    for tname, arr in tensors:
+        if tname in seen:
+            raise ValueError(f"tensor {tname!r} given twice")
+        seen.add(tname)
+        arr = np.asarray(arr)
+        if arr.dtype != np.float32:
+            raise ValueError(f"tensor {tname!r}: dtype {arr.dtype}, only float32 is written by format "
+                             f"{VERSION_MAJOR}.{VERSION_MINOR}")
+        arrays.append((tname, np.ascontiguousarray(arr, dtype="<f4")))
+
+    table, off = [], 0
+    for tname, arr in arrays:
+        off = align_up(off)
+        table.append((tname, tuple(int(s) for s in arr.shape), off, arr.nbytes))
+        off += arr.nbytes
+    data_size = off
+
+    fb = _build_flatbuffer(hp, table, str(name), str(variant), str(producer), str(description))
+    data_offset = align_up(PREAMBLE_SIZE + len(fb))
+    pre = pack_preamble(len(fb), data_offset, data_size)
+
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(pre)
+        f.write(fb)
+        f.write(b"\0" * (data_offset - PREAMBLE_SIZE - len(fb)))
+        pos = 0
+        for (tname, arr), (_, _, t_off, _) in zip(arrays, table):
+            f.write(b"\0" * (t_off - pos))
+            f.write(arr.tobytes())
+            pos = t_off + arr.nbytes
+    os.replace(tmp, path)
+    return {"tensors": len(arrays), "file_size": data_offset + data_size, "data_size": data_size,
+            "flatbuffer_size": len(fb)}
+
+
+# ---- reader --------------------------------------------------------------------------------
+
+@dataclass
+class DvoFile:
+    preamble: Dict[str, Any]
+    hparams: Dict[str, Any]                 # config-level values, see hparams_from_config
+    tensors: Dict[str, np.ndarray]          # name -> array in the stored layout, file order
+    meta: Dict[str, Any] = field(default_factory=dict)  # name, variant, producer, description, table
+
+    def config_dict(self) -> Dict[str, Any]:
+        """A dict for models.crocodvo.config.config_from_dict (the DVOConfig the file describes)."""
+        return config_dict_from_hparams(self.hparams, self.meta["name"], self.meta["variant"])
+
+
+def _check(cond: bool, what: str, path: str) -> None:
+    if not cond:
+        raise ValueError(f"{path}: {what}")
+
+
+def _read_hparams(hp) -> Dict[str, Any]:
+    out: Dict[str, Any] = {}
+    for k, kind in _HP_SCALARS:
+        v = getattr(hp, _camel(k))()
+        out[k] = int(v) if kind == "i" else _f32_value(v)
+    for k, kind in _HP_VECTORS:
+        n = getattr(hp, _camel(k) + "Length")()
+        get = getattr(hp, _camel(k))
+        out[k] = tuple(int(get(j)) if kind == "i" else _f32_value(get(j)) for j in range(n))
+    pe, dh, da = hp.PosEmbed(), hp.DepthHead(), hp.DepthActivation()
+    inv = {v: k for k, v in _POS_EMBED.items()}
+    if pe not in inv:
+        raise ValueError(f"unknown pos_embed enum value {pe}")
+    out["pos_embed"] = inv[pe]
+    out["rope_base"] = _f32_value(hp.RopeBase())
+    inv = {v: k for k, v in _DEPTH_HEAD.items()}
+    if dh not in inv:
+        raise ValueError(f"unknown depth_head enum value {dh}")
+    out["depth_head"] = inv[dh]
+    inv = {v: k for k, v in _DEPTH_ACTIVATION.items()}
+    if da not in inv:
+        raise ValueError(f"unknown depth_activation enum value {da}")
+    out["depth_activation"] = inv[da]
+    return out
+
+
+def read_dvo(path: str) -> DvoFile:
+    """Reads and validates a .dvo file; raises ValueError naming the first problem.
+
+    Checks: magic, version (a newer major is refused, naming both versions), preamble crc32,
+    section bounds against the real file length (a truncated file is refused), the flatbuffer's
+    file identifier, and for every tensor: dtype, 64-byte alignment, size = prod(shape) * itemsize,
+    bounds inside the data section, no overlap, unique names.
+    """
+    with open(path, "rb") as f:
+        raw = f.read()
+    p = parse_preamble(raw)
+    _check(p["magic"] == MAGIC, f"not a .dvo file (magic {p['magic']!r}, expected {MAGIC!r})", path)
+    _check(p["version_major"] <= VERSION_MAJOR,
+           f"file format version {p['version_major']}.{p['version_minor']} is newer than this reader's "
+           f"{VERSION_MAJOR}.{VERSION_MINOR}; convert the model again or use a newer runtime", path)
+    _check(p["version_major"] == VERSION_MAJOR,
+           f"file format version {p['version_major']}.{p['version_minor']} is not supported "
+           f"(this reader reads {VERSION_MAJOR}.x)", path)
+    crc = zlib.crc32(raw[:60]) & 0xFFFFFFFF
+    _check(crc == p["preamble_crc32"],
+           f"preamble crc32 mismatch (stored {p['preamble_crc32']:#010x}, computed {crc:#010x}): corrupt file", path)
+    _check(p["preamble_size"] >= PREAMBLE_SIZE, f"preamble_size {p['preamble_size']} < {PREAMBLE_SIZE}", path)
+    _check(len(raw) >= p["file_size"],
+           f"truncated: file is {len(raw)} bytes, its preamble says {p['file_size']}", path)
+    _check(len(raw) == p["file_size"],
+           f"file is {len(raw)} bytes, its preamble says {p['file_size']} (trailing bytes)", path)
+    fb_off, fb_size = p["flatbuffer_offset"], p["flatbuffer_size"]
+    d_off, d_size = p["data_offset"], p["data_size"]
+    _check(d_off % ALIGN == 0, f"data_offset {d_off} is not a multiple of {ALIGN}", path)
+    _check(fb_off >= p["preamble_size"] and fb_off % 8 == 0, f"bad flatbuffer_offset {fb_off}", path)
+    _check(fb_size >= 8 and fb_off + fb_size <= d_off,
+           f"flatbuffer [{fb_off}, {fb_off + fb_size}) overlaps the data section at {d_off}", path)
+    _check(d_off + d_size == p["file_size"],
+           f"data section [{d_off}, {d_off + d_size}) does not end at file_size {p['file_size']}", path)
+
+    buf = raw[fb_off:fb_off + fb_size]
+    _check(buf[4:8] == FILE_IDENTIFIER,
+           f"flatbuffer file identifier {bytes(buf[4:8])!r}, expected {FILE_IDENTIFIER!r}", path)
+    try:
+        m = _Model.Model.GetRootAs(buf, 0)
+        hp_t = m.Hparams()
+        _check(hp_t is not None, "Model.hparams is missing", path)
+        _check(not m.TensorsIsNone(), "Model.tensors is missing", path)
+        hparams = _read_hparams(hp_t)
+        dec = lambda s: s.decode("utf-8") if s is not None else ""  # noqa: E731
+        meta: Dict[str, Any] = {"name": dec(m.Name()), "variant": dec(m.Variant()),
+                                "producer": dec(m.Producer()), "description": dec(m.Description())}
+        table = []
+        for i in range(m.TensorsLength()):
+            t = m.Tensors(i)
+            tname = t.Name()
+            _check(tname is not None, f"tensor #{i} has no name", path)
+            shape = tuple(int(t.Shape(j)) for j in range(t.ShapeLength()))
+            table.append({"name": tname.decode("utf-8"), "shape": shape, "dtype": t.Dtype(),
+                          "data_offset": int(t.DataOffset()), "data_size": int(t.DataSize()),
+                          "quantized": t.Quant() is not None})
+    except ValueError:
+        raise
+    except Exception as e:  # a corrupt flatbuffer surfaces as struct/index errors
+        raise ValueError(f"{path}: corrupt flatbuffer ({type(e).__name__}: {e})") from None
+
+    tensors: Dict[str, np.ndarray] = {}
+    spans = []
+    for i, t in enumerate(table):
+        tn = t["name"]
+        _check(tn not in tensors, f"tensor {tn!r} appears twice", path)
+        _check(t["dtype"] in _DTYPES, f"tensor {tn!r}: unknown dtype {t['dtype']}", path)
+        dname, npdt, isz = _DTYPES[t["dtype"]]
+        t["dtype"] = dname
+        _check(t["dtype"] == "F32" and not t["quantized"],
+               f"tensor {tn!r}: dtype {dname} is not supported by this reader (fp32 only)", path)
+        _check(all(s >= 0 for s in t["shape"]), f"tensor {tn!r}: negative dimension in {t['shape']}", path)
+        n = int(np.prod(t["shape"], dtype=np.int64))
+        _check(t["data_size"] == n * isz,
+               f"tensor {tn!r}: data_size {t['data_size']} != prod{list(t['shape'])} * {isz}", path)
+        _check(t["data_offset"] % ALIGN == 0, f"tensor {tn!r}: data_offset {t['data_offset']} "
+               f"is not a multiple of {ALIGN}", path)
+        _check(t["data_offset"] + t["data_size"] <= d_size,
+               f"tensor {tn!r}: bytes [{t['data_offset']}, {t['data_offset'] + t['data_size']}) "
+               f"lie outside the data section ({d_size} bytes)", path)
+        spans.append((t["data_offset"], t["data_offset"] + t["data_size"], tn))
+        tensors[tn] = np.frombuffer(raw, dtype=npdt, count=n, offset=d_off + t["data_offset"]).reshape(t["shape"])
+    spans.sort()
+    for (a0, a1, an), (b0, b1, bn) in zip(spans, spans[1:]):
+        _check(a1 <= b0 or a0 == a1 or b0 == b1, f"tensors {an!r} and {bn!r} overlap", path)
+    meta["table"] = table
+    return DvoFile(preamble=p, hparams=hparams, tensors=tensors, meta=meta)
+
+
+# ---- inspection ----------------------------------------------------------------------------
+
+def describe(path: str, tensors: bool = True) -> str:
+    """Human-readable summary: preamble, model strings, hyper-parameters and the tensor table."""
+    d = read_dvo(path)
+    p = d.preamble
+    lines = [f"{path}: .dvo format {p['version_major']}.{p['version_minor']}, {p['file_size']} bytes "
+             f"(flatbuffer {p['flatbuffer_size']} B at {p['flatbuffer_offset']}, data {p['data_size']} B "
+             f"at {p['data_offset']}), crc32 {p['preamble_crc32']:#010x}"]
+    for k in ("name", "variant", "producer", "description"):
+        lines.append(f"  {k:12s} {d.meta[k]}")
+    lines.append("hparams:")
+    for k, v in d.hparams.items():
+        lines.append(f"  {k:18s} {v}")
+    n_params = sum(int(a.size) for a in d.tensors.values())
+    lines.append(f"tensors: {len(d.tensors)}, {n_params} parameters")
+    if tensors:
+        w = max([len(t["name"]) for t in d.meta["table"]] + [4])
+        lines.append(f"  {'name':{w}s}  {'dtype':5s} {'shape':22s} {'offset':>10s} {'bytes':>10s}")
+        for t in d.meta["table"]:
+            shape = "[" + ", ".join(str(s) for s in t["shape"]) + "]"
+            lines.append(f"  {t['name']:{w}s}  {t['dtype']:5s} {shape:22s} {t['data_offset']:>10d} {t['data_size']:>10d}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) != 1 or argv[0].startswith("-"):
+        print("usage: dvo_format.py FILE.dvo   (prints preamble, hparams and tensor table)", file=sys.stderr)
+        return 2
+    try:
+        print(describe(argv[0]))
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (OSError, ValueError) as e:
+        print(f"dvo_format: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

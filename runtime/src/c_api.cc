@@ -1,0 +1,182 @@
+// The C boundary: handles wrap the C++ objects; nothing throws across it (allocation failures at
+// open/create are caught and reported as DVO_ERROR_OUT_OF_MEMORY).
+#include <cstring>
+#include <new>
+
+#include "dvo/dvo.h"
+#include "errors.h"
+#include "model.h"
+#include "session.h"
+
+struct dvo_model {
+  dvo::Model impl;
+};
+
+struct dvo_session {
+  dvo::Session impl;
+};
+
+namespace {
+
+void copy_string(char* dst, std::size_t cap, const std::string& src) {
+  const std::size_t n = std::min(cap - 1, src.size());
+  std::memcpy(dst, src.data(), n);
+  dst[n] = '\0';
+}
+
+template <typename F>
+dvo_status guarded(F&& f) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    return dvo::fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory");
+  } catch (...) {
+    return dvo::fail(DVO_ERROR_INTERNAL, "unexpected internal error");
+  }
+}
+
+
+}  // namespace
+
+extern "C" {
+
+const char* dvo_status_name(dvo_status status) {
+  switch (status) {
+    case DVO_OK: return "DVO_OK";
+    case DVO_ERROR_INVALID_ARGUMENT: return "DVO_ERROR_INVALID_ARGUMENT";
+    case DVO_ERROR_IO: return "DVO_ERROR_IO";
+    case DVO_ERROR_INVALID_MODEL: return "DVO_ERROR_INVALID_MODEL";
+    case DVO_ERROR_UNSUPPORTED: return "DVO_ERROR_UNSUPPORTED";
+    case DVO_ERROR_OUT_OF_MEMORY: return "DVO_ERROR_OUT_OF_MEMORY";
+    case DVO_ERROR_BUFFER_TOO_SMALL: return "DVO_ERROR_BUFFER_TOO_SMALL";
+    case DVO_ERROR_INTERNAL: return "DVO_ERROR_INTERNAL";
+  }
+  return "DVO_STATUS_UNKNOWN";
+}
+
+const char* dvo_last_error(void) { return dvo::last_error(); }
+
+const char* dvo_version_string(void) { return "0.1.0"; }
+
+dvo_status dvo_model_open_file(const char* path, dvo_model** out_model) {
+  if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
+  *out_model = nullptr;
+  if (!path) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "path is null");
+  return guarded([&] {
+    auto* m = new dvo_model;
+    const dvo_status s = m->impl.open_file(path);
+    if (s != DVO_OK) {
+      delete m;
+      return s;
+    }
+    *out_model = m;
+    return DVO_OK;
+  });
+}
+
+dvo_status dvo_model_open_memory(const void* data, size_t size, dvo_model** out_model) {
+  if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
+  *out_model = nullptr;
+  return guarded([&] {
+    auto* m = new dvo_model;
+    const dvo_status s = m->impl.open_memory(data, size);
+    if (s != DVO_OK) {
+      delete m;
+      return s;
+    }
+    *out_model = m;
+    return DVO_OK;
+  });
+}
+
+void dvo_model_close(dvo_model* model) { delete model; }
+
+dvo_status dvo_model_get_info(const dvo_model* model, dvo_model_info* out) {
+  if (!model || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model or out_info is null");
+  const dvo::HParams& h = model->impl.hparams();
+  std::memset(out, 0, sizeof(*out));
+  out->format_version_major = model->impl.file().preamble().version_major;
+  out->format_version_minor = model->impl.file().preamble().version_minor;
+  out->width = h.img_width;
+  out->height = h.img_height;
+  out->patch_size = h.patch_size;
+  out->enc_dim = h.enc_dim;
+  out->enc_depth = h.enc_depth;
+  out->enc_heads = h.enc_heads;
+  out->dec_dim = h.dec_dim;
+  out->dec_depth = h.dec_depth;
+  out->dec_heads = h.dec_heads;
+  out->rope = h.rope;
+  out->dpt = h.dpt;
+  out->adapter_dim = h.adapter_dim;
+  out->min_depth = h.min_depth;
+  out->max_depth = h.max_depth;
+  out->weight_bytes = model->impl.file().weight_bytes();
+  out->num_tensors = static_cast<int>(model->impl.file().tensors().size());
+  copy_string(out->name, sizeof(out->name), model->impl.name());
+  copy_string(out->variant, sizeof(out->variant), model->impl.variant());
+  return DVO_OK;
+}
+
+dvo_session_options dvo_session_default_options(void) {
+  dvo_session_options o;
+  std::memset(&o, 0, sizeof(o));
+  o.num_threads = 2;
+  o.pixel_format = DVO_PIXEL_RGB8;
+  return o;
+}
+
+dvo_status dvo_session_arena_size(const dvo_model* model, const dvo_session_options* options,
+                                  dvo_arena_info* out) {
+  if (!model || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model or out_info is null");
+  const dvo_session_options o = options ? *options : dvo_session_default_options();
+  return guarded([&] {
+    dvo::MemoryPlan plan;
+    DVO_RETURN_IF_ERROR(dvo::Session::plan(model->impl, o, &plan));
+    out->arena_bytes = plan.arena_bytes();
+    out->lower_bound_bytes = plan.lower_bound_bytes();
+    out->persistent_bytes = plan.persistent_bytes();
+    out->num_buffers = plan.num_buffers();
+    return DVO_OK;
+  });
+}
+
+dvo_status dvo_session_create(const dvo_model* model, const dvo_session_options* options,
+                              dvo_session** out_session) {
+  if (!out_session) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_session is null");
+  *out_session = nullptr;
+  if (!model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model is null");
+  const dvo_session_options o = options ? *options : dvo_session_default_options();
+  return guarded([&] {
+    auto* s = new dvo_session;
+    const dvo_status st = s->impl.init(model->impl, o);
+    if (st != DVO_OK) {
+      delete s;
+      return st;
+    }
+    *out_session = s;
+    return DVO_OK;
+  });
+}
+
+void dvo_session_destroy(dvo_session* session) { delete session; }
+
+dvo_status dvo_session_reset(dvo_session* session) {
+  if (!session) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session is null");
+  session->impl.reset();
+  return DVO_OK;
+}
+
+dvo_status dvo_session_push_frame(dvo_session* session, const dvo_image* image, dvo_frame_result* out) {
+  if (!session || !image || !out)
+    return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session, image or out_result is null");
+  return session->impl.push_frame(*image, out);
+}
+
+dvo_status dvo_session_get_stats(const dvo_session* session, dvo_session_stats* out) {
+  if (!session || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session or out_stats is null");
+  session->impl.stats(out);
+  return DVO_OK;
+}
+
+}  // extern "C"

@@ -1,0 +1,65 @@
+// One frame's program runs twice in a session's life with the same code: once at creation in
+// planning mode, where each op only records which buffers it touches (to size and place the
+// arena), and then for every frame in running mode, where the same ops execute on arena memory.
+// Because both come from one function, the plan cannot drift from what runs.
+#pragma once
+
+#include <cstdint>
+#include <initializer_list>
+
+#include "memory_plan.h"
+#include "thread_pool.h"
+
+namespace dvo {
+
+class ExecContext {
+ public:
+  // Planning: buffers are declared in `plan`, ops recorded, nothing runs.
+  ExecContext(MemoryPlan* plan, int num_threads)
+      : plan_(plan), num_threads_(num_threads) {}
+  // Running: ids are handed out in the same order as in planning, ops execute.
+  ExecContext(const MemoryPlan* plan, uint8_t* arena, ThreadPool* pool)
+      : const_plan_(plan), arena_(arena), pool_(pool), num_threads_(pool->size()),
+        next_id_(plan->num_persistent()) {}
+
+  bool planning() const { return plan_ != nullptr; }
+  int num_threads() const { return num_threads_; }
+  ThreadPool& pool() const { return *pool_; }
+
+  // A scratch buffer of `floats` float32 values (or the same bytes of another type).
+  Buffer scratch(std::size_t floats, const char* name) {
+    if (plan_) return plan_->add_scratch(floats * sizeof(float), name);
+    return Buffer{next_id_++};
+  }
+
+  float* f32(Buffer b) const {
+    return planning() ? nullptr : reinterpret_cast<float*>(arena_ + const_plan_->offset(b));
+  }
+  template <typename T>
+  T* as(Buffer b) const {
+    return planning() ? nullptr : reinterpret_cast<T*>(arena_ + const_plan_->offset(b));
+  }
+
+  // Records (planning) or runs (running) one op touching `uses`.
+  template <typename F>
+  void op(std::initializer_list<Buffer> uses, F&& fn) {
+    if (plan_) {
+      plan_->record_op(uses.begin(), uses.size());
+      return;
+    }
+    fn();
+  }
+
+  // Running mode: true when the frame declared exactly the planned buffers.
+  bool consistent() const { return planning() || next_id_ == const_plan_->num_buffers(); }
+
+ private:
+  MemoryPlan* plan_ = nullptr;
+  const MemoryPlan* const_plan_ = nullptr;
+  uint8_t* arena_ = nullptr;
+  ThreadPool* pool_ = nullptr;
+  int num_threads_ = 1;
+  int next_id_ = 0;
+};
+
+}  // namespace dvo

@@ -1,0 +1,275 @@
+#include "session.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+
+#include "errors.h"
+
+namespace dvo {
+namespace {
+
+constexpr int kMaxThreads = 64;
+constexpr int kMaxInputSide = 16384;
+
+enum Stage { kPreprocess, kEncoder, kDecoder, kDepthHead, kPoseHead };
+
+class StageTimer {
+ public:
+  StageTimer(bool enabled, double* slot) : enabled_(enabled), slot_(slot) {
+    if (enabled_) start_ = std::chrono::steady_clock::now();
+  }
+  ~StageTimer() {
+    if (enabled_)
+      *slot_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
+  }
+
+ private:
+  bool enabled_;
+  double* slot_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+// T_prev_cur from scaled axis-angle and translation (Rodrigues).
+void pose_matrix(const float pose6[6], float out[16]) {
+  const double rx = pose6[0], ry = pose6[1], rz = pose6[2];
+  const double theta = std::sqrt(rx * rx + ry * ry + rz * rz);
+  // sin(t)/t and (1-cos(t))/t^2, by series near 0 where the closed forms lose precision.
+  const double a = theta < 1e-4 ? 1.0 - theta * theta / 6.0 : std::sin(theta) / theta;
+  const double b = theta < 1e-4 ? 0.5 - theta * theta / 24.0 : (1.0 - std::cos(theta)) / (theta * theta);
+  const double K[3][3] = {{0, -rz, ry}, {rz, 0, -rx}, {-ry, rx, 0}};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      double kk = 0;
+      for (int l = 0; l < 3; ++l) kk += K[i][l] * K[l][j];
+      out[4 * i + j] = static_cast<float>((i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk);
+    }
+    out[4 * i + 3] = pose6[3 + i];
+  }
+  out[12] = out[13] = out[14] = 0.0f;
+  out[15] = 1.0f;
+}
+
+}  // namespace
+
+dvo_status Session::check_options(const Model& model, const dvo_session_options& o) {
+  if (o.num_threads < 1 || o.num_threads > kMaxThreads)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "num_threads = %d, must be in [1, %d]", o.num_threads, kMaxThreads);
+  if ((o.input_width == 0) != (o.input_height == 0))
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "input_width and input_height must both be 0 (model size) or both set");
+  if (o.input_width < 0 || o.input_height < 0 || o.input_width > kMaxInputSide || o.input_height > kMaxInputSide)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "input size %dx%d is outside [1, %d]", o.input_width, o.input_height,
+                kMaxInputSide);
+  if (o.pixel_format != DVO_PIXEL_RGB8 && o.pixel_format != DVO_PIXEL_BGR8)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown pixel_format %d", static_cast<int>(o.pixel_format));
+  if (o.arena && reinterpret_cast<uintptr_t>(o.arena) % DVO_ALIGNMENT != 0)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "arena must be %d-byte aligned", DVO_ALIGNMENT);
+  (void)model;
+  return DVO_OK;
+}
+
+void Session::declare_persistent(MemoryPlan* plan) {
+  const HParams& hp = model_->hparams();
+  const int n = hp.num_patches();
+  auto mat = [&](int cols, const char* name) {
+    return ops::Mat{plan->add_persistent(std::size_t(n) * cols * sizeof(float), name), n, cols, cols, 0};
+  };
+  p_.enc_tokens[0] = mat(hp.enc_dim, "cache.enc_tokens.0");
+  p_.enc_tokens[1] = mat(hp.enc_dim, "cache.enc_tokens.1");
+  if (model_->depth_uses_decoder()) {
+    p_.dec_embed[0] = mat(hp.dec_dim, "cache.dec_embed.0");
+    p_.dec_embed[1] = mat(hp.dec_dim, "cache.dec_embed.1");
+  }
+  p_.depth = plan->add_persistent(std::size_t(hp.img_height) * hp.img_width * sizeof(float), "out.depth");
+  p_.pose = plan->add_persistent((8 + std::size_t(hp.pose_hidden_dim)) * sizeof(float), "out.pose");
+  if (hp.rope) {
+    const int max_pos = std::max(hp.grid_h(), hp.grid_w());
+    const Buffer pos_y = plan->add_persistent(std::size_t(n) * sizeof(int32_t), "rope.pos_y");
+    const Buffer pos_x = plan->add_persistent(std::size_t(n) * sizeof(int32_t), "rope.pos_x");
+    auto tables = [&](int head_dim, const char* cos_name, const char* sin_name) {
+      ops::RopeTables t;
+      t.pos_y = pos_y;
+      t.pos_x = pos_x;
+      t.head_dim = head_dim;
+      t.cos = plan->add_persistent(std::size_t(max_pos) * (head_dim / 4) * sizeof(float), cos_name);
+      t.sin = plan->add_persistent(std::size_t(max_pos) * (head_dim / 4) * sizeof(float), sin_name);
+      return t;
+    };
+    p_.enc_rope = tables(hp.enc_head_dim(), "rope.enc_cos", "rope.enc_sin");
+    p_.dec_rope = tables(hp.dec_head_dim(), "rope.dec_cos", "rope.dec_sin");
+  }
+}
+
+void Session::run_program(ExecContext& ctx) {
+  const HParams& hp = model_->hparams();
+  const int n = hp.num_patches();
+  const bool running = !ctx.planning();
+  const int prev = first_ ? cur_ : 1 - cur_;
+  const ops::RopeTables* enc_rope = hp.rope ? &p_.enc_rope : nullptr;
+  const ops::RopeTables* dec_rope = hp.rope ? &p_.dec_rope : nullptr;
+  stages::Hooks hooks;
+
+  const ops::Mat patches = ops::new_mat(ctx, n, hp.patch_values(), "input.patches");
+  {
+    StageTimer t(running, &stage_ms_[kPreprocess]);
+    stages::preprocess(ctx, *model_, image_, patches);
+  }
+  {
+    StageTimer t(running, &stage_ms_[kEncoder]);
+    stages::encoder(ctx, *model_, enc_rope, patches, p_.enc_tokens[cur_], &hooks);
+    if (running) ++encoder_runs_;
+  }
+  ops::Mat dec_tokens;
+  if (model_->depth_uses_decoder()) {
+    StageTimer t(running, &stage_ms_[kDecoder]);
+    stages::decoder_embed(ctx, *model_, p_.enc_tokens[cur_], p_.dec_embed[cur_]);
+    dec_tokens = ops::new_mat(ctx, n, hp.dec_dim, "dec.tokens");
+    ops::copy(ctx, p_.dec_embed[cur_], dec_tokens);
+    stages::decoder(ctx, *model_, dec_rope, dec_tokens, p_.dec_embed[prev], &hooks);
+  } else if (running) {
+    stage_ms_[kDecoder] = 0;
+  }
+  {
+    StageTimer t(running, &stage_ms_[kDepthHead]);
+    if (hp.dpt)
+      stages::dpt_depth_head(ctx, *model_, hooks, p_.depth);
+    else
+      stages::linear_depth_head(ctx, *model_, dec_tokens, p_.depth);
+  }
+  {
+    // Runs on the first frame too (against itself) so every frame executes the planned program;
+    // its result is replaced by the identity there.
+    StageTimer t(running, &stage_ms_[kPoseHead]);
+    stages::pose_head(ctx, *model_, p_.enc_tokens[prev], p_.enc_tokens[cur_], p_.pose);
+  }
+}
+
+dvo_status Session::plan(const Model& model, const dvo_session_options& options, MemoryPlan* out) {
+  DVO_RETURN_IF_ERROR(check_options(model, options));
+  Session s;
+  s.model_ = &model;
+  s.declare_persistent(out);
+  ExecContext ctx(out, options.num_threads);
+  s.run_program(ctx);
+  out->finalize();
+  return DVO_OK;
+}
+
+Session::~Session() {
+  pool_.reset();
+  if (owns_arena_) std::free(arena_);
+}
+
+dvo_status Session::init(const Model& model, const dvo_session_options& options) {
+  DVO_RETURN_IF_ERROR(check_options(model, options));
+  model_ = &model;
+  options_ = options;
+  const HParams& hp = model.hparams();
+  input_w_ = options.input_width ? options.input_width : hp.img_width;
+  input_h_ = options.input_height ? options.input_height : hp.img_height;
+
+  declare_persistent(&plan_);
+  {
+    ExecContext ctx(&plan_, options.num_threads);
+    run_program(ctx);
+  }
+  plan_.finalize();
+
+  const std::size_t bytes = plan_.arena_bytes();
+  if (options.arena) {
+    if (options.arena_size < bytes)
+      return fail(DVO_ERROR_BUFFER_TOO_SMALL, "arena of %zu bytes given, the session needs %zu", options.arena_size,
+                  bytes);
+    arena_ = static_cast<uint8_t*>(options.arena);
+  } else {
+    arena_ = static_cast<uint8_t*>(std::aligned_alloc(DVO_ALIGNMENT, align_up(std::max<std::size_t>(bytes, 1))));
+    if (!arena_) return fail(DVO_ERROR_OUT_OF_MEMORY, "cannot allocate the %zu-byte arena", bytes);
+    owns_arena_ = true;
+  }
+  pool_ = std::make_unique<ThreadPool>(options.num_threads);
+  fill_rope_tables();
+  reset();
+  return DVO_OK;
+}
+
+void Session::fill_rope_tables() {
+  const HParams& hp = model_->hparams();
+  if (!hp.rope) return;
+  ExecContext ctx(&plan_, arena_, pool_.get());
+  int32_t* py = ctx.as<int32_t>(p_.enc_rope.pos_y);
+  int32_t* px = ctx.as<int32_t>(p_.enc_rope.pos_x);
+  for (int t = 0; t < hp.num_patches(); ++t) {
+    py[t] = t / hp.grid_w();
+    px[t] = t % hp.grid_w();
+  }
+  const int max_pos = std::max(hp.grid_h(), hp.grid_w());
+  for (const ops::RopeTables* r : {&p_.enc_rope, &p_.dec_rope})
+    kernels::ref::rope2d_tables(r->head_dim, max_pos, hp.rope_base, hp.rope_f0, ctx.f32(r->cos), ctx.f32(r->sin));
+}
+
+void Session::reset() {
+  first_ = true;
+  cur_ = 0;
+  stream_frames_ = 0;
+}
+
+dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result) {
+  if (!image.data) return fail(DVO_ERROR_INVALID_ARGUMENT, "image data is null");
+  if (image.width != input_w_ || image.height != input_h_)
+    return fail(DVO_ERROR_INVALID_ARGUMENT,
+                "frame is %dx%d but this session takes %dx%d frames (set input_width/input_height at creation)",
+                image.width, image.height, input_w_, input_h_);
+  if (image.stride_bytes < 3 * image.width)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "stride_bytes = %d is below 3 * width = %d", image.stride_bytes,
+                3 * image.width);
+
+  image_.data = image.data;
+  image_.width = image.width;
+  image_.height = image.height;
+  image_.stride = image.stride_bytes;
+  image_.bgr = options_.pixel_format == DVO_PIXEL_BGR8;
+
+  ExecContext ctx(&plan_, arena_, pool_.get());
+  run_program(ctx);
+  if (!ctx.consistent()) return fail(DVO_ERROR_INTERNAL, "frame program diverged from its plan");
+
+  const HParams& hp = model_->hparams();
+  std::memset(result, 0, sizeof(*result));
+  result->depth = ctx.f32(p_.depth);
+  result->depth_width = hp.img_width;
+  result->depth_height = hp.img_height;
+  result->depth_stride = hp.img_width;
+  result->is_first_frame = first_ ? 1 : 0;
+  result->frame_index = stream_frames_;
+  if (!first_) {
+    const float* raw = ctx.f32(p_.pose);
+    for (int i = 0; i < 3; ++i) {
+      result->pose6[i] = hp.pose_rot_scale * raw[i];
+      result->pose6[3 + i] = hp.pose_trans_scale * raw[3 + i];
+    }
+  }
+  pose_matrix(result->pose6, result->pose);
+
+  ++frames_;
+  ++stream_frames_;
+  first_ = false;
+  cur_ = 1 - cur_;
+  return DVO_OK;
+}
+
+void Session::stats(dvo_session_stats* out) const {
+  std::memset(out, 0, sizeof(*out));
+  out->frames = frames_;
+  out->encoder_runs = encoder_runs_;
+  out->arena_bytes = plan_.arena_bytes();
+  out->lower_bound_bytes = plan_.lower_bound_bytes();
+  out->num_threads = pool_ ? pool_->size() : 0;
+  out->last_preprocess_ms = stage_ms_[kPreprocess];
+  out->last_encoder_ms = stage_ms_[kEncoder];
+  out->last_decoder_ms = stage_ms_[kDecoder];
+  out->last_depth_head_ms = stage_ms_[kDepthHead];
+  out->last_pose_head_ms = stage_ms_[kPoseHead];
+}
+
+}  // namespace dvo

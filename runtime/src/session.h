@@ -1,0 +1,59 @@
+// One video stream on one model: the arena (planned once, exactly sized), the thread pool, the
+// token cache (this and the previous frame's encoder tokens and decoder embeddings, ping-pong),
+// and the frame program that runs the stages. push_frame allocates nothing.
+#pragma once
+
+#include <memory>
+
+#include "dvo/dvo.h"
+#include "memory_plan.h"
+#include "model.h"
+#include "stages/stages.h"
+#include "thread_pool.h"
+
+namespace dvo {
+
+class Session {
+ public:
+  // Validates options and computes the plan: what dvo_session_arena_size reports.
+  static dvo_status plan(const Model& model, const dvo_session_options& options, MemoryPlan* out);
+
+  ~Session();
+  dvo_status init(const Model& model, const dvo_session_options& options);
+  dvo_status push_frame(const dvo_image& image, dvo_frame_result* result);
+  void reset();
+  void stats(dvo_session_stats* out) const;
+
+ private:
+  struct Persistent {
+    ops::Mat enc_tokens[2];
+    ops::Mat dec_embed[2];
+    Buffer depth, pose;
+    ops::RopeTables enc_rope, dec_rope;
+  };
+
+  static dvo_status check_options(const Model& model, const dvo_session_options& o);
+  void declare_persistent(MemoryPlan* plan);
+  // The frame program, for planning and for running (exec_context.h).
+  void run_program(ExecContext& ctx);
+  void fill_rope_tables();
+
+  const Model* model_ = nullptr;
+  dvo_session_options options_{};
+  int input_w_ = 0, input_h_ = 0;
+  MemoryPlan plan_;
+  Persistent p_;
+  std::unique_ptr<ThreadPool> pool_;
+  uint8_t* arena_ = nullptr;
+  bool owns_arena_ = false;
+
+  // Per-frame inputs of run_program.
+  stages::ImageInput image_;
+  int cur_ = 0;         // which half of the ping-pong cache holds this frame
+  bool first_ = true;   // no previous frame yet
+
+  uint64_t frames_ = 0, stream_frames_ = 0, encoder_runs_ = 0;
+  double stage_ms_[5] = {0, 0, 0, 0, 0};
+};
+
+}  // namespace dvo

@@ -1,0 +1,251 @@
+// The runtime's op vocabulary: each wrapper declares one op on the ExecContext (the buffers it
+// touches) and, when running, splits the reference kernel's output rows across the pool.
+// Stages (encoder, decoder, heads) are written in these terms only.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+#include "dvo/kernels/reference.h"
+#include "exec_context.h"
+#include "weights.h"
+
+namespace dvo::ops {
+
+namespace k = dvo::kernels::ref;
+
+// A row-major matrix inside a buffer: `rows` x `cols`, rows `ld` floats apart, starting `col0`
+// floats into each row (q, k and v are column slices of one qkv buffer).
+struct Mat {
+  Buffer buf;
+  int rows = 0, cols = 0, ld = 0, col0 = 0;
+  Mat columns(int first, int count) const { return Mat{buf, rows, count, ld, col0 + first}; }
+};
+
+// An NHWC feature map filling its buffer.
+struct Map {
+  Buffer buf;
+  int h = 0, w = 0, c = 0;
+  std::size_t floats() const { return std::size_t(h) * w * c; }
+};
+
+inline Mat new_mat(ExecContext& ctx, int rows, int cols, const char* name) {
+  return Mat{ctx.scratch(std::size_t(rows) * cols, name), rows, cols, cols, 0};
+}
+inline Map new_map(ExecContext& ctx, int h, int w, int c, const char* name) {
+  return Map{ctx.scratch(std::size_t(h) * w * c, name), h, w, c};
+}
+inline float* ptr(const ExecContext& ctx, const Mat& m) { return ctx.f32(m.buf) + m.col0; }
+inline Mat as_mat(const Map& m) { return Mat{m.buf, m.h * m.w, m.c, m.c, 0}; }
+inline Map as_map(const Mat& m, int h, int w) { return Map{m.buf, h, w, m.cols}; }
+
+// Rows per task: enough work per task to amortise scheduling, few enough to balance 2+ threads.
+inline int row_grain(int cols_work) { return std::max(1, 16384 / std::max(1, cols_work)); }
+
+// out = alpha * (in W^T + b) (+ out when accumulate)
+inline void linear(ExecContext& ctx, const LinearW& l, const Mat& in, const Mat& out,
+                   float alpha = 1.0f, bool accumulate = false) {
+  ctx.op({in.buf, out.buf}, [&] {
+    k::GemmArgs g;
+    g.a = ptr(ctx, in);
+    g.lda = in.ld;
+    g.w = l.w;
+    g.ldw = l.in;
+    g.bias = l.b;
+    g.c = ptr(ctx, out);
+    g.ldc = out.ld;
+    g.n_cols = l.out;
+    g.k = l.in;
+    g.alpha = alpha;
+    g.accumulate = accumulate;
+    ctx.pool().parallel_for(in.rows, row_grain(l.out * l.in / 64),
+                            [&](int b, int e, int) { k::gemm_f32(g, b, e); });
+  });
+}
+
+inline void layer_norm(ExecContext& ctx, const NormW& n, float eps, const Mat& in, const Mat& out) {
+  ctx.op({in.buf, out.buf}, [&] {
+    const float* x = ptr(ctx, in);
+    float* y = ptr(ctx, out);
+    ctx.pool().parallel_for(in.rows, row_grain(n.dim), [&](int b, int e, int) {
+      k::layer_norm_f32(x, in.ld, n.gamma, n.beta, eps, y, out.ld, n.dim, b, e);
+    });
+  });
+}
+
+// Element-wise on whole rows of a matrix (fn(float* row, int cols)).
+template <typename F>
+inline void rows_inplace(ExecContext& ctx, const Mat& m, F fn) {
+  ctx.op({m.buf}, [&] {
+    float* base = ptr(ctx, m);
+    ctx.pool().parallel_for(m.rows, row_grain(m.cols), [&](int b, int e, int) {
+      for (int r = b; r < e; ++r) fn(base + std::size_t(r) * m.ld, m.cols);
+    });
+  });
+}
+
+inline void gelu(ExecContext& ctx, const Mat& m) {
+  rows_inplace(ctx, m, [](float* row, int n) { k::gelu_f32(row, std::size_t(n)); });
+}
+inline void relu(ExecContext& ctx, const Mat& m) {
+  rows_inplace(ctx, m, [](float* row, int n) { k::relu_f32(row, std::size_t(n)); });
+}
+
+// dst += src where src is a constant [rows][cols] table (cosine positional embeddings).
+inline void add_table(ExecContext& ctx, const float* table, const Mat& dst) {
+  ctx.op({dst.buf}, [&] {
+    float* d = ptr(ctx, dst);
+    for (int r = 0; r < dst.rows; ++r)
+      k::add_f32(table + std::size_t(r) * dst.cols, d + std::size_t(r) * dst.ld, std::size_t(dst.cols));
+  });
+}
+
+// dst += src (same shapes)
+inline void add(ExecContext& ctx, const Mat& src, const Mat& dst) {
+  ctx.op({src.buf, dst.buf}, [&] {
+    const float* s = ptr(ctx, src);
+    float* d = ptr(ctx, dst);
+    for (int r = 0; r < dst.rows; ++r)
+      k::add_f32(s + std::size_t(r) * src.ld, d + std::size_t(r) * dst.ld, std::size_t(dst.cols));
+  });
+}
+
+inline void copy(ExecContext& ctx, const Mat& src, const Mat& dst) {
+  ctx.op({src.buf, dst.buf}, [&] {
+    const float* s = ptr(ctx, src);
+    float* d = ptr(ctx, dst);
+    for (int r = 0; r < dst.rows; ++r)
+      std::copy(s + std::size_t(r) * src.ld, s + std::size_t(r) * src.ld + dst.cols, d + std::size_t(r) * dst.ld);
+  });
+}
+
+inline void relu_copy(ExecContext& ctx, const Map& src, const Map& dst) {
+  ctx.op({src.buf, dst.buf}, [&] { k::relu_copy_f32(ctx.f32(src.buf), ctx.f32(dst.buf), src.floats()); });
+}
+
+struct RopeTables {
+  Buffer pos_y, pos_x;  // int32 [N]
+  Buffer cos, sin;      // [max_pos][head_dim / 4]
+  int head_dim = 0;
+};
+
+inline void rope(ExecContext& ctx, const RopeTables& t, int heads, const Mat& x) {
+  ctx.op({x.buf, t.pos_y, t.pos_x, t.cos, t.sin}, [&] {
+    k::Rope2dArgs a;
+    a.x = ptr(ctx, x);
+    a.ld = x.ld;
+    a.heads = heads;
+    a.head_dim = t.head_dim;
+    a.pos_y = ctx.as<int32_t>(t.pos_y);
+    a.pos_x = ctx.as<int32_t>(t.pos_x);
+    a.cos_table = ctx.f32(t.cos);
+    a.sin_table = ctx.f32(t.sin);
+    ctx.pool().parallel_for(x.rows, row_grain(x.cols), [&](int b, int e, int) { k::rope2d_f32(a, b, e); });
+  });
+}
+
+// Multi-head softmax attention; `scores` holds num_threads rows of k.rows floats.
+inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat& v, const Mat& out,
+                      int heads, Buffer scores) {
+  ctx.op({q.buf, kmat.buf, v.buf, out.buf, scores}, [&] {
+    const int head_dim = q.cols / heads;
+    k::AttentionArgs a;
+    a.q = ptr(ctx, q);
+    a.ldq = q.ld;
+    a.k = ptr(ctx, kmat);
+    a.ldk = kmat.ld;
+    a.v = ptr(ctx, v);
+    a.ldv = v.ld;
+    a.out = ptr(ctx, out);
+    a.ldo = out.ld;
+    a.n_keys = kmat.rows;
+    a.head_dim = head_dim;
+    a.scale = 1.0f / std::sqrt(static_cast<float>(head_dim));
+    constexpr int kQueryBlock = 16;
+    const int blocks = (q.rows + kQueryBlock - 1) / kQueryBlock;
+    float* scratch = ctx.f32(scores);
+    ctx.pool().parallel_for(heads * blocks, 1, [&](int b, int e, int thread) {
+      for (int item = b; item < e; ++item) {
+        const int head = item / blocks, q0 = (item % blocks) * kQueryBlock;
+        k::attention_f32(a, head, q0, std::min(q.rows, q0 + kQueryBlock),
+                         scratch + std::size_t(thread) * a.n_keys);
+      }
+    });
+  });
+}
+
+// NHWC convolution; residual (same shape as out) is added when given.
+inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out, int stride, int pad,
+                   const Map* residual = nullptr) {
+  const Buffer res = residual ? residual->buf : in.buf;
+  ctx.op({in.buf, out.buf, res}, [&] {
+    k::Conv2dArgs a;
+    a.in = ctx.f32(in.buf);
+    a.in_h = in.h;
+    a.in_w = in.w;
+    a.in_c = in.c;
+    a.w = c.w;
+    a.bias = c.b;
+    a.out_c = c.out_c;
+    a.kernel = c.kernel;
+    a.stride = stride;
+    a.pad = pad;
+    a.out = ctx.f32(out.buf);
+    a.residual = residual ? ctx.f32(residual->buf) : nullptr;
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) { k::conv2d_nhwc_f32(a, b, e); });
+  });
+}
+
+inline void conv_transpose2d(ExecContext& ctx, const ConvTransposeW& c, const Map& in, const Map& out) {
+  ctx.op({in.buf, out.buf}, [&] {
+    k::ConvTranspose2dArgs a;
+    a.in = ctx.f32(in.buf);
+    a.in_h = in.h;
+    a.in_w = in.w;
+    a.in_c = in.c;
+    a.w = c.w;
+    a.bias = c.b;
+    a.out_c = c.out_c;
+    a.kernel = c.kernel;
+    a.stride = c.kernel;
+    a.out = ctx.f32(out.buf);
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) { k::conv_transpose2d_nhwc_f32(a, b, e); });
+  });
+}
+
+inline void resize_bilinear(ExecContext& ctx, const Map& in, const Map& out, bool align_corners) {
+  ctx.op({in.buf, out.buf}, [&] {
+    const float* src = ctx.f32(in.buf);
+    float* dst = ctx.f32(out.buf);
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) {
+      k::resize_bilinear_nhwc_f32(src, in.h, in.w, in.c, dst, out.h, out.w, align_corners, b, e);
+    });
+  });
+}
+
+// 1x1 convolution of the top-left out.h x out.w window of `in` (the crop DPT applies after
+// refinenet4 on odd grids comes for free: rows of the window are strided GEMMs).
+inline void conv1x1_window(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out) {
+  ctx.op({in.buf, out.buf}, [&] {
+    k::GemmArgs g;
+    g.lda = in.c;
+    g.w = c.w;
+    g.ldw = c.in_c;
+    g.bias = c.b;
+    g.ldc = c.out_c;
+    g.n_cols = c.out_c;
+    g.k = c.in_c;
+    const float* src = ctx.f32(in.buf);
+    float* dst = ctx.f32(out.buf);
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) {
+      for (int y = b; y < e; ++y) {
+        k::GemmArgs row = g;
+        row.a = src + std::size_t(y) * in.w * in.c;
+        row.c = dst + std::size_t(y) * out.w * out.c;
+        k::gemm_f32(row, 0, out.w);
+      }
+    });
+  });
+}
+
+}  // namespace dvo::ops

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# The main job: installs what is needed, builds, and streams the bundled sample sequence through
+# the bundled model, writing depth PNGs, colour previews and the TUM trajectory to out/demo/.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+bash scripts/setup.sh
+bash scripts/build.sh
+model=models/zoo/crocodvo-small-dpt-ad.dvo
+out=${DVO_DEMO_OUT:-out/demo}
+./build/tools/dvo_run --model "$model" --input data/sample_stream --out "$out" --threads 2
+echo "demo: open $out/preview/*.png for the depth previews; $out/trajectory.txt is the trajectory"
