@@ -5,6 +5,20 @@ project(crocodvo VERSION 0.1.0 LANGUAGES C CXX)
 # the tools (dvo_run), GoogleTest for the tests; both are optional so the core builds alone.
 option(DVO_BUILD_TOOLS "Build dvo_run (needs OpenCV)" ON)
 option(DVO_BUILD_TESTS "Build the C++ test suite (needs GoogleTest)" ON)
+# Reliability builds (scripts/ci_sanitizers.sh, scripts/ci_fuzz.sh, docs/RELIABILITY.md).
+# DVO_ALLOC_COUNTER: test_runtime interposes malloc to count allocations; sanitizer builds turn it
+# OFF (the interposition fights the sanitizer's allocator) and count through the sanitizer's
+# allocator hooks instead (tests/cpp/alloc_counter_sanitizer.cc).
+option(DVO_ALLOC_COUNTER "Count allocations in test_runtime by interposing malloc" ON)
+set(DVO_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined or thread")
+option(DVO_FUZZ "Build the libFuzzer harnesses of tests/fuzz (clang; instruments every target)" OFF)
+if(DVO_SANITIZE)
+  add_compile_options(-fsanitize=${DVO_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${DVO_SANITIZE})
+endif()
+if(DVO_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

@@ -58,12 +58,28 @@ void attention_f32(const AttentionArgs& g, int head, int q_begin, int q_end, flo
       const float* v1 = v0 + g.ldv;
       const float* v2 = v1 + g.ldv;
       const float* v3 = v2 + g.ldv;
-      for (int j = 0; j < hd; ++j) orow[j] = (((orow[j] + p0 * v0[j]) + p1 * v1[j]) + p2 * v2[j]) + p3 * v3[j];
+      int j = 0;
+      const detail::Lanes q0 = detail::lanes_set1(p0), q1 = detail::lanes_set1(p1);
+      const detail::Lanes q2 = detail::lanes_set1(p2), q3 = detail::lanes_set1(p3);
+      for (; j + 4 <= hd; j += 4) {  // the same per-element operations as the scalar tail
+        detail::Lanes o = detail::lanes_load(orow + j);
+        o = o + q0 * detail::lanes_load(v0 + j);
+        o = o + q1 * detail::lanes_load(v1 + j);
+        o = o + q2 * detail::lanes_load(v2 + j);
+        o = o + q3 * detail::lanes_load(v3 + j);
+        detail::lanes_store(orow + j, o);
+      }
+      for (; j < hd; ++j) orow[j] = (((orow[j] + p0 * v0[j]) + p1 * v1[j]) + p2 * v2[j]) + p3 * v3[j];
     }
     for (; t < nk; ++t) {
       const float p = scratch[t];
       const float* vr = vbase + static_cast<std::ptrdiff_t>(t) * g.ldv;
-      for (int j = 0; j < hd; ++j) orow[j] += p * vr[j];
+      const detail::Lanes pv = detail::lanes_set1(p);
+      int j = 0;
+      for (; j + 4 <= hd; j += 4) {
+        detail::lanes_store(orow + j, detail::lanes_load(orow + j) + pv * detail::lanes_load(vr + j));
+      }
+      for (; j < hd; ++j) orow[j] += p * vr[j];
     }
   }
 }

@@ -24,7 +24,17 @@ void resize_bilinear_nhwc_f32(const float* in, int in_h, int in_w, int channels,
       const float* c = row1 + tx.i0 * ch;
       const float* d = row1 + tx.i1 * ch;
       float* o = orow + ox * ch;
-      for (std::ptrdiff_t i = 0; i < ch; ++i) {
+      std::ptrdiff_t i = 0;
+      if (ch >= 4) {  // four channels at a time, the same per-element operations as the tail
+        const detail::Lanes x0 = detail::lanes_set1(tx.w0), x1 = detail::lanes_set1(tx.w1);
+        const detail::Lanes y0 = detail::lanes_set1(ty.w0), y1 = detail::lanes_set1(ty.w1);
+        for (; i + 4 <= ch; i += 4) {
+          const detail::Lanes top = detail::lanes_load(a + i) * x0 + detail::lanes_load(b + i) * x1;
+          const detail::Lanes bot = detail::lanes_load(c + i) * x0 + detail::lanes_load(d + i) * x1;
+          detail::lanes_store(o + i, top * y0 + bot * y1);
+        }
+      }
+      for (; i < ch; ++i) {
         o[i] = (a[i] * tx.w0 + b[i] * tx.w1) * ty.w0 + (c[i] * tx.w0 + d[i] * tx.w1) * ty.w1;
       }
     }

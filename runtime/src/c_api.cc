@@ -58,13 +58,29 @@ const char* dvo_last_error(void) { return dvo::last_error(); }
 
 const char* dvo_version_string(void) { return "0.1.0"; }
 
+dvo_model_options dvo_model_default_options(void) {
+  dvo_model_options o;
+  std::memset(&o, 0, sizeof(o));
+  o.kernels = DVO_KERNELS_AUTO;
+  return o;
+}
+
 dvo_status dvo_model_open_file(const char* path, dvo_model** out_model) {
+  return dvo_model_open_file_ex(path, nullptr, out_model);
+}
+
+dvo_status dvo_model_open_memory(const void* data, size_t size, dvo_model** out_model) {
+  return dvo_model_open_memory_ex(data, size, nullptr, out_model);
+}
+
+dvo_status dvo_model_open_file_ex(const char* path, const dvo_model_options* options, dvo_model** out_model) {
+  const dvo_model_options o = options ? *options : dvo_model_default_options();
   if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
   *out_model = nullptr;
   if (!path) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "path is null");
   return guarded([&] {
     auto* m = new dvo_model;
-    const dvo_status s = m->impl.open_file(path);
+    const dvo_status s = m->impl.open_file(path, o);
     if (s != DVO_OK) {
       delete m;
       return s;
@@ -74,12 +90,14 @@ dvo_status dvo_model_open_file(const char* path, dvo_model** out_model) {
   });
 }
 
-dvo_status dvo_model_open_memory(const void* data, size_t size, dvo_model** out_model) {
+dvo_status dvo_model_open_memory_ex(const void* data, size_t size, const dvo_model_options* options,
+                                    dvo_model** out_model) {
+  const dvo_model_options o = options ? *options : dvo_model_default_options();
   if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
   *out_model = nullptr;
   return guarded([&] {
     auto* m = new dvo_model;
-    const dvo_status s = m->impl.open_memory(data, size);
+    const dvo_status s = m->impl.open_memory(data, size, o);
     if (s != DVO_OK) {
       delete m;
       return s;
@@ -115,6 +133,21 @@ dvo_status dvo_model_get_info(const dvo_model* model, dvo_model_info* out) {
   out->num_tensors = static_cast<int>(model->impl.file().tensors().size());
   copy_string(out->name, sizeof(out->name), model->impl.name());
   copy_string(out->variant, sizeof(out->variant), model->impl.variant());
+  copy_string(out->kernels, sizeof(out->kernels), dvo::kernels::family_name(model->impl.family()));
+  out->layers_packed_at_load = model->impl.packed().layers;
+  out->packed_bytes = model->impl.packed().bytes;
+  out->load_ms = model->impl.load_ms();
+  out->enc_mlp_dim = h.enc_mlp_dim;
+  out->dec_mlp_dim = h.dec_mlp_dim;
+  out->pose_hidden_dim = h.pose_hidden_dim;
+  if (h.dpt) {
+    for (int k = 0; k < 4; ++k) {
+      out->dpt_hooks[k] = h.dpt_hooks[k];
+      out->dpt_layer_dims[k] = h.dpt_layer_dims[k];
+    }
+    out->dpt_feature_dim = h.dpt_feature_dim;
+    out->dpt_last_dim = h.dpt_last_dim;
+  }
   return DVO_OK;
 }
 

@@ -50,6 +50,17 @@ class ExecContext {
     fn();
   }
 
+  // Per-thread scratch for the kernels (activation quantisation, fp16 widening): a persistent
+  // buffer of num_threads slices of `bytes_per_thread`.
+  void set_kernel_scratch(Buffer b, std::size_t bytes_per_thread) {
+    kernel_scratch_ = b;
+    kernel_scratch_bytes_ = bytes_per_thread;
+  }
+  void* kernel_scratch(int thread) const {
+    if (planning() || kernel_scratch_.id < 0) return nullptr;
+    return arena_ + const_plan_->offset(kernel_scratch_) + std::size_t(thread) * kernel_scratch_bytes_;
+  }
+
   // Running mode: true when the frame declared exactly the planned buffers.
   bool consistent() const { return planning() || next_id_ == const_plan_->num_buffers(); }
 
@@ -60,6 +71,8 @@ class ExecContext {
   ThreadPool* pool_ = nullptr;
   int num_threads_ = 1;
   int next_id_ = 0;
+  Buffer kernel_scratch_;
+  std::size_t kernel_scratch_bytes_ = 0;
 };
 
 }  // namespace dvo

@@ -1,6 +1,10 @@
 #include "hparams.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <initializer_list>
 
 #include "dvo_model_generated.h"
 #include "errors.h"
@@ -8,10 +12,30 @@
 namespace dvo {
 namespace {
 
-// Caps that keep every buffer-size product far from overflow; no real model comes close.
+// Per-field caps: no real model comes close (ViT-L is 1024 wide, 24 deep).
 constexpr int kMaxResolution = 8192;
 constexpr int kMaxDim = 16384;
 constexpr int kMaxDepth = 256;
+
+// The per-field caps alone do not bound the products the session sizes buffers with: a RoPE
+// model carries no tensor whose shape depends on the resolution, so an 8192x8192 file with
+// patch_size 1 and a 2048-wide encoder would plan a 2^36-float qkv buffer, and the attention's
+// heads x query-blocks range would wrap an int. So every derived size is checked too (below,
+// check_derived_sizes): each buffer the frame program declares, each weight matrix and each
+// parallel range must hold at most 2^31 - 1 elements, because the kernels and ops index rows,
+// columns and ranges with int (ops::Mat, ThreadPool::parallel_for, row_grain(out * in)).
+// Rationale for the arena total: with every buffer below 2^31 floats (8 GiB) and fewer than
+// 2^12 buffers (about 20 per block, at most 2 * kMaxDepth blocks, plus the heads), every sum the
+// memory plan forms stays below 2^48 bytes on a 64-bit size_t: it cannot wrap. An arena that is
+// merely too big for the device is then reported by dvo_session_create as OUT_OF_MEMORY.
+constexpr int64_t kMaxElements = INT32_MAX;
+// The threads a session may use (session.cc's kMaxThreads): attention scratch is threads x N.
+constexpr int64_t kMaxSessionThreads = 64;
+// Query rows per attention work item (ops::attention's kQueryBlock).
+constexpr int64_t kAttentionQueryBlock = 16;
+// Normalised pixels and RoPE angles are float: keep them far below FLT_MAX (3.4e38).
+constexpr double kMaxFiniteMagnitude = 1e30;
+static_assert(sizeof(std::size_t) >= 8, "the arena bound above assumes a 64-bit size_t");
 
 dvo_status check_range(const char* name, int v, int lo, int hi) {
   if (v < lo || v > hi)
@@ -22,6 +46,98 @@ dvo_status check_range(const char* name, int v, int lo, int hi) {
 dvo_status check_finite_positive(const char* name, float v) {
   if (!std::isfinite(v) || v <= 0)
     return fail(DVO_ERROR_INVALID_MODEL, "hyper-parameter %s = %g must be finite and > 0", name, v);
+  return DVO_OK;
+}
+
+// Product of non-negative factors, or -1 when it overflows int64.
+int64_t checked_product(std::initializer_list<int64_t> factors) {
+  int64_t n = 1;
+  for (int64_t f : factors)
+    if (f < 0 || __builtin_mul_overflow(n, f, &n)) return -1;
+  return n;
+}
+
+dvo_status check_elements(const char* what, std::initializer_list<int64_t> factors) {
+  const int64_t n = checked_product(factors);
+  if (n < 0 || n > kMaxElements) {
+    char count[32];
+    if (n < 0)
+      std::snprintf(count, sizeof(count), "more than 2^63");
+    else
+      std::snprintf(count, sizeof(count), "%lld", static_cast<long long>(n));
+    return fail(DVO_ERROR_INVALID_MODEL,
+                "hyper-parameters give %s of %s elements, above this runtime's 2^31-1 per buffer "
+                "(resolution or widths too large)",
+                what, count);
+  }
+  return DVO_OK;
+}
+
+// Every size the session derives from the hyper-parameters (session.cc, stages/*.cc): the
+// buffers of the frame program, the weight matrices, the parallel ranges. Each must stay within
+// kMaxElements; see the rationale at the top.
+dvo_status check_derived_sizes(const HParams& h) {
+  const int64_t n = int64_t(h.grid_h()) * h.grid_w();
+  const int64_t pixels = int64_t(h.img_height) * h.img_width;
+  const int64_t de = h.enc_dim, dd = h.dec_dim, p = h.patch_size;
+  DVO_RETURN_IF_ERROR(check_elements("the patch matrix (tokens x patch values)", {n, p * p * 3}));
+  DVO_RETURN_IF_ERROR(check_elements("the encoder qkv buffer (tokens x 3 enc_dim)", {n, 3, de}));
+  DVO_RETURN_IF_ERROR(check_elements("the encoder MLP buffer (tokens x enc_mlp_dim)", {n, h.enc_mlp_dim}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder qkv buffer (tokens x 3 dec_dim)", {n, 3, dd}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder MLP buffer (tokens x dec_mlp_dim)", {n, h.dec_mlp_dim}));
+  DVO_RETURN_IF_ERROR(check_elements("the adapter buffer (tokens x adapter_dim)", {n, h.adapter_dim}));
+  DVO_RETURN_IF_ERROR(check_elements("the attention scores (threads x tokens)", {kMaxSessionThreads, n}));
+  const int64_t query_blocks = (n + kAttentionQueryBlock - 1) / kAttentionQueryBlock;
+  DVO_RETURN_IF_ERROR(check_elements("the encoder attention range (heads x query blocks)", {h.enc_heads, query_blocks}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder attention range (heads x query blocks)", {h.dec_heads, query_blocks}));
+  DVO_RETURN_IF_ERROR(check_elements("the depth map (height x width)", {pixels}));
+  // Weight matrices (row_grain(out * in) is an int product).
+  DVO_RETURN_IF_ERROR(check_elements("the encoder qkv weight", {3, de, de}));
+  DVO_RETURN_IF_ERROR(check_elements("the encoder MLP weight", {h.enc_mlp_dim, de}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder qkv weight", {3, dd, dd}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder MLP weight", {h.dec_mlp_dim, dd}));
+  DVO_RETURN_IF_ERROR(check_elements("the decoder embedding weight", {dd, de}));
+  DVO_RETURN_IF_ERROR(check_elements("the pose head weight", {h.pose_hidden_dim, 2, de}));
+  DVO_RETURN_IF_ERROR(check_elements("the linear depth head weight", {p * p, dd}));
+  if (h.dpt) {
+    // The DPT maps (dpt_head.cc): hook k at 4x, 2x, 1x, 1/2x the patch grid, the fused features
+    // up to 8x (grid x 16 = the image for patch 16, after the head's last upsampling).
+    const int64_t f = h.dpt_feature_dim, last = h.dpt_last_dim;
+    const int64_t grid4 = 16 * n, grid8 = 64 * n;
+    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {grid4, h.dpt_layer_dims[0]}));
+    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {4 * n, h.dpt_layer_dims[1]}));
+    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {n, h.dpt_layer_dims[2]}));
+    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {n, h.dpt_layer_dims[3]}));
+    DVO_RETURN_IF_ERROR(check_elements("a DPT fusion map", {grid8, f}));
+    DVO_RETURN_IF_ERROR(check_elements("the DPT head map", {pixels, f / 2}));
+    DVO_RETURN_IF_ERROR(check_elements("the DPT head map", {pixels, last}));
+    for (int k = 0; k < 4; ++k) {
+      const int64_t l = h.dpt_layer_dims[k];
+      DVO_RETURN_IF_ERROR(check_elements("a DPT projection weight", {l, h.hook_dim(k)}));
+      DVO_RETURN_IF_ERROR(check_elements("a DPT layer_rn weight", {f, 9, l}));
+      DVO_RETURN_IF_ERROR(check_elements("a DPT resampling weight", {16, l, l}));
+    }
+    DVO_RETURN_IF_ERROR(check_elements("a DPT refinement weight", {f, 9, f}));
+    DVO_RETURN_IF_ERROR(check_elements("a DPT head weight", {last, 9, f}));
+  }
+  if (h.rope) {
+    // inv_freq = f0 / base^e with e in [0, 1): at most f0 * max(1, 1 / base); angles reach
+    // (max_pos - 1) times that and must stay finite floats (cos/sin of +-inf is NaN).
+    const double max_pos = std::max(h.grid_h(), h.grid_w());
+    const double angle = max_pos * double(h.rope_f0) * std::max(1.0, 1.0 / double(h.rope_base));
+    if (!(angle <= kMaxFiniteMagnitude))
+      return fail(DVO_ERROR_INVALID_MODEL,
+                  "RoPE angles reach %g (rope_f0 %g, rope_base %g, %g positions): not finite in float",
+                  angle, h.rope_f0, h.rope_base, max_pos);
+  }
+  for (int c = 0; c < 3; ++c) {
+    // A pixel in [0, 1] normalises to at most (1 + |mean|) / std in magnitude.
+    const double v = (1.0 + std::fabs(double(h.mean[c]))) / double(h.std[c]);
+    if (!(v <= kMaxFiniteMagnitude))
+      return fail(DVO_ERROR_INVALID_MODEL,
+                  "mean[%d] = %g and std[%d] = %g normalise pixels to %g: not finite in float", c, h.mean[c], c,
+                  h.std[c], v);
+  }
   return DVO_OK;
 }
 
@@ -100,8 +216,11 @@ dvo_status read_hparams(const fb::HyperParams* s, HParams* out) {
     for (int k = 0; k < 4; ++k) {
       h.dpt_hooks[k] = hooks->Get(k);
       h.dpt_layer_dims[k] = dims->Get(k);
-      DVO_RETURN_IF_ERROR(check_range("dpt_hooks[k]", h.dpt_hooks[k], 0, h.enc_depth + h.dec_depth - 1));
-      DVO_RETURN_IF_ERROR(check_range("dpt_layer_dims[k]", h.dpt_layer_dims[k], 1, kMaxDim));
+      char hook_name[32], dim_name[32];
+      std::snprintf(hook_name, sizeof(hook_name), "dpt_hooks[%d]", k);
+      std::snprintf(dim_name, sizeof(dim_name), "dpt_layer_dims[%d]", k);
+      DVO_RETURN_IF_ERROR(check_range(hook_name, h.dpt_hooks[k], 0, h.enc_depth + h.dec_depth - 1));
+      DVO_RETURN_IF_ERROR(check_range(dim_name, h.dpt_layer_dims[k], 1, kMaxDim));
     }
     DVO_RETURN_IF_ERROR(check_range("dpt_feature_dim", h.dpt_feature_dim, 2, kMaxDim));
     DVO_RETURN_IF_ERROR(check_range("dpt_last_dim", h.dpt_last_dim, 1, kMaxDim));
@@ -125,8 +244,11 @@ dvo_status read_hparams(const fb::HyperParams* s, HParams* out) {
     h.mean[c] = s->mean()->Get(c);
     h.std[c] = s->std()->Get(c);
     if (!std::isfinite(h.mean[c])) return fail(DVO_ERROR_INVALID_MODEL, "mean[%d] is not finite", c);
-    DVO_RETURN_IF_ERROR(check_finite_positive("std[c]", h.std[c]));
+    char std_name[16];
+    std::snprintf(std_name, sizeof(std_name), "std[%d]", c);
+    DVO_RETURN_IF_ERROR(check_finite_positive(std_name, h.std[c]));
   }
+  DVO_RETURN_IF_ERROR(check_derived_sizes(h));
   *out = h;
   return DVO_OK;
 }

@@ -1,25 +1,63 @@
 #include "model.h"
 
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+
 #include "dvo_model_generated.h"
 #include "errors.h"
 
 namespace dvo {
 
-dvo_status Model::open_file(const char* path) {
+namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+dvo_status Model::open_file(const char* path, const dvo_model_options& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  DVO_RETURN_IF_ERROR(choose_family(options));
   DVO_RETURN_IF_ERROR(file_.open_file(path));
   const dvo_status s = finish_open();
+  load_ms_ = ms_since(t0);
   return s == DVO_OK ? s : add_context(s, path);
 }
 
-dvo_status Model::open_memory(const void* data, std::size_t size) {
+dvo_status Model::open_memory(const void* data, std::size_t size, const dvo_model_options& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  DVO_RETURN_IF_ERROR(choose_family(options));
   DVO_RETURN_IF_ERROR(file_.open_memory(data, size));
-  return finish_open();
+  const dvo_status s = finish_open();
+  load_ms_ = ms_since(t0);
+  return s;
+}
+
+// Explicit option first, then DVO_KERNELS, then the fastest family this CPU runs.
+dvo_status Model::choose_family(const dvo_model_options& options) {
+  using kernels::Family;
+  if (options.kernels < DVO_KERNELS_AUTO || options.kernels > DVO_KERNELS_ARM_DOTPROD)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown kernels option %d", static_cast<int>(options.kernels));
+  if (options.kernels != DVO_KERNELS_AUTO) {
+    family_ = static_cast<Family>(options.kernels - DVO_KERNELS_REFERENCE);
+  } else if (const char* env = std::getenv("DVO_KERNELS"); env && *env && std::strcmp(env, "auto") != 0) {
+    if (!kernels::parse_family(env, &family_))
+      return fail(DVO_ERROR_INVALID_ARGUMENT,
+                  "DVO_KERNELS=%s is not a kernel family (reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod, auto)",
+                  env);
+  } else {
+    family_ = kernels::best_family();
+  }
+  if (!kernels::family_runs_here(family_))
+    return fail(DVO_ERROR_UNSUPPORTED, "kernel family %s cannot run on this CPU or is not in this build",
+                kernels::family_name(family_));
+  return DVO_OK;
 }
 
 dvo_status Model::finish_open() {
   const fb::Model* root = file_.root();
   DVO_RETURN_IF_ERROR(read_hparams(root->hparams(), &hp_));
-  DVO_RETURN_IF_ERROR(bind_weights(file_, hp_, &w_));
+  DVO_RETURN_IF_ERROR(bind_weights(file_, hp_, family_, &w_, &packed_));
   name_ = root->name() ? root->name()->str() : "";
   variant_ = root->variant() ? root->variant()->str() : "";
   return DVO_OK;

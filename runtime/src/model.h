@@ -13,8 +13,12 @@ namespace dvo {
 
 class Model {
  public:
-  dvo_status open_file(const char* path);
-  dvo_status open_memory(const void* data, std::size_t size);
+  dvo_status open_file(const char* path, const dvo_model_options& options);
+  dvo_status open_memory(const void* data, std::size_t size, const dvo_model_options& options);
+
+  kernels::Family family() const { return family_; }
+  const PackedStorage& packed() const { return packed_; }
+  double load_ms() const { return load_ms_; }
 
   const HParams& hparams() const { return hp_; }
   const ModelWeights& weights() const { return w_; }
@@ -26,9 +30,13 @@ class Model {
   bool depth_uses_decoder() const;
 
  private:
+  dvo_status choose_family(const dvo_model_options& options);
   dvo_status finish_open();
 
   ModelFile file_;
+  kernels::Family family_ = kernels::Family::kReference;
+  PackedStorage packed_;
+  double load_ms_ = 0;
   HParams hp_;
   ModelWeights w_;
   std::string name_, variant_;

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 
 #include "dvo_model_generated.h"
@@ -49,6 +50,76 @@ std::size_t dtype_bytes(fb::DType t) {
 // a + b without wrapping past `limit`.
 bool fits(uint64_t offset, uint64_t size, uint64_t limit) {
   return offset <= limit && size <= limit - offset;
+}
+
+// Stored float weights must be finite and within +-65504 (the fp16 range). The file has no
+// checksum over its data, and one flipped bit in a weight's exponent turns 1.5f into NaN or 0.02f
+// into 7e36, enough to overflow every activation downstream. Trained ViT weights are O(1) (the
+// golden and bundled models stay below 2), so any value outside the fp16 range is taken as
+// corruption: this catches a NaN/Inf and a flip of the top exponent bits of any weight above
+// 2^-48. The scan costs one pass over the weights at open (memory bandwidth).
+constexpr float kMaxWeightMagnitude = 65504.0f;
+
+// Index of the first value of `count` IEEE floats of `bytes` each (4: fp32, 2: fp16) that is NaN,
+// infinite or beyond kMaxWeightMagnitude, or -1.
+int64_t first_bad_weight(const uint8_t* data, uint64_t count, std::size_t bytes) {
+  if (bytes == 4) {
+    uint32_t limit;
+    std::memcpy(&limit, &kMaxWeightMagnitude, 4);
+    for (uint64_t i = 0; i < count; ++i) {
+      uint32_t v;
+      std::memcpy(&v, data + 4 * i, 4);
+      // |v| as bits: NaN and Inf have the largest exponent, so one compare covers all three.
+      if ((v & 0x7FFFFFFFu) > limit) return static_cast<int64_t>(i);
+    }
+  } else {
+    for (uint64_t i = 0; i < count; ++i) {
+      const uint16_t v = static_cast<uint16_t>(data[2 * i] | (data[2 * i + 1] << 8));
+      if ((v & 0x7C00u) == 0x7C00u) return static_cast<int64_t>(i);  // fp16 Inf / NaN
+    }
+  }
+  return -1;
+}
+
+bool is_float(fb::DType t) { return t == fb::DType::F32 || t == fb::DType::F16; }
+
+// Affine quantisation parameters (schema: real = scale * (q - zero_point), one pair for the
+// tensor when axis = -1, else one per index along `axis`): only on integer tensors, tables as
+// long as the axis, scales finite and > 0, zero points representable in the dtype.
+dvo_status check_quantization(const fb::Tensor* t, const std::vector<int64_t>& shape) {
+  const fb::Quantization* q = t->quant();
+  const char* name = t->name()->c_str();
+  if (is_float(t->dtype()))
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' is floating point but carries quantisation parameters", name);
+  const auto* scale = q->scale();
+  const auto* zero = q->zero_point();
+  const int axis = q->axis();
+  if (axis < -1 || axis >= static_cast<int>(shape.size()))
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': quantisation axis %d is outside [-1, %zu)", name, axis,
+                shape.size());
+  const uint64_t expected = axis < 0 ? 1 : static_cast<uint64_t>(shape[static_cast<std::size_t>(axis)]);
+  if (!scale || scale->size() != expected)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': %u quantisation scales for axis %d, expected %llu", name,
+                scale ? scale->size() : 0u, axis, static_cast<unsigned long long>(expected));
+  if (zero && zero->size() != expected)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': %u zero points for axis %d, expected %llu", name,
+                zero->size(), axis, static_cast<unsigned long long>(expected));
+  for (flatbuffers::uoffset_t i = 0; i < scale->size(); ++i) {
+    const float v = scale->Get(i);
+    if (!std::isfinite(v) || v <= 0)
+      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': quantisation scale[%u] = %g must be finite and > 0", name,
+                  i, v);
+  }
+  int64_t lo = INT32_MIN, hi = INT32_MAX;
+  if (t->dtype() == fb::DType::I8) lo = -128, hi = 127;
+  if (t->dtype() == fb::DType::U8) lo = 0, hi = 255;
+  for (flatbuffers::uoffset_t i = 0; zero && i < zero->size(); ++i) {
+    const int64_t z = zero->Get(i);
+    if (z < lo || z > hi)
+      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': zero_point[%u] = %lld is outside [%lld, %lld]", name, i,
+                  static_cast<long long>(z), static_cast<long long>(lo), static_cast<long long>(hi));
+  }
+  return DVO_OK;
 }
 
 }  // namespace
@@ -128,6 +199,12 @@ dvo_status ModelFile::parse() {
     return fail(DVO_ERROR_INVALID_MODEL, "preamble checksum mismatch: the file is corrupt");
   if (read_le<uint32_t>(p + 12) != kPreambleBytes)
     return fail(DVO_ERROR_INVALID_MODEL, "preamble size %u, expected 64", read_le<uint32_t>(p + 12));
+  // No flag is defined in format 1.0; a later minor may define optional ones, which this
+  // runtime cannot tell from required ones, so any set flag is refused.
+  const uint32_t flags = read_le<uint32_t>(p + 56);
+  if (flags != 0)
+    return fail(h.version_minor > DVO_FORMAT_VERSION_MINOR ? DVO_ERROR_UNSUPPORTED : DVO_ERROR_INVALID_MODEL,
+                "preamble flags 0x%x are not defined in format %u.%u", flags, h.version_major, h.version_minor);
   h.flatbuffer_offset = read_le<uint64_t>(p + 16);
   h.flatbuffer_size = read_le<uint64_t>(p + 24);
   h.data_offset = read_le<uint64_t>(p + 32);
@@ -146,6 +223,10 @@ dvo_status ModelFile::parse() {
     return fail(DVO_ERROR_INVALID_MODEL, "data section [%llu, +%llu) is misaligned or outside the file",
                 static_cast<unsigned long long>(h.data_offset),
                 static_cast<unsigned long long>(h.data_size));
+  if (h.data_offset + h.data_size != h.file_size)
+    return fail(DVO_ERROR_INVALID_MODEL, "data section [%llu, +%llu) does not end at the end of the file (%llu)",
+                static_cast<unsigned long long>(h.data_offset), static_cast<unsigned long long>(h.data_size),
+                static_cast<unsigned long long>(h.file_size));
 
   const uint8_t* fbuf = p + h.flatbuffer_offset;
   flatbuffers::Verifier verifier(fbuf, h.flatbuffer_size, /*max_depth=*/64, /*max_tables=*/1u << 20);
@@ -188,6 +269,20 @@ dvo_status ModelFile::parse() {
                   static_cast<unsigned long long>(t->data_size()));
     r.data = data + t->data_offset();
     r.bytes = static_cast<std::size_t>(t->data_size());
+    if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
+    if (is_float(t->dtype())) {
+      const int64_t bad = first_bad_weight(r.data, elements, esize);
+      if (bad >= 0) {
+        if (esize == 2)
+          return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",
+                      t->name()->c_str(), static_cast<long long>(bad));
+        float v;
+        std::memcpy(&v, r.data + 4 * bad, 4);
+        return fail(DVO_ERROR_INVALID_MODEL,
+                    "tensor '%s' holds %g at element %lld, not a finite weight within +-65504: the file is corrupt",
+                    t->name()->c_str(), static_cast<double>(v), static_cast<long long>(bad));
+      }
+    }
     if (!by_name_.emplace(r.name, tensors_.size()).second)
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' appears twice", t->name()->c_str());
     tensors_.push_back(std::move(r));

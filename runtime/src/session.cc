@@ -69,7 +69,7 @@ dvo_status Session::check_options(const Model& model, const dvo_session_options&
   return DVO_OK;
 }
 
-void Session::declare_persistent(MemoryPlan* plan) {
+void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
   const HParams& hp = model_->hparams();
   const int n = hp.num_patches();
   auto mat = [&](int cols, const char* name) {
@@ -83,6 +83,10 @@ void Session::declare_persistent(MemoryPlan* plan) {
   }
   p_.depth = plan->add_persistent(std::size_t(hp.img_height) * hp.img_width * sizeof(float), "out.depth");
   p_.pose = plan->add_persistent((8 + std::size_t(hp.pose_hidden_dim)) * sizeof(float), "out.pose");
+  kernel_scratch_bytes_ = align_up(model_->packed().max_scratch_bytes);
+  p_.kernel_scratch = kernel_scratch_bytes_ == 0
+                          ? Buffer{}
+                          : plan->add_persistent(kernel_scratch_bytes_ * std::size_t(num_threads), "kernel.scratch");
   if (hp.rope) {
     const int max_pos = std::max(hp.grid_h(), hp.grid_w());
     const Buffer pos_y = plan->add_persistent(std::size_t(n) * sizeof(int32_t), "rope.pos_y");
@@ -109,6 +113,7 @@ void Session::run_program(ExecContext& ctx) {
   const ops::RopeTables* enc_rope = hp.rope ? &p_.enc_rope : nullptr;
   const ops::RopeTables* dec_rope = hp.rope ? &p_.dec_rope : nullptr;
   stages::Hooks hooks;
+  ctx.set_kernel_scratch(p_.kernel_scratch, kernel_scratch_bytes_);
 
   const ops::Mat patches = ops::new_mat(ctx, n, hp.patch_values(), "input.patches");
   {
@@ -149,7 +154,7 @@ dvo_status Session::plan(const Model& model, const dvo_session_options& options,
   DVO_RETURN_IF_ERROR(check_options(model, options));
   Session s;
   s.model_ = &model;
-  s.declare_persistent(out);
+  s.declare_persistent(out, options.num_threads);
   ExecContext ctx(out, options.num_threads);
   s.run_program(ctx);
   out->finalize();
@@ -169,7 +174,7 @@ dvo_status Session::init(const Model& model, const dvo_session_options& options)
   input_w_ = options.input_width ? options.input_width : hp.img_width;
   input_h_ = options.input_height ? options.input_height : hp.img_height;
 
-  declare_persistent(&plan_);
+  declare_persistent(&plan_, options.num_threads);
   {
     ExecContext ctx(&plan_, options.num_threads);
     run_program(ctx);
@@ -215,6 +220,8 @@ void Session::reset() {
 }
 
 dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result) {
+  // Every check comes before any state changes: a refused frame leaves the stream as it was.
+  if (!result) return fail(DVO_ERROR_INVALID_ARGUMENT, "result is null");
   if (!image.data) return fail(DVO_ERROR_INVALID_ARGUMENT, "image data is null");
   if (image.width != input_w_ || image.height != input_h_)
     return fail(DVO_ERROR_INVALID_ARGUMENT,

@@ -29,11 +29,12 @@ class Session {
     ops::Mat enc_tokens[2];
     ops::Mat dec_embed[2];
     Buffer depth, pose;
+    Buffer kernel_scratch;  // num_threads slices of kernel_scratch_bytes
     ops::RopeTables enc_rope, dec_rope;
   };
 
   static dvo_status check_options(const Model& model, const dvo_session_options& o);
-  void declare_persistent(MemoryPlan* plan);
+  void declare_persistent(MemoryPlan* plan, int num_threads);
   // The frame program, for planning and for running (exec_context.h).
   void run_program(ExecContext& ctx);
   void fill_rope_tables();
@@ -41,6 +42,7 @@ class Session {
   const Model* model_ = nullptr;
   dvo_session_options options_{};
   int input_w_ = 0, input_h_ = 0;
+  std::size_t kernel_scratch_bytes_ = 0;
   MemoryPlan plan_;
   Persistent p_;
   std::unique_ptr<ThreadPool> pool_;

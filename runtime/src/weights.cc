@@ -1,5 +1,7 @@
 #include "weights.h"
 
+#include <algorithm>
+#include <cmath>
 #include <string>
 
 #include "dvo_model_generated.h"
@@ -8,44 +10,49 @@
 namespace dvo {
 namespace {
 
-// Looks tensors up by name and records which were used; the first failure sticks.
+using kernels::Family;
+using kernels::WeightType;
+
+std::string shape_string(const int64_t* begin, const int64_t* end) {
+  std::string s = "[";
+  for (const int64_t* it = begin; it != end; ++it) s += (it == begin ? "" : ", ") + std::to_string(*it);
+  return s + "]";
+}
+
+// Looks tensors up by name, checks dtype and shape, packs weights for the model's kernel family,
+// and records which tensors were used; the first failure sticks.
 class Binder {
  public:
-  explicit Binder(const ModelFile& file) : file_(file), used_(file.tensors().size(), false) {}
+  Binder(const ModelFile& file, const HParams& hp, Family family, PackedStorage* storage)
+      : file_(file), hp_(hp), family_(family), storage_(storage), used_(file.tensors().size(), false) {}
 
-  const float* tensor(const std::string& name, std::initializer_list<int64_t> shape) {
-    if (status_ != DVO_OK) return nullptr;
-    const TensorRecord* t = file_.find(name);
-    if (!t) {
-      status_ = fail(DVO_ERROR_INVALID_MODEL, "missing tensor '%s'", name.c_str());
-      return nullptr;
-    }
+  // An fp32 tensor used as it is in the file (norms, biases, positional tables).
+  const float* f32(const std::string& name, std::initializer_list<int64_t> shape) {
+    const TensorRecord* t = lookup(name, shape);
+    if (!t) return nullptr;
     if (t->dtype != static_cast<int>(fb::DType::F32)) {
-      status_ = fail(DVO_ERROR_UNSUPPORTED, "tensor '%s' has dtype %d; this runtime runs fp32 models",
-                     name.c_str(), t->dtype);
+      fail_once(fail(DVO_ERROR_UNSUPPORTED, "tensor '%s' has dtype %d; it must be fp32", name.c_str(), t->dtype));
       return nullptr;
     }
-    if (!std::equal(t->shape.begin(), t->shape.end(), shape.begin(), shape.end())) {
-      status_ = fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has shape %s, expected %s", name.c_str(),
-                     shape_string(t->shape.begin(), t->shape.end()).c_str(),
-                     shape_string(shape.begin(), shape.end()).c_str());
+    if (packing(t) != fb::Packing::Reference) {
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' is packed but only Linear weights can be", name.c_str()));
       return nullptr;
     }
-    used_[static_cast<std::size_t>(t - file_.tensors().data())] = true;
     return reinterpret_cast<const float*>(t->data);
   }
 
   LinearW linear(const std::string& prefix, int out, int in, bool bias = true) {
-    LinearW l;
-    l.out = out;
-    l.in = in;
-    l.w = tensor(prefix + ".weight", {out, in});
-    if (bias) l.b = tensor(prefix + ".bias", {out});
-    return l;
+    return linear_shaped(prefix, out, in, {out, in}, bias);
   }
 
-  NormW norm(const std::string& prefix, int dim) {
-    return NormW{tensor(prefix + ".weight", {dim}), tensor(prefix + ".bias", {dim}), dim};
+  // A 1x1 convolution [out][1][1][in] used as a Linear layer.
+  LinearW conv1x1(const std::string& prefix, int out, int in) {
+    return linear_shaped(prefix, out, in, {out, 1, 1, in}, true);
+  }
+
+  // The patch embedding: a Conv2d with kernel = stride = p, i.e. a Linear over (ky, kx, c) patches.
+  LinearW patch_embed(const std::string& prefix, int out, int p) {
+    return linear_shaped(prefix, out, p * p * 3, {out, p, p, 3}, true);
   }
 
   ConvW conv(const std::string& prefix, int out_c, int kernel, int in_c, bool bias = true) {
@@ -53,8 +60,26 @@ class Binder {
     c.out_c = out_c;
     c.kernel = kernel;
     c.in_c = in_c;
-    c.w = tensor(prefix + ".weight", {out_c, kernel, kernel, in_c});
-    if (bias) c.b = tensor(prefix + ".bias", {out_c});
+    const TensorRecord* t = lookup(prefix + ".weight", {out_c, kernel, kernel, in_c});
+    const float* b = bias ? f32(prefix + ".bias", {out_c}) : nullptr;
+    if (!t || status_ != DVO_OK) return c;
+    WeightType type;
+    if (!weight_type(prefix, t, /*allow_int8=*/false, &type) || !plain_layout(prefix, t)) return c;
+    if (family_ == Family::kReference) {
+      c.packed.family = family_;
+      c.packed.type = type;
+      c.packed.out_c = out_c;
+      c.packed.kernel = kernel;
+      c.packed.in_c = in_c;
+      c.packed.weights = t->data;
+      c.packed.bias = b;
+    } else {
+      void* dst = allocate(kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
+      if (!dst) return c;
+      kernels::pack_conv(family_, type, t->data, b, out_c, kernel, in_c, dst, &c.packed);
+      ++storage_->layers;
+    }
+    note_scratch(kernels::conv_scratch_bytes(c.packed, hp_.img_width));
     return c;
   }
 
@@ -63,9 +88,13 @@ class Binder {
     c.out_c = out_c;
     c.kernel = kernel;
     c.in_c = in_c;
-    c.w = tensor(prefix + ".weight", {kernel, kernel, out_c, in_c});
-    c.b = tensor(prefix + ".bias", {out_c});
+    c.w = f32(prefix + ".weight", {kernel, kernel, out_c, in_c});
+    c.b = f32(prefix + ".bias", {out_c});
     return c;
+  }
+
+  NormW norm(const std::string& prefix, int dim) {
+    return NormW{f32(prefix + ".weight", {dim}), f32(prefix + ".bias", {dim}), dim};
   }
 
   dvo_status finish() {
@@ -81,14 +110,152 @@ class Binder {
   }
 
  private:
-  template <typename It>
-  static std::string shape_string(It begin, It end) {
-    std::string s = "[";
-    for (It it = begin; it != end; ++it) s += (it == begin ? "" : ", ") + std::to_string(*it);
-    return s + "]";
+  void fail_once(dvo_status s) {
+    if (status_ == DVO_OK) status_ = s;
   }
 
+  const fb::Tensor* meta(const TensorRecord* t) const {
+    return file_.root()->tensors()->Get(static_cast<flatbuffers::uoffset_t>(t - file_.tensors().data()));
+  }
+  fb::Packing packing(const TensorRecord* t) const { return meta(t)->packing(); }
+
+  const TensorRecord* lookup(const std::string& name, std::initializer_list<int64_t> shape) {
+    if (status_ != DVO_OK) return nullptr;
+    const TensorRecord* t = file_.find(name);
+    if (!t) {
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "missing tensor '%s'", name.c_str()));
+      return nullptr;
+    }
+    if (!std::equal(t->shape.begin(), t->shape.end(), shape.begin(), shape.end())) {
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has shape %s, expected %s", name.c_str(),
+                     shape_string(t->shape.data(), t->shape.data() + t->shape.size()).c_str(),
+                     shape_string(shape.begin(), shape.end()).c_str()));
+      return nullptr;
+    }
+    used_[static_cast<std::size_t>(t - file_.tensors().data())] = true;
+    return t;
+  }
+
+  bool weight_type(const std::string& prefix, const TensorRecord* t, bool allow_int8, WeightType* type) {
+    switch (static_cast<fb::DType>(t->dtype)) {
+      case fb::DType::F32: *type = WeightType::kF32; return true;
+      case fb::DType::F16: *type = WeightType::kF16; return true;
+      case fb::DType::I8:
+        if (allow_int8) {
+          *type = WeightType::kS8;
+          return true;
+        }
+        break;
+      default: break;
+    }
+    fail_once(fail(DVO_ERROR_UNSUPPORTED, "tensor '%s.weight' has dtype %d, which this layer cannot use",
+                   prefix.c_str(), t->dtype));
+    return false;
+  }
+
+  bool plain_layout(const std::string& prefix, const TensorRecord* t) {
+    if (packing(t) == fb::Packing::Reference) return true;
+    fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is pre-packed, which only Linear weights may be",
+                   prefix.c_str()));
+    return false;
+  }
+
+  // int8 weights carry one positive finite scale per output channel.
+  const float* int8_scales(const std::string& prefix, const TensorRecord* t, int out, float* input_scale) {
+    const fb::Quantization* q = meta(t)->quant();
+    if (!q || !q->scale() || q->scale()->size() != static_cast<flatbuffers::uoffset_t>(out) || q->axis() != 0) {
+      fail_once(fail(DVO_ERROR_INVALID_MODEL,
+                     "int8 tensor '%s.weight' needs %d per-output-channel scales on axis 0", prefix.c_str(), out));
+      return nullptr;
+    }
+    for (float s : *q->scale()) {
+      if (!std::isfinite(s) || s <= 0) {
+        fail_once(fail(DVO_ERROR_INVALID_MODEL, "int8 tensor '%s.weight' has a scale %g (must be finite, > 0)",
+                       prefix.c_str(), s));
+        return nullptr;
+      }
+    }
+    if (q->zero_point())
+      for (int z : *q->zero_point())
+        if (z != 0) {
+          fail_once(fail(DVO_ERROR_UNSUPPORTED, "int8 tensor '%s.weight' is asymmetric (zero point %d)",
+                         prefix.c_str(), z));
+          return nullptr;
+        }
+    *input_scale = q->input_scale();
+    if (!std::isfinite(*input_scale) || *input_scale < 0) {
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "int8 tensor '%s.weight' has input_scale %g", prefix.c_str(),
+                     *input_scale));
+      return nullptr;
+    }
+    return q->scale()->data();
+  }
+
+  LinearW linear_shaped(const std::string& prefix, int out, int in, std::initializer_list<int64_t> shape,
+                        bool bias) {
+    LinearW l;
+    l.out = out;
+    l.in = in;
+    const TensorRecord* t = lookup(prefix + ".weight", shape);
+    const float* b = bias ? f32(prefix + ".bias", {out}) : nullptr;
+    if (!t || status_ != DVO_OK) return l;
+    WeightType type;
+    if (!weight_type(prefix, t, /*allow_int8=*/true, &type)) return l;
+    float input_scale = 0;
+    const float* scales = type == WeightType::kS8 ? int8_scales(prefix, t, out, &input_scale) : nullptr;
+    if (status_ != DVO_OK) return l;
+    const fb::Packing file_packing = packing(t);
+    const Family file_family = static_cast<Family>(file_packing);
+    if (file_packing == fb::Packing::Reference && family_ == Family::kReference) {
+      // Zero copy: the reference kernels read the file's row-major weights in place.
+      l.packed.family = family_;
+      l.packed.type = type;
+      l.packed.n = out;
+      l.packed.k = in;
+      l.packed.weights = t->data;
+      l.packed.bias = b;
+      l.packed.scales = scales;
+    } else if (file_family == family_) {
+      if (!kernels::view_packed_linear(family_, type, t->data, b, out, in, &l.packed)) {
+        fail_once(fail(DVO_ERROR_UNSUPPORTED, "tensor '%s.weight' is packed for %s, which cannot read it in place",
+                       prefix.c_str(), kernels::family_name(family_)));
+        return l;
+      }
+    } else if (file_packing == fb::Packing::Reference) {
+      void* dst = allocate(kernels::packed_linear_bytes(family_, type, out, in));
+      if (!dst) return l;
+      kernels::pack_linear(family_, type, t->data, scales, b, out, in, dst, &l.packed);
+      ++storage_->layers;
+    } else {
+      fail_once(fail(DVO_ERROR_UNSUPPORTED,
+                     "tensor '%s.weight' is packed for %s but this runtime runs %s: convert the model with "
+                     "--pack %s (or --pack reference)",
+                     prefix.c_str(), kernels::family_name(file_family), kernels::family_name(family_),
+                     kernels::family_name(family_)));
+      return l;
+    }
+    l.packed.act.static_scale = input_scale;
+    note_scratch(kernels::linear_scratch_bytes(l.packed, kRowBlock));
+    return l;
+  }
+
+  void* allocate(std::size_t bytes) {
+    void* p = std::aligned_alloc(64, (std::max<std::size_t>(bytes, 1) + 63) / 64 * 64);
+    if (!p) {
+      fail_once(fail(DVO_ERROR_OUT_OF_MEMORY, "cannot allocate %zu bytes of packed weights", bytes));
+      return nullptr;
+    }
+    storage_->blocks.emplace_back(static_cast<uint8_t*>(p), std::free);
+    storage_->bytes += bytes;
+    return p;
+  }
+
+  void note_scratch(std::size_t bytes) { storage_->max_scratch_bytes = std::max(storage_->max_scratch_bytes, bytes); }
+
   const ModelFile& file_;
+  const HParams& hp_;
+  Family family_;
+  PackedStorage* storage_;
   std::vector<bool> used_;
   dvo_status status_ = DVO_OK;
 };
@@ -111,7 +278,7 @@ DptW bind_dpt(Binder& b, const HParams& hp) {
   const auto& L = hp.dpt_layer_dims;
   const int f = hp.dpt_feature_dim;
   for (int k = 0; k < 4; ++k)
-    d.act_proj[k] = b.conv(p + "act_postprocess." + std::to_string(k) + ".0", L[k], 1, hp.hook_dim(k));
+    d.act_proj[k] = b.conv1x1(p + "act_postprocess." + std::to_string(k) + ".0", L[k], hp.hook_dim(k));
   d.act_up[0] = b.conv_transpose(p + "act_postprocess.0.1", L[0], 4, L[0]);
   d.act_up[1] = b.conv_transpose(p + "act_postprocess.1.1", L[1], 2, L[1]);
   d.act_down = b.conv(p + "act_postprocess.3.1", L[3], 3, L[3]);
@@ -123,29 +290,27 @@ DptW bind_dpt(Binder& b, const HParams& hp) {
     fu.has_skip_unit = k != 3;
     if (fu.has_skip_unit) fu.unit1 = bind_unit(b, r + ".resConfUnit1", f);
     fu.unit2 = bind_unit(b, r + ".resConfUnit2", f);
-    fu.out_conv = b.conv(r + ".out_conv", f, 1, f);
+    fu.out_conv = b.conv1x1(r + ".out_conv", f, f);
   }
   d.head0 = b.conv(p + "head.0", f / 2, 3, f);
   d.head2 = b.conv(p + "head.2", hp.dpt_last_dim, 3, f / 2);
-  d.head4 = b.conv(p + "head.4", 1, 1, hp.dpt_last_dim);
+  d.head4 = b.conv1x1(p + "head.4", 1, hp.dpt_last_dim);
   return d;
 }
 
 }  // namespace
 
-dvo_status bind_weights(const ModelFile& file, const HParams& hp, ModelWeights* out) {
-  Binder b(file);
+dvo_status bind_weights(const ModelFile& file, const HParams& hp, kernels::Family family, ModelWeights* out,
+                        PackedStorage* storage) {
+  Binder b(file, hp, family, storage);
   ModelWeights m;
   const int n = hp.num_patches(), p = hp.patch_size;
   const int de = hp.enc_dim, dd = hp.dec_dim;
 
-  m.patch_embed.out = de;
-  m.patch_embed.in = hp.patch_values();
-  m.patch_embed.w = b.tensor("patch_embed.proj.weight", {de, p, p, 3});
-  m.patch_embed.b = b.tensor("patch_embed.proj.bias", {de});
+  m.patch_embed = b.patch_embed("patch_embed.proj", de, p);
   if (!hp.rope) {
-    m.enc_pos = b.tensor("enc_pos_embed", {n, de});
-    m.dec_pos = b.tensor("dec_pos_embed", {n, dd});
+    m.enc_pos = b.f32("enc_pos_embed", {n, de});
+    m.dec_pos = b.f32("dec_pos_embed", {n, dd});
   }
   for (int i = 0; i < hp.enc_depth; ++i) {
     const std::string blk = "enc_blocks." + std::to_string(i);

@@ -4,16 +4,18 @@
 // at open, never discovered mid-stream.
 #pragma once
 
+#include <cstdlib>
+#include <memory>
 #include <vector>
 
+#include "dvo/kernels/linear.h"
 #include "hparams.h"
 #include "model_file.h"
 
 namespace dvo {
 
-struct LinearW {  // y = x W^T + b, W [out][in]
-  const float* w = nullptr;
-  const float* b = nullptr;  // null when the layer has no bias
+struct LinearW {  // y = x W^T + b, W [out][in] (fp32, fp16 or int8 in the file)
+  kernels::PackedLinear packed;  // ready for the model's kernel family
   int out = 0, in = 0;
 };
 
@@ -23,13 +25,12 @@ struct NormW {
   int dim = 0;
 };
 
-struct ConvW {  // OHWI
-  const float* w = nullptr;
-  const float* b = nullptr;
+struct ConvW {  // k x k convolution, OHWI (fp32 or fp16 in the file)
+  kernels::PackedConv packed;
   int out_c = 0, kernel = 0, in_c = 0;
 };
 
-struct ConvTransposeW {  // [kh][kw][Cout][Cin]
+struct ConvTransposeW {  // [kh][kw][Cout][Cin], fp32 (tiny: never quantised)
   const float* w = nullptr;
   const float* b = nullptr;
   int out_c = 0, kernel = 0, in_c = 0;
@@ -60,16 +61,17 @@ struct ResidualUnitW {
 struct FusionW {
   bool has_skip_unit = false;  // refinenet4 has no resConfUnit1
   ResidualUnitW unit1, unit2;
-  ConvW out_conv;
+  LinearW out_conv;  // 1x1
 };
 
 struct DptW {
-  ConvW act_proj[4];        // act_postprocess.{k}.0: 1x1 to layer_dims[k]
+  LinearW act_proj[4];      // act_postprocess.{k}.0: 1x1 to layer_dims[k]
   ConvTransposeW act_up[2]; // act_postprocess.{0,1}.1: k4s4, k2s2
   ConvW act_down;           // act_postprocess.3.1: 3x3 stride 2
   ConvW layer_rn[4];        // scratch.layer{k+1}_rn, no bias
   FusionW refine[4];        // scratch.refinenet{k+1}
-  ConvW head0, head2, head4;
+  ConvW head0, head2;
+  LinearW head4;            // 1x1 to one channel
 };
 
 struct ModelWeights {
@@ -86,6 +88,20 @@ struct ModelWeights {
   LinearW pose_fc1, pose_fc2;
 };
 
-dvo_status bind_weights(const ModelFile& file, const HParams& hp, ModelWeights* out);
+// Weights repacked at open for a kernel family (the file's bytes stay mapped and untouched).
+struct PackedStorage {
+  std::vector<std::unique_ptr<uint8_t, void (*)(void*)>> blocks;
+  std::size_t bytes = 0;
+  int layers = 0;
+  // Largest per-thread scratch any layer needs, for kRowBlock rows (linear) or one conv row.
+  std::size_t max_scratch_bytes = 0;
+};
+
+// Rows per linear_run call: the runtime feeds kernels at most this many rows at a time, so
+// per-thread kernel scratch is sized for it once.
+constexpr int kRowBlock = 64;
+
+dvo_status bind_weights(const ModelFile& file, const HParams& hp, kernels::Family family, ModelWeights* out,
+                        PackedStorage* storage);
 
 }  // namespace dvo

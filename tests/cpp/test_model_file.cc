@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <random>
 
@@ -189,13 +190,107 @@ TEST(ModelFile, TensorBytesPastTheEnd) {
                  "invalid dimension");
 }
 
-TEST(ModelFile, QuantisedTensorIsUnsupportedForNow) {
-  expect_refused(edited([](dvo::fb::ModelT* m) {
-                   auto* t = tensor_named(m, "pose_head.fc2.weight");
-                   t->dtype = dvo::fb::DType::I8;
-                   t->data_size /= 4;
+TEST(ModelFile, Int8TensorNeedsValidPerChannelScales) {
+  auto to_int8 = [](dvo::fb::ModelT* m) {
+    auto* t = tensor_named(m, "pose_head.fc2.weight");
+    t->dtype = dvo::fb::DType::I8;
+    t->data_size /= 4;
+    return t;
+  };
+  expect_refused(edited([&](dvo::fb::ModelT* m) { to_int8(m); }), DVO_ERROR_INVALID_MODEL,
+                 "'pose_head.fc2.weight' needs 6 per-output-channel scales");
+  expect_refused(edited([&](dvo::fb::ModelT* m) {
+                   auto* t = to_int8(m);
+                   t->quant = std::make_unique<dvo::fb::QuantizationT>();
+                   t->quant->axis = 0;
+                   t->quant->scale = {0.1f, 0.1f, -0.2f, 0.1f, 0.1f, 0.1f};
                  }),
-                 DVO_ERROR_UNSUPPORTED, "pose_head.fc2.weight");
+                 DVO_ERROR_INVALID_MODEL, "-0.2");
+  expect_refused(edited([&](dvo::fb::ModelT* m) {
+                   auto* t = to_int8(m);
+                   t->quant = std::make_unique<dvo::fb::QuantizationT>();
+                   t->quant->axis = 0;
+                   t->quant->scale.assign(6, 0.01f);
+                   t->quant->zero_point.assign(6, 3);
+                 }),
+                 DVO_ERROR_UNSUPPORTED, "asymmetric");
+  // A well-formed int8 tensor opens.
+  EXPECT_EQ(open_bytes(edited([&](dvo::fb::ModelT* m) {
+              auto* t = to_int8(m);
+              t->quant = std::make_unique<dvo::fb::QuantizationT>();
+              t->quant->axis = 0;
+              t->quant->scale.assign(6, 0.01f);
+            })).status,
+            DVO_OK);
+}
+
+TEST(ModelFile, NormsMustBeFp32AndUnpacked) {
+  expect_refused(edited([](dvo::fb::ModelT* m) {
+                   auto* t = tensor_named(m, "enc_norm.weight");
+                   t->dtype = dvo::fb::DType::F16;
+                   t->data_size /= 2;
+                 }),
+                 DVO_ERROR_UNSUPPORTED, "'enc_norm.weight' has dtype");
+  expect_refused(edited([](dvo::fb::ModelT* m) { tensor_named(m, "enc_norm.bias")->packing = dvo::fb::Packing::X86Vnni; }),
+                 DVO_ERROR_INVALID_MODEL, "'enc_norm.bias' is packed");
+}
+
+TEST(ModelFile, PackedForAnotherFamilyIsRefusedWithTheFix) {
+  const std::vector<uint8_t> f = edited([](dvo::fb::ModelT* m) {
+    tensor_named(m, "enc_blocks.0.mlp.fc1.weight")->packing = dvo::fb::Packing::ArmDotprod;
+  });
+  AlignedBytes b = aligned_copy(f.data(), f.size());
+  dvo_model_options o = dvo_model_default_options();
+  o.kernels = DVO_KERNELS_REFERENCE;
+  dvo_model* m = nullptr;
+  EXPECT_EQ(dvo_model_open_memory_ex(b.get(), b.size, &o, &m), DVO_ERROR_UNSUPPORTED);
+  EXPECT_NE(std::strstr(dvo_last_error(), "packed for arm_dotprod"), nullptr) << dvo_last_error();
+  EXPECT_NE(std::strstr(dvo_last_error(), "--pack"), nullptr) << dvo_last_error();
+}
+
+TEST(ModelFile, KernelFamilyChoice) {
+  const std::string path = rich_case().model_path;
+  dvo_model_options o = dvo_model_default_options();
+  EXPECT_EQ(o.kernels, DVO_KERNELS_AUTO);
+  o.kernels = DVO_KERNELS_REFERENCE;
+  ModelHandle ref;
+  ASSERT_EQ(dvo_model_open_file_ex(path.c_str(), &o, &ref.m), DVO_OK) << dvo_last_error();
+  dvo_model_info info;
+  ASSERT_EQ(dvo_model_get_info(ref.m, &info), DVO_OK);
+  EXPECT_STREQ(info.kernels, "reference");
+  EXPECT_EQ(info.layers_packed_at_load, 0) << "the reference family reads the file in place";
+  EXPECT_EQ(info.packed_bytes, 0u);
+  EXPECT_GT(info.load_ms, 0.0);
+
+  o.kernels = static_cast<dvo_kernels>(42);
+  dvo_model* m = nullptr;
+  EXPECT_EQ(dvo_model_open_file_ex(path.c_str(), &o, &m), DVO_ERROR_INVALID_ARGUMENT);
+#if defined(__x86_64__)
+  o.kernels = DVO_KERNELS_ARM_DOTPROD;
+  EXPECT_EQ(dvo_model_open_file_ex(path.c_str(), &o, &m), DVO_ERROR_UNSUPPORTED);
+  EXPECT_NE(std::strstr(dvo_last_error(), "arm_dotprod"), nullptr) << dvo_last_error();
+#endif
+  EXPECT_EQ(m, nullptr);
+}
+
+TEST(ModelFile, KernelFamilyFromEnvironment) {
+  const std::string path = rich_case().model_path;
+  const char* old = std::getenv("DVO_KERNELS");
+  const std::string saved = old ? old : "";
+  setenv("DVO_KERNELS", "no_such_family", 1);
+  dvo_model* m = nullptr;
+  EXPECT_EQ(dvo_model_open_file(path.c_str(), &m), DVO_ERROR_INVALID_ARGUMENT);
+  EXPECT_NE(std::strstr(dvo_last_error(), "DVO_KERNELS=no_such_family"), nullptr) << dvo_last_error();
+  setenv("DVO_KERNELS", "reference", 1);
+  ModelHandle ok;
+  ASSERT_EQ(dvo_model_open_file(path.c_str(), &ok.m), DVO_OK);
+  dvo_model_info info;
+  ASSERT_EQ(dvo_model_get_info(ok.m, &info), DVO_OK);
+  EXPECT_STREQ(info.kernels, "reference");
+  if (old)
+    setenv("DVO_KERNELS", saved.c_str(), 1);
+  else
+    unsetenv("DVO_KERNELS");
 }
 
 TEST(ModelFile, InconsistentHyperParameters) {

@@ -89,7 +89,14 @@ class Quantization(object):
             return self._tab.Get(flatbuffers.number_types.Int32Flags, o + self._tab.Pos)
         return -1
 
-def QuantizationStart(builder): builder.StartObject(3)
+    # Quantization
+    def InputScale(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(10))
+        if o != 0:
+            return self._tab.Get(flatbuffers.number_types.Float32Flags, o + self._tab.Pos)
+        return 0.0
+
+def QuantizationStart(builder): builder.StartObject(4)
 def Start(builder):
     return QuantizationStart(builder)
 def QuantizationAddScale(builder, scale): builder.PrependUOffsetTRelativeSlot(0, flatbuffers.number_types.UOffsetTFlags.py_type(scale), 0)
@@ -107,6 +114,9 @@ def StartZeroPointVector(builder, numElems):
 def QuantizationAddAxis(builder, axis): builder.PrependInt32Slot(2, axis, -1)
 def AddAxis(builder, axis):
     return QuantizationAddAxis(builder, axis)
+def QuantizationAddInputScale(builder, inputScale): builder.PrependFloat32Slot(3, inputScale, 0.0)
+def AddInputScale(builder, inputScale):
+    return QuantizationAddInputScale(builder, inputScale)
 def QuantizationEnd(builder): return builder.EndObject()
 def End(builder):
     return QuantizationEnd(builder)

@@ -94,7 +94,14 @@ class Tensor(object):
             return obj
         return None
 
-def TensorStart(builder): builder.StartObject(6)
+    # Tensor
+    def Packing(self):
+        o = flatbuffers.number_types.UOffsetTFlags.py_type(self._tab.Offset(16))
+        if o != 0:
+            return self._tab.Get(flatbuffers.number_types.Uint8Flags, o + self._tab.Pos)
+        return 0
+
+def TensorStart(builder): builder.StartObject(7)
 def Start(builder):
     return TensorStart(builder)
 def TensorAddName(builder, name): builder.PrependUOffsetTRelativeSlot(0, flatbuffers.number_types.UOffsetTFlags.py_type(name), 0)
@@ -118,6 +125,9 @@ def AddDataSize(builder, dataSize):
 def TensorAddQuant(builder, quant): builder.PrependUOffsetTRelativeSlot(5, flatbuffers.number_types.UOffsetTFlags.py_type(quant), 0)
 def AddQuant(builder, quant):
     return TensorAddQuant(builder, quant)
+def TensorAddPacking(builder, packing): builder.PrependUint8Slot(6, packing, 0)
+def AddPacking(builder, packing):
+    return TensorAddPacking(builder, packing)
 def TensorEnd(builder): return builder.EndObject()
 def End(builder):
     return TensorEnd(builder)

@@ -74,11 +74,35 @@ DVO_API const char* dvo_version_string(void);
 
 /* ---- model -------------------------------------------------------------------------------- */
 
+/* Kernel families (docs/KERNELS.md). AUTO picks the fastest this CPU runs, unless the
+ * environment variable DVO_KERNELS names a family (reference, x86_avx2, x86_vnni, arm_neon,
+ * arm_dotprod): that is how tests and benches pin one without code changes. */
+typedef enum dvo_kernels {
+  DVO_KERNELS_AUTO = 0,
+  DVO_KERNELS_REFERENCE = 1,
+  DVO_KERNELS_X86_AVX2 = 2,
+  DVO_KERNELS_X86_VNNI = 3,
+  DVO_KERNELS_ARM_NEON = 4,
+  DVO_KERNELS_ARM_DOTPROD = 5
+} dvo_kernels;
+
+typedef struct dvo_model_options {
+  dvo_kernels kernels; /* default DVO_KERNELS_AUTO; a family this CPU cannot run is refused */
+} dvo_model_options;
+
+DVO_API dvo_model_options dvo_model_default_options(void);
+
 /* Opens and verifies a .dvo file; weights are used in place from a read-only memory map. */
 DVO_API dvo_status dvo_model_open_file(const char* path, dvo_model** out_model);
 /* Same from the caller's memory (zero copy): `data` must be DVO_ALIGNMENT-aligned and stay valid
  * and unchanged until dvo_model_close. */
 DVO_API dvo_status dvo_model_open_memory(const void* data, size_t size, dvo_model** out_model);
+/* The same with options (null = dvo_model_default_options()). Weights are packed for the chosen
+ * kernel family once, here; a file pre-packed for that family is used in place. */
+DVO_API dvo_status dvo_model_open_file_ex(const char* path, const dvo_model_options* options,
+                                          dvo_model** out_model);
+DVO_API dvo_status dvo_model_open_memory_ex(const void* data, size_t size, const dvo_model_options* options,
+                                            dvo_model** out_model);
 /* Closes a model; every session created from it must have been destroyed. Null is ignored. */
 DVO_API void dvo_model_close(dvo_model* model);
 
@@ -98,6 +122,17 @@ typedef struct dvo_model_info {
   int num_tensors;
   char name[64];
   char variant[32];
+  /* The remaining widths a FLOP count needs (dvo_bench). DPT fields are 0 for a linear head. */
+  int enc_mlp_dim, dec_mlp_dim;
+  int pose_hidden_dim;
+  int dpt_hooks[4];      /* indices into [enc blocks 0..enc_depth-1, dec blocks 0..dec_depth-1] */
+  int dpt_layer_dims[4];
+  int dpt_feature_dim, dpt_last_dim;
+  /* How the model runs here. */
+  char kernels[16];          /* the kernel family, e.g. "x86_vnni" or "reference" */
+  int layers_packed_at_load; /* weight tensors repacked at open (file not pre-packed for this family) */
+  size_t packed_bytes;       /* heap bytes those repacked weights take */
+  double load_ms;            /* wall time of the open: map, verify, bind, pack */
 } dvo_model_info;
 
 DVO_API dvo_status dvo_model_get_info(const dvo_model* model, dvo_model_info* out_info);

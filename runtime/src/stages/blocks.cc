@@ -31,7 +31,7 @@ void mlp_with_adapter(ExecContext& ctx, const NormW& norm, const LinearW& fc1, c
                       const AdapterW& adapter, float eps, float adapter_scale, const ops::Mat& x,
                       const BlockScratch& s) {
   ops::layer_norm(ctx, norm, eps, x, s.ln);
-  const bool has_adapter = adapter.down.w != nullptr;
+  const bool has_adapter = adapter.down.packed.weights != nullptr;
   if (has_adapter) {
     ops::linear(ctx, adapter.down, x, s.adapter);
     ops::relu(ctx, s.adapter);

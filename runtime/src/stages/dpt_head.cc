@@ -30,7 +30,7 @@ Map fusion(ExecContext& ctx, const FusionW& f, const Map& path, const Map* skip,
   const Map refined = residual_unit(ctx, f.unit2, sum);
   const Map up = ops::new_map(ctx, 2 * refined.h, 2 * refined.w, refined.c, "dpt.fusion.up");
   ops::resize_bilinear(ctx, refined, up, /*align_corners=*/true);
-  const Map out = ops::new_map(ctx, out_h, out_w, f.out_conv.out_c, "dpt.fusion.out");
+  const Map out = ops::new_map(ctx, out_h, out_w, f.out_conv.out, "dpt.fusion.out");
   ops::conv1x1_window(ctx, f.out_conv, up, out);
   return out;
 }

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "dvo/kernels/linear.h"
 #include "dvo/kernels/reference.h"
 #include "exec_context.h"
 #include "weights.h"
@@ -42,24 +43,23 @@ inline Map as_map(const Mat& m, int h, int w) { return Map{m.buf, h, w, m.cols};
 // Rows per task: enough work per task to amortise scheduling, few enough to balance 2+ threads.
 inline int row_grain(int cols_work) { return std::max(1, 16384 / std::max(1, cols_work)); }
 
-// out = alpha * (in W^T + b) (+ out when accumulate)
-inline void linear(ExecContext& ctx, const LinearW& l, const Mat& in, const Mat& out,
-                   float alpha = 1.0f, bool accumulate = false) {
+// out = alpha * (in W^T + b) (+ out when accumulate), through the layer's kernel family, in
+// blocks of kRowBlock rows so the per-thread kernel scratch is sized once.
+inline void linear_rows(const ExecContext& ctx, const LinearW& l, const float* a, int lda, float* c, int ldc,
+                        float alpha, bool accumulate, int begin, int end, int thread) {
+  void* scratch = ctx.kernel_scratch(thread);
+  for (int m = begin; m < end; m += kRowBlock)
+    kernels::linear_run(l.packed, a, lda, c, ldc, alpha, accumulate, m, std::min(end, m + kRowBlock), scratch);
+}
+
+inline void linear(ExecContext& ctx, const LinearW& l, const Mat& in, const Mat& out, float alpha = 1.0f,
+                   bool accumulate = false) {
   ctx.op({in.buf, out.buf}, [&] {
-    k::GemmArgs g;
-    g.a = ptr(ctx, in);
-    g.lda = in.ld;
-    g.w = l.w;
-    g.ldw = l.in;
-    g.bias = l.b;
-    g.c = ptr(ctx, out);
-    g.ldc = out.ld;
-    g.n_cols = l.out;
-    g.k = l.in;
-    g.alpha = alpha;
-    g.accumulate = accumulate;
-    ctx.pool().parallel_for(in.rows, row_grain(l.out * l.in / 64),
-                            [&](int b, int e, int) { k::gemm_f32(g, b, e); });
+    const float* a = ptr(ctx, in);
+    float* c = ptr(ctx, out);
+    ctx.pool().parallel_for(in.rows, row_grain(l.out * l.in / 64), [&](int b, int e, int t) {
+      linear_rows(ctx, l, a, in.ld, c, out.ld, alpha, accumulate, b, e, t);
+    });
   });
 }
 
@@ -174,25 +174,25 @@ inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat
   });
 }
 
-// NHWC convolution; residual (same shape as out) is added when given.
+// NHWC k x k convolution through the layer's kernel family; residual (same shape as out) is
+// added when given.
 inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out, int stride, int pad,
                    const Map* residual = nullptr) {
   const Buffer res = residual ? residual->buf : in.buf;
   ctx.op({in.buf, out.buf, res}, [&] {
-    k::Conv2dArgs a;
-    a.in = ctx.f32(in.buf);
-    a.in_h = in.h;
-    a.in_w = in.w;
-    a.in_c = in.c;
-    a.w = c.w;
-    a.bias = c.b;
-    a.out_c = c.out_c;
-    a.kernel = c.kernel;
-    a.stride = stride;
-    a.pad = pad;
-    a.out = ctx.f32(out.buf);
-    a.residual = residual ? ctx.f32(residual->buf) : nullptr;
-    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) { k::conv2d_nhwc_f32(a, b, e); });
+    kernels::ConvIo io;
+    io.in = ctx.f32(in.buf);
+    io.in_h = in.h;
+    io.in_w = in.w;
+    io.out = ctx.f32(out.buf);
+    io.out_h = out.h;
+    io.out_w = out.w;
+    io.stride = stride;
+    io.pad = pad;
+    io.residual = residual ? ctx.f32(residual->buf) : nullptr;
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int t) {
+      kernels::conv2d_run(c.packed, io, b, e, ctx.kernel_scratch(t));
+    });
   });
 }
 
@@ -225,25 +225,14 @@ inline void resize_bilinear(ExecContext& ctx, const Map& in, const Map& out, boo
 
 // 1x1 convolution of the top-left out.h x out.w window of `in` (the crop DPT applies after
 // refinenet4 on odd grids comes for free: rows of the window are strided GEMMs).
-inline void conv1x1_window(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out) {
+inline void conv1x1_window(ExecContext& ctx, const LinearW& l, const Map& in, const Map& out) {
   ctx.op({in.buf, out.buf}, [&] {
-    k::GemmArgs g;
-    g.lda = in.c;
-    g.w = c.w;
-    g.ldw = c.in_c;
-    g.bias = c.b;
-    g.ldc = c.out_c;
-    g.n_cols = c.out_c;
-    g.k = c.in_c;
     const float* src = ctx.f32(in.buf);
     float* dst = ctx.f32(out.buf);
-    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) {
-      for (int y = b; y < e; ++y) {
-        k::GemmArgs row = g;
-        row.a = src + std::size_t(y) * in.w * in.c;
-        row.c = dst + std::size_t(y) * out.w * out.c;
-        k::gemm_f32(row, 0, out.w);
-      }
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int t) {
+      for (int y = b; y < e; ++y)
+        linear_rows(ctx, l, src + std::size_t(y) * in.w * in.c, in.c, dst + std::size_t(y) * out.w * out.c, out.c,
+                    1.0f, false, 0, out.w, t);
     });
   });
 }

@@ -34,7 +34,7 @@ void gemm_f32(const GemmArgs& args, int m_begin, int m_end);
 
 // ---- normalisation and element-wise ------------------------------------------------------------
 // y[r] = (x[r] - mean(x[r])) / sqrt(var(x[r]) + eps) * gamma + beta, biased variance (PyTorch).
-// y may alias x.
+// y may alias x. gamma / beta may be null (1 / 0).
 void layer_norm_f32(const float* x, int ldx, const float* gamma, const float* beta, float eps,
                     float* y, int ldy, int dim, int row_begin, int row_end);
 
@@ -51,6 +51,7 @@ void add_f32(const float* x, float* y, std::size_t n);
 //   out[q][h*hd + j] = sum_t softmax_t(scale * <q[q][h*hd..], k[t][h*hd..]>) * v[t][h*hd + j]
 // Q, K, V and out are token matrices (head h occupies columns [h*hd, (h+1)*hd)); n_keys rows of K, V.
 // scratch holds n_keys floats: one row of scores at a time, never an n_q x n_keys matrix.
+// out may alias q (same ld): each query row is consumed before its output row is written.
 struct AttentionArgs {
   const float* q = nullptr;
   int ldq = 0;
@@ -71,7 +72,8 @@ void attention_f32(const AttentionArgs& args, int head, int q_begin, int q_end, 
 // `heads` heads of head_dim each. Token r sits at patch (pos_y[r], pos_x[r]). In each head the first
 // head_dim/2 channels are rotated by the row index, the second half by the column index; a half of
 // size d rotates pairs (i, i + d/2) by angle pos * inv_freq[i] (rotate-half convention).
-// cos_table/sin_table are [max_pos][head_dim/4]: cos(p * inv_freq[i]).
+// cos_table/sin_table are [max_pos][head_dim/4]: cos(p * inv_freq[i]). head_dim is a multiple of 4
+// and every position lies in [0, max_pos).
 struct Rope2dArgs {
   float* x = nullptr;
   int ld = 0;
@@ -88,13 +90,15 @@ void rope2d_tables(int head_dim, int max_pos, float base, float f0, float* cos_t
 
 // MAE 2-D sin-cos embedding for a grid_h x grid_w grid, [grid_h*grid_w][dim]: the first dim/2
 // channels encode the column, the second dim/2 the row, each as [sin(p w_k), cos(p w_k)],
-// w_k = 10000^(-k / (dim/4)).
+// w_k = 10000^(-k / (dim/4)): dim/4 sines then dim/4 cosines (concatenated, not interleaved).
+// dim is a multiple of 4.
 void cosine_pos_embed_2d(int dim, int grid_h, int grid_w, float* out);
 
 // ---- convolutions (NHWC) -----------------------------------------------------------------------
 // out[oy][ox][co] = bias[co] + sum in[oy*s + ky - pad][ox*s + kx - pad][ci] * w[co][ky][kx][ci]
 //                   (+ residual[oy][ox][co] when residual is not null), zero padding.
-// Output rows [oy_begin, oy_end). Output size: (in + 2 pad - k) / s + 1.
+// Output rows [oy_begin, oy_end). Output size: (in + 2 pad - k) / s + 1 (0 when in + 2 pad < k).
+// residual may alias out (each element's residual is read just before that element is written).
 struct Conv2dArgs {
   const float* in = nullptr;
   int in_h = 0, in_w = 0, in_c = 0;
@@ -111,7 +115,8 @@ void conv2d_nhwc_f32(const Conv2dArgs& args, int oy_begin, int oy_end);
 // Transposed convolution without padding: out[iy*s + ky][ix*s + kx][co] +=
 //   sum_ci in[iy][ix][ci] * w[ky][kx][co][ci], plus bias once per output pixel.
 // Output size (in - 1) * s + k. Output rows [oy_begin, oy_end) are computed completely (gathered
-// from every input row that reaches them), so ranges can run on different threads.
+// from every input row that reaches them), so ranges can run on different threads. The "+=" above
+// is the scatter definition: out is overwritten (bias + the sum of every tap), never read.
 struct ConvTranspose2dArgs {
   const float* in = nullptr;
   int in_h = 0, in_w = 0, in_c = 0;

@@ -1,0 +1,18 @@
+// CPU features the kernel families depend on, detected once (libcpuinfo, plus cpuid for the
+// AVX-VNNI bit that Debian's cpuinfo does not know).
+#pragma once
+
+namespace dvo::kernels {
+
+struct CpuFeatures {
+  // x86
+  bool avx2 = false, fma = false, f16c = false;
+  bool avx512f = false, avx512bw = false, avx512vl = false, avx512vnni = false;
+  bool avxvnni = false;
+  // Arm
+  bool neon = false, dotprod = false, fp16_arith = false;
+};
+
+const CpuFeatures& cpu_features();
+
+}  // namespace dvo::kernels

@@ -1,0 +1,201 @@
+// The reference family of linear.h: fp32 weights read in place, fp16 weights widened to fp32 in
+// blocks of output channels, int8 weights with the shared per-row activation quantisation and
+// exact int32 accumulation. These define the results every SIMD family must reproduce.
+#include <algorithm>
+#include <cstring>
+
+#include "dvo/kernels/reference.h"
+#include "internal/impl.h"
+
+namespace dvo::kernels::detail {
+namespace {
+
+constexpr int kF16Block = 64;  // output channels widened at a time
+
+std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
+
+// ---- fp32 ----------------------------------------------------------------------------------------
+std::size_t f32_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(float)); }
+void f32_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
+  std::memcpy(out, w, std::size_t(n) * k * sizeof(float));
+  r->weights = out;
+  r->bias = bias;
+}
+std::size_t no_scratch(const PackedLinear&, int) { return 0; }
+void f32_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
+             int m_begin, int m_end, void*) {
+  ref::GemmArgs g;
+  g.a = a;
+  g.lda = lda;
+  g.w = static_cast<const float*>(w.weights);
+  g.ldw = w.k;
+  g.bias = w.bias;
+  g.c = c;
+  g.ldc = ldc;
+  g.n_cols = w.n;
+  g.k = w.k;
+  g.alpha = alpha;
+  g.accumulate = accumulate;
+  ref::gemm_f32(g, m_begin, m_end);
+}
+
+// ---- fp16 ----------------------------------------------------------------------------------------
+std::size_t f16_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(uint16_t)); }
+void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
+  std::memcpy(out, w, std::size_t(n) * k * sizeof(uint16_t));
+  r->weights = out;
+  r->bias = bias;
+}
+std::size_t f16_scratch(const PackedLinear& w, int) { return std::size_t(kF16Block) * w.k * sizeof(float); }
+void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
+             int m_begin, int m_end, void* scratch) {
+  const uint16_t* half = static_cast<const uint16_t*>(w.weights);
+  float* block = static_cast<float*>(scratch);
+  for (int j0 = 0; j0 < w.n; j0 += kF16Block) {
+    const int nb = std::min(kF16Block, w.n - j0);
+    for (std::size_t i = 0; i < std::size_t(nb) * w.k; ++i) block[i] = half_to_float(half[std::size_t(j0) * w.k + i]);
+    ref::GemmArgs g;
+    g.a = a;
+    g.lda = lda;
+    g.w = block;
+    g.ldw = w.k;
+    g.bias = w.bias ? w.bias + j0 : nullptr;
+    g.c = c + j0;
+    g.ldc = ldc;
+    g.n_cols = nb;
+    g.k = w.k;
+    g.alpha = alpha;
+    g.accumulate = accumulate;
+    ref::gemm_f32(g, m_begin, m_end);
+  }
+}
+
+// ---- int8 ----------------------------------------------------------------------------------------
+// Layout: q [n][k] int8, then (64-aligned) scales [n] float.
+std::size_t s8_bytes(int n, int k) { return align64(std::size_t(n) * k) + align64(std::size_t(n) * sizeof(float)); }
+void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
+  uint8_t* base = static_cast<uint8_t*>(out);
+  std::memcpy(base, w, std::size_t(n) * k);
+  float* s = reinterpret_cast<float*>(base + align64(std::size_t(n) * k));
+  std::memcpy(s, scales, std::size_t(n) * sizeof(float));
+  r->weights = base;
+  r->scales = s;
+  r->bias = bias;
+}
+std::size_t s8_scratch(const PackedLinear& w, int) { return align64(std::size_t(w.k)); }
+void s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
+            int m_begin, int m_end, void* scratch) {
+  const int8_t* q = static_cast<const int8_t*>(w.weights);
+  int8_t* qa = static_cast<int8_t*>(scratch);
+  for (int m = m_begin; m < m_end; ++m) {
+    const float sa = quantize_row_s8(a + std::size_t(m) * lda, w.k, w.act.static_scale, qa);
+    float* out = c + std::size_t(m) * ldc;
+    for (int j = 0; j < w.n; ++j) {
+      const int8_t* row = q + std::size_t(j) * w.k;
+      int32_t acc = 0;
+      for (int i = 0; i < w.k; ++i) acc += int32_t(qa[i]) * int32_t(row[i]);
+      // The exact float expression every int8 family reproduces (internal/impl.h).
+      float v = static_cast<float>(acc) * (sa * w.scales[j]);
+      if (w.bias) v += w.bias[j];
+      v *= alpha;
+      out[j] = accumulate ? out[j] + v : v;
+    }
+  }
+}
+
+const LinearImpl kF32{f32_bytes, f32_pack, no_scratch, f32_run};
+const LinearImpl kF16{f16_bytes, f16_pack, f16_scratch, f16_run};
+const LinearImpl kS8{s8_bytes, s8_pack, s8_scratch, s8_run};
+
+// ---- convolutions --------------------------------------------------------------------------------
+std::size_t conv_f32_bytes(int out_c, int kernel, int in_c) {
+  return align64(std::size_t(out_c) * kernel * kernel * in_c * sizeof(float));
+}
+void conv_f32_pack(const void* w, const float* bias, int out_c, int kernel, int in_c, void* out, PackedConv* r) {
+  std::memcpy(out, w, std::size_t(out_c) * kernel * kernel * in_c * sizeof(float));
+  r->weights = out;
+  r->bias = bias;
+}
+std::size_t conv_no_scratch(const PackedConv&, int) { return 0; }
+void conv_f32_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
+  ref::Conv2dArgs a;
+  a.in = io.in;
+  a.in_h = io.in_h;
+  a.in_w = io.in_w;
+  a.in_c = w.in_c;
+  a.w = static_cast<const float*>(w.weights);
+  a.bias = w.bias;
+  a.out_c = w.out_c;
+  a.kernel = w.kernel;
+  a.stride = io.stride;
+  a.pad = io.pad;
+  a.out = io.out;
+  a.residual = io.residual;
+  ref::conv2d_nhwc_f32(a, oy_begin, oy_end);
+}
+
+std::size_t conv_f16_bytes(int out_c, int kernel, int in_c) {
+  return align64(std::size_t(out_c) * kernel * kernel * in_c * sizeof(uint16_t));
+}
+void conv_f16_pack(const void* w, const float* bias, int out_c, int kernel, int in_c, void* out, PackedConv* r) {
+  std::memcpy(out, w, std::size_t(out_c) * kernel * kernel * in_c * sizeof(uint16_t));
+  r->weights = out;
+  r->bias = bias;
+}
+// One output channel's widened weights at a time.
+std::size_t conv_f16_scratch(const PackedConv& w, int) {
+  return std::size_t(w.kernel) * w.kernel * w.in_c * sizeof(float);
+}
+void conv_f16_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch) {
+  const uint16_t* half = static_cast<const uint16_t*>(w.weights);
+  float* wf = static_cast<float*>(scratch);
+  const std::size_t per_out = std::size_t(w.kernel) * w.kernel * w.in_c;
+  // Widen one output channel, convolve it into a strided view of the output: the reference conv
+  // kernel with out_c = 1 writes [oy][ox][0], so run it per channel through a one-channel map.
+  for (int oy = oy_begin; oy < oy_end; ++oy) {
+    for (int co = 0; co < w.out_c; ++co) {
+      for (std::size_t i = 0; i < per_out; ++i) wf[i] = half_to_float(half[co * per_out + i]);
+      for (int ox = 0; ox < io.out_w; ++ox) {
+        float acc = w.bias ? w.bias[co] : 0.0f;
+        for (int ky = 0; ky < w.kernel; ++ky) {
+          const int iy = oy * io.stride + ky - io.pad;
+          if (iy < 0 || iy >= io.in_h) continue;
+          for (int kx = 0; kx < w.kernel; ++kx) {
+            const int ix = ox * io.stride + kx - io.pad;
+            if (ix < 0 || ix >= io.in_w) continue;
+            const float* x = io.in + (std::size_t(iy) * io.in_w + ix) * w.in_c;
+            const float* k = wf + (std::size_t(ky) * w.kernel + kx) * w.in_c;
+            for (int ci = 0; ci < w.in_c; ++ci) acc += x[ci] * k[ci];
+          }
+        }
+        const std::size_t o = (std::size_t(oy) * io.out_w + ox) * w.out_c + co;
+        io.out[o] = io.residual ? acc + io.residual[o] : acc;
+      }
+    }
+  }
+}
+
+const ConvImpl kConvF32{conv_f32_bytes, conv_f32_pack, conv_no_scratch, conv_f32_run};
+const ConvImpl kConvF16{conv_f16_bytes, conv_f16_pack, conv_f16_scratch, conv_f16_run};
+
+}  // namespace
+
+const LinearImpl* reference_linear(WeightType t) {
+  switch (t) {
+    case WeightType::kF32: return &kF32;
+    case WeightType::kF16: return &kF16;
+    case WeightType::kS8: return &kS8;
+  }
+  return nullptr;
+}
+
+const ConvImpl* reference_conv(WeightType t) {
+  switch (t) {
+    case WeightType::kF32: return &kConvF32;
+    case WeightType::kF16: return &kConvF16;
+    case WeightType::kS8: return nullptr;
+  }
+  return nullptr;
+}
+
+}  // namespace dvo::kernels::detail
