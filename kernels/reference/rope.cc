@@ -8,19 +8,19 @@
 
 namespace dvo::kernels::ref {
 
-// Evaluated in float like CroCo's get_cos_sin for float tensors:
+// Evaluated in double and rounded once, like the PyTorch reference (models/crocodvo/pos_embed.py
+// builds its tables in float64):
 //   inv_freq = f0 / base ** (arange(0, D, 2) / D),  D = head_dim / 2 (CroCo itself has f0 = 1)
 //   angle = p * inv_freq, cos(angle), sin(angle).
 void rope2d_tables(int head_dim, int max_pos, float base, float f0, float* cos_table, float* sin_table) {
   const int d = head_dim / 2;
   const int q = head_dim / 4;
   for (int i = 0; i < q; ++i) {
-    const float expo = static_cast<float>(2 * i) / static_cast<float>(d);
-    const float inv_freq = f0 / std::pow(base, expo);
+    const double inv_freq = double(f0) / std::pow(double(base), double(2 * i) / double(d));
     for (int p = 0; p < max_pos; ++p) {
-      const float angle = static_cast<float>(p) * inv_freq;
-      cos_table[static_cast<std::ptrdiff_t>(p) * q + i] = std::cos(angle);
-      sin_table[static_cast<std::ptrdiff_t>(p) * q + i] = std::sin(angle);
+      const double angle = double(p) * inv_freq;
+      cos_table[static_cast<std::ptrdiff_t>(p) * q + i] = static_cast<float>(std::cos(angle));
+      sin_table[static_cast<std::ptrdiff_t>(p) * q + i] = static_cast<float>(std::sin(angle));
     }
   }
 }
