@@ -45,6 +45,7 @@ add_custom_target(dvo_schema DEPENDS ${DVO_GEN_DIR}/dvo_model_generated.h)
 
 add_subdirectory(kernels)
 add_subdirectory(runtime)
+add_subdirectory(converter)
 
 if(DVO_BUILD_TOOLS)
   find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
@@ -53,6 +54,11 @@ if(DVO_BUILD_TOOLS)
   else()
     message(STATUS "OpenCV not found: dvo_run is not built")
   endif()
+endif()
+
+option(DVO_BUILD_BENCH "Build dvo_bench and dvo_gemm_bench" ON)
+if(DVO_BUILD_BENCH)
+  include(${DVO_ROOT}/bench/kernels_bench.cmake)
 endif()
 
 if(DVO_BUILD_TESTS)

@@ -1,8 +1,23 @@
 """dvo_convert: a PyTorch CroCo-DVO checkpoint -> the versioned .dvo model file.
 
-    dvo_convert CHECKPOINT -o OUT.dvo [--precision fp32] [--height H --width W] [--variant V]
+    dvo_convert CHECKPOINT -o OUT.dvo [--precision fp32|fp16|int8] [--height H --width W] [--variant V]
                 [--dpt-hooks a,b,c,d] [--name NAME] [--quiet]
+                [--stage-precision encoder=int8,dpt=fp16,...] [--layer-precision depth_head.head.4=fp32,...]
+                [--int8-convs fp16|fp32] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod]
+                [--calibrate FRAMES_DIR [--calib-frames N] [--calib-percentile P] [--activations static|dynamic]
+                 [--report REPORT.json]]
     dvo_convert --inspect FILE.dvo
+
+Precisions (docs/QUANTIZATION.md): fp32 writes format 1.0 files, byte for byte as before. fp16
+stores Linear and convolution weights as IEEE half (biases, norms, positional tables and the two
+transposed convolutions stay fp32). int8 stores Linear weights (with the patch embedding and the
+DPT 1x1 convolutions, which the runtime runs as Linear layers) as symmetric per-output-channel
+int8; 3x3 convolutions, which have no int8 kernels, as --int8-convs (default fp16). Per stage
+(patch_embed, encoder, decoder (with decoder_embed), linear_head, dpt, pose) and per layer
+(module name) overrides refine --precision. Activations of int8 layers are quantised per token at
+run time, or with static scales calibrated on frames (--calibrate); the calibration prints a
+per-layer error report (and --report writes it as JSON). --pack writes the int8/fp16 Linear
+weights in a kernel family's layout so the runtime uses them in place.
 
 Checkpoint layouts accepted (docs/MODEL_FORMAT.md, "Converting"):
   training   {'model', 'dvo_config'}       written by models/crocodvo/checkpoint.py
@@ -34,10 +49,21 @@ for _p in (_HERE, _MODELS):
 import numpy as np  # noqa: E402
 
 import dvo_format  # noqa: E402
+import dvo_packing  # noqa: E402
+import dvo_quant  # noqa: E402
 
 PRODUCER = dvo_format.DEFAULT_PRODUCER
 PRECISIONS = ("fp32", "fp16", "int8")
 POS_EMBED_BUFFERS = ("enc_pos_embed", "dec_pos_embed")
+STAGES = ("patch_embed", "encoder", "decoder", "linear_head", "dpt", "pose")
+# What an int8 stage stores its 3x3 convolutions as (the runtime has no int8 convolutions).
+DEFAULT_INT8_CONVS = "fp16"
+# --precision int8 quantises the stages where int8 pays and the error budget allows; the others
+# default to fp16 (measured per stage on the bundled random models, docs/QUANTIZATION.md: the
+# patch embedding, the DPT 1x1 convolutions and the pose head each cost a large share of the
+# int8 error budget for a small share of the multiply-adds). --stage-precision overrides.
+INT8_RECIPE = {"patch_embed": "fp16", "encoder": "int8", "decoder": "int8", "linear_head": "fp16",
+               "dpt": "fp16", "pose": "fp16"}
 
 
 class ConvertError(ValueError):
@@ -52,6 +78,10 @@ class ConvertResult(NamedTuple):
     parameters: int
     file_size: int
     notes: List[str]       # dropped keys, recomputed embeddings, inferred fields
+    dtypes: Dict[str, int] = {}           # stored dtype -> number of tensors
+    layers: Dict[str, Tuple[str, str, str]] = {}  # weight module -> (kind, stage, stored dtype)
+    report: Optional[Dict[str, Any]] = None  # the calibration / quantisation report (--calibrate)
+    version: Tuple[int, int] = (1, 0)
 
 
 # ---- loading and layout detection ---------------------------------------------------------
@@ -376,20 +406,169 @@ def _describe_cfg(cfg) -> str:
     return f"{cfg.name} {cfg.variant} ({cfg.pos_embed}, {cfg.depth_head} head, adapters {cfg.adapter_dim})"
 
 
+# ---- precisions ---------------------------------------------------------------------------
+
+def stage_of(name: str) -> str:
+    """The stage a state-dict name (or module name) belongs to."""
+    if name.startswith("patch_embed"):
+        return "patch_embed"
+    if name.startswith(("enc_blocks.", "enc_norm", "enc_pos_embed")):
+        return "encoder"
+    if name.startswith(("decoder_embed", "dec_blocks.", "dec_norm", "dec_pos_embed")):
+        return "decoder"
+    if name.startswith("depth_head.proj"):
+        return "linear_head"
+    if name.startswith("depth_head."):
+        return "dpt"
+    if name.startswith("pose_head."):
+        return "pose"
+    raise ConvertError(f"tensor {name!r} belongs to no known stage")
+
+
+def _parse_assignments(spec, what: str) -> Dict[str, str]:
+    if spec is None or spec == "":
+        return {}
+    if isinstance(spec, Mapping):
+        items = [(str(k), str(v)) for k, v in spec.items()]
+    else:
+        items = []
+        for part in str(spec).replace(" ", "").split(","):
+            if not part:
+                continue
+            if "=" not in part:
+                raise ConvertError(f"{what} {part!r}: expected NAME=PRECISION")
+            k, v = part.split("=", 1)
+            items.append((k, v))
+    out: Dict[str, str] = {}
+    for k, v in items:
+        if v not in PRECISIONS:
+            raise ConvertError(f"{what} {k}={v}: precision must be one of {', '.join(PRECISIONS)}")
+        out[k] = v
+    return out
+
+
+def parse_stage_precision(spec) -> Dict[str, str]:
+    """'encoder=int8,dpt=fp16' (or a dict) -> {stage: precision}; unknown stages are an error."""
+    out = _parse_assignments(spec, "--stage-precision")
+    for k in out:
+        if k not in STAGES:
+            raise ConvertError(f"--stage-precision {k}: unknown stage; stages: {', '.join(STAGES)}")
+    return out
+
+
+def module_kinds(model) -> Dict[str, str]:
+    """Weight-bearing module name -> linear | patch | conv1x1 | conv | convT (norms excluded)."""
+    nn = _torch().nn
+    out = {}
+    for name, m in model.named_modules():
+        if isinstance(m, nn.ConvTranspose2d):
+            out[name] = "convT"
+        elif isinstance(m, nn.Conv2d):
+            if name == "patch_embed.proj":
+                out[name] = "patch"
+            elif tuple(m.kernel_size) == (1, 1) and tuple(m.stride) == (1, 1):
+                out[name] = "conv1x1"
+            else:
+                out[name] = "conv"
+        elif isinstance(m, nn.Linear):
+            out[name] = "linear"
+    return out
+
+
+def _stored_dtype(kind: str, precision: str, int8_convs: str) -> str:
+    if precision == "fp32" or kind == "convT":   # transposed convs: tiny, always fp32
+        return "F32"
+    if precision == "fp16":
+        return "F16"
+    if kind in ("linear", "patch", "conv1x1"):   # Linear layers to the runtime
+        return "I8"
+    return "F16" if int8_convs == "fp16" else "F32"
+
+
+def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=None, layer_precision=None,
+                    int8_convs: str = DEFAULT_INT8_CONVS) -> Dict[str, Tuple[str, str, str, str]]:
+    """module -> (kind, stage, requested precision, stored dtype) for every weight module.
+
+    Order of precedence: --layer-precision (a module name, or a prefix of whole name components:
+    'enc_blocks.0' covers that block), then --stage-precision, then --precision (int8: INT8_RECIPE
+    per stage).
+    """
+    if precision not in PRECISIONS:
+        raise ConvertError(f"--precision {precision}: expected one of {', '.join(PRECISIONS)}")
+    if int8_convs not in ("fp16", "fp32"):
+        raise ConvertError(f"--int8-convs {int8_convs}: expected fp16 or fp32")
+    stages = parse_stage_precision(stage_precision)
+    layers = _parse_assignments(layer_precision, "--layer-precision")
+    used = {k: False for k in layers}
+    plan = {}
+    for name, kind in kinds.items():
+        stage = stage_of(name)
+        prec = stages.get(stage, INT8_RECIPE[stage] if precision == "int8" else precision)
+        best = None
+        for key in layers:
+            if name == key or name.startswith(key + "."):
+                if best is None or len(key) > len(best):
+                    best = key
+        if best is not None:
+            prec = layers[best]
+            used[best] = True
+        plan[name] = (kind, stage, prec, _stored_dtype(kind, prec, int8_convs))
+    unknown = [k for k, u in used.items() if not u]
+    if unknown:
+        raise ConvertError(f"--layer-precision {unknown[0]}: no layer of this model is called that "
+                           f"(module names as in the state dict, e.g. depth_head.head.4 or enc_blocks.0.mlp.fc1)")
+    return plan
+
+
+def _summary(plan: Mapping[str, Tuple[str, str, str, str]]) -> str:
+    """'int8' / 'fp16' / 'fp32' when uniform, else per stage: 'encoder int8, dpt int8+fp16, ...'."""
+    req = {p[2] for p in plan.values()}
+    if len(req) == 1:
+        return req.pop()
+    if all(p[2] == INT8_RECIPE[p[1]] for p in plan.values()):
+        return "int8 (encoder, decoder; fp16 elsewhere)"
+    parts = []
+    for st in STAGES:
+        ps = sorted({p[2] for p in plan.values() if p[1] == st})
+        if ps:
+            parts.append(f"{st} {'+'.join(ps)}")
+    return "mixed (" + ", ".join(parts) + ")"
+
+
 # ---- conversion ---------------------------------------------------------------------------
 
 def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[int] = None,
             width: Optional[int] = None, variant: Optional[str] = None, dpt_hooks=None,
-            name: Optional[str] = None, quiet: bool = True, log=None) -> ConvertResult:
+            name: Optional[str] = None, quiet: bool = True, log=None, stage_precision=None,
+            layer_precision=None, int8_convs: str = DEFAULT_INT8_CONVS, pack: str = "reference",
+            calibrate: Optional[str] = None, calib_frames: int = 24, calib_percentile: float = 99.99,
+            activations: Optional[str] = None, report: Optional[str] = None,
+            calib_images: Optional[Sequence[Any]] = None, auto_precision: bool = False,
+            budget=None) -> ConvertResult:
     """Converts a checkpoint (a path or an already-loaded object) to OUT_PATH.
 
-    Options mirror the CLI flags.  Raises ConvertError (a ValueError) with a one-line message.
-    With quiet=False the summary line goes to `log` (default stdout) and notes to stderr.
+    Options mirror the CLI flags (calib_images: uint8 [H, W, 3] frames instead of a --calibrate
+    folder).  Raises ConvertError (a ValueError) with a one-line message.  With quiet=False the
+    summary line goes to `log` (default stdout), notes and the calibration report to stderr.
     """
     if precision not in PRECISIONS:
         raise ConvertError(f"--precision {precision}: expected one of {', '.join(PRECISIONS)}")
-    if precision != "fp32":
-        raise ConvertError(f"--precision {precision} is not supported yet (format 1.0 converts fp32 only)")
+    if pack not in dvo_packing.FAMILIES:
+        raise ConvertError(f"--pack {pack}: expected one of {', '.join(dvo_packing.FAMILIES)}")
+    calibrating = calibrate is not None or calib_images is not None
+    if activations is None:
+        activations = "static" if calibrating else "dynamic"
+    if activations not in ("static", "dynamic"):
+        raise ConvertError(f"--activations {activations}: expected static or dynamic")
+    if activations == "static" and not calibrating:
+        raise ConvertError("--activations static needs calibration frames (--calibrate DIR)")
+    if report is not None and not calibrating:
+        raise ConvertError("--report needs calibration frames (--calibrate DIR)")
+    if auto_precision and not calibrating:
+        raise ConvertError("--auto-precision needs calibration frames (--calibrate DIR)")
+    budget_d = parse_budget(budget)
+    if not (0.0 < float(calib_percentile) <= 100.0):
+        raise ConvertError(f"--calib-percentile {calib_percentile}: expected a value in (0, 100]")
     torch = _torch()
     from crocodvo.pos_embed import cosine_pos_embed_2d
 
@@ -403,7 +582,10 @@ def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[in
     expected = model.state_dict()
     check_tensors(sd, expected, f"{cfg.name} {cfg.variant}")
     kinds = stored_layouts(model)
+    plan = plan_precisions(module_kinds(model), precision, stage_precision, layer_precision, int8_convs)
     del model
+    if calibrating and not any(p[3] in ("I8", "F16") for p in plan.values()):
+        notes.append("calibration frames given for an fp32 model: the report compares fp32 with itself")
 
     if (height is not None or width is not None):
         h = cfg.img_height if height is None else int(height)
@@ -416,32 +598,141 @@ def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[in
         target = cfg
     regrid = (target.grid_h, target.grid_w) != (cfg.grid_h, cfg.grid_w)
 
-    tensors: List[Tuple[str, np.ndarray]] = []
+    floats: Dict[str, np.ndarray] = {}
     for k in expected:
         if target.pos_embed == "cosine" and k in POS_EMBED_BUFFERS and regrid:
             dim = target.enc_dim if k == "enc_pos_embed" else target.dec_dim
             a = cosine_pos_embed_2d(dim, target.grid_h, target.grid_w).numpy().astype(np.float32)
         else:
             a = sd[k].detach().to(device="cpu", dtype=torch.float32).contiguous().numpy()
-        tensors.append((k, to_stored_layout(kinds.get(k), a)))
+        floats[k] = a
     if target.pos_embed == "cosine":
         if regrid:
             notes.append(f"recomputed enc/dec_pos_embed for the {target.grid_w}x{target.grid_h} patch grid "
                          f"(checkpoint: {cfg.grid_w}x{cfg.grid_h})")
 
-    desc = (f"converted from {label} ({layout} layout) at {target.img_width}x{target.img_height}, fp32; "
+    # Calibration and the error report run the float PyTorch model at the target resolution.
+    rep = None
+    if calibrating:
+        plan, rep = _calibrate(target, floats, plan, calibrate, calib_images, calib_frames, float(calib_percentile),
+                               activations == "static", budget_d if auto_precision else None,
+                               None if quiet else sys.stderr)
+        if auto_precision:
+            a = rep["auto_precision"]
+            notes.append(f"--auto-precision: {len(a['fp16'])} of the int8 layers moved to fp16 "
+                         f"({100 * a['int8_mac_fraction']:.0f}% of the int8 multiply-adds kept); emulated "
+                         f"{'within' if a['within_budget'] else 'NOT within'} the budget")
+    input_scales = rep["input_scales"] if rep else {}
+
+    tensors: List[Any] = []
+    dtypes: Dict[str, int] = {}
+    for k in expected:
+        a = to_stored_layout(kinds.get(k), floats[k])
+        mod = k[:-len(".weight")] if k.endswith(".weight") else None
+        dt = plan[mod][3] if mod in plan else "F32"
+        dtypes[dt] = dtypes.get(dt, 0) + 1
+        if dt == "F32":
+            tensors.append((k, a))
+            continue
+        kind = plan[mod][0]
+        packable = pack != "reference" and kind in ("linear", "patch", "conv1x1")
+        if dt == "F16":
+            try:
+                h = dvo_quant.to_fp16(a, k)
+            except ValueError as e:
+                raise ConvertError(str(e)) from None
+            if packable:
+                tensors.append(dvo_format.TensorData(k, dvo_packing.pack(pack, h.reshape(h.shape[0], -1)),
+                                                     shape=a.shape, dtype="F16", packing=pack))
+            else:
+                tensors.append(dvo_format.TensorData(k, h))
+            continue
+        q, scales = dvo_quant.quantize_weight_rows(a.reshape(a.shape[0], -1))
+        s_in = float(input_scales.get(mod, 0.0))
+        if packable:
+            tensors.append(dvo_format.TensorData(k, dvo_packing.pack(pack, q, scales), shape=a.shape, dtype="I8",
+                                                 packing=pack, scale=scales, axis=0, input_scale=s_in))
+        else:
+            tensors.append(dvo_format.TensorData(k, q.reshape(a.shape), scale=scales, axis=0, input_scale=s_in))
+    if any(p[2] == "int8" and p[0] == "conv" for p in plan.values()):
+        notes.append(f"int8: 3x3 convolutions stored {int8_convs} (the runtime has no int8 convolutions)")
+    if pack != "reference":
+        notes.append(f"--pack {pack}: int8/fp16 Linear weights pre-packed; fp32 weights and convolutions stay in "
+                     f"the reference layout (packed by the runtime at load)")
+
+    summary = _summary(plan)
+    act = "" if "I8" not in dtypes else (", static activation scales" if activations == "static" else
+                                           ", dynamic activations")
+    desc = (f"converted from {label} ({layout} layout) at {target.img_width}x{target.img_height}, {summary}{act}"
+            + (f", packed for {pack}" if pack != "reference" else "") + "; "
             f"stored layouts: Linear [out,in], Conv2d OHWI, ConvTranspose2d [kh,kw,O,I]")
     info = dvo_format.write_dvo(out_path, target, tensors, name=target.name, variant=target.variant,
                                 producer=PRODUCER, description=desc)
-    params = int(sum(a.size for _, a in tensors))
-    res = ConvertResult(out_path, target, layout, info["tensors"], params, info["file_size"], notes)
+    params = int(sum(a.size for a in floats.values()))
+    res = ConvertResult(out_path, target, layout, info["tensors"], params, info["file_size"], notes, dtypes,
+                        {m: (p[0], p[1], p[3]) for m, p in plan.items()}, rep, (1, info["version_minor"]))
+    if rep is not None and report:
+        import json
+        with open(report, "w") as f:
+            json.dump(rep, f, indent=1)
     if not quiet:
         for n in notes:
             print(f"dvo_convert: note: {n}", file=sys.stderr)
+        if rep is not None:
+            print(dvo_quant.format_report(rep), file=sys.stderr)
         print(f"dvo_convert: wrote {out_path}: {res.tensors} tensors, {params} parameters, {res.file_size} bytes; "
-              f"{_describe_cfg(target)}, {target.img_width}x{target.img_height}, fp32; from {label} ({layout})",
+              f"{_describe_cfg(target)}, {target.img_width}x{target.img_height}, {summary}{act}; from {label} ({layout})",
               file=log or sys.stdout)
     return res
+
+
+def parse_budget(spec) -> Dict[str, float]:
+    """'absrel=0.01,rot=0.05,trans=1' (or a dict) -> the int8 budget of docs/QUANTIZATION.md."""
+    out = {"depth_absrel": 0.01, "rotation_deg": 0.05, "translation_dir_deg": 1.0}
+    alias = {"absrel": "depth_absrel", "rot": "rotation_deg", "trans": "translation_dir_deg"}
+    if spec is None or spec == "":
+        return out
+    items = spec.items() if isinstance(spec, Mapping) else (p.split("=", 1) for p in str(spec).replace(" ", "").split(",") if p)
+    for k, v in items:
+        key = alias.get(k, k)
+        if key not in out:
+            raise ConvertError(f"--budget {k}: expected absrel, rot or trans")
+        try:
+            out[key] = float(v)
+        except ValueError:
+            raise ConvertError(f"--budget {k}={v}: not a number") from None
+    return out
+
+
+def _calibrate(target, floats: Mapping[str, np.ndarray], plan, folder, images, limit: int, percentile: float,
+               static: bool, budget: Optional[Dict[str, float]], log) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """(the plan, after --auto-precision's changes; the calibration report)."""
+    torch = _torch()
+    from crocodvo.model import CroCoDVO
+    if images is None:
+        try:
+            frames, _ = dvo_quant.load_frames(folder, limit)
+        except ValueError as e:
+            raise ConvertError(str(e)) from None
+    else:
+        frames = [np.ascontiguousarray(f, dtype=np.uint8) for f in images][:limit if limit > 0 else None]
+        if not frames:
+            raise ConvertError("calibration: no frames given")
+    model = CroCoDVO(target).eval()
+    model.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in floats.items()}, strict=True)
+    layers = {m: (p[0], "int8" if p[3] == "I8" else "fp16", p[1]) for m, p in plan.items() if p[3] in ("I8", "F16")}
+    rep = dvo_quant.calibrate_and_report(model, target, frames, layers, percentile, static)
+    if budget is None:
+        return plan, rep
+    auto = dvo_quant.auto_precision(model, target, frames, layers, rep["input_scales"], budget, log)
+    plan = dict(plan)
+    for m in auto["fp16"]:
+        kind, stage, _, _ = plan[m]
+        plan[m] = (kind, stage, "fp16", "F16")
+    layers = {m: (p[0], "int8" if p[3] == "I8" else "fp16", p[1]) for m, p in plan.items() if p[3] in ("I8", "F16")}
+    rep = dvo_quant.calibrate_and_report(model, target, frames, layers, percentile, static)
+    rep["auto_precision"] = {k: v for k, v in auto.items() if k != "end_to_end"} | {"budget": budget}
+    return plan, rep
 
 
 # ---- CLI ----------------------------------------------------------------------------------
@@ -457,7 +748,29 @@ def _parser() -> argparse.ArgumentParser:
                        "{'model'} (CroCo v1 defaults), or a bare state dict. See docs/MODEL_FORMAT.md.")
     p.add_argument("checkpoint", nargs="?", help="PyTorch checkpoint (.pth)")
     p.add_argument("-o", "--output", help="output .dvo file")
-    p.add_argument("--precision", default="fp32", help="fp32 (fp16/int8: not supported yet)")
+    p.add_argument("--precision", default="fp32", help="fp32 (default), fp16 or int8 (docs/QUANTIZATION.md)")
+    p.add_argument("--stage-precision", metavar="STAGE=P,...",
+                   help=f"per-stage precision overrides; stages: {', '.join(STAGES)}")
+    p.add_argument("--layer-precision", metavar="MODULE=P,...",
+                   help="per-layer overrides by module name or name prefix, e.g. depth_head.head.4=fp32")
+    p.add_argument("--int8-convs", default=DEFAULT_INT8_CONVS, choices=("fp16", "fp32"),
+                   help=f"what int8 stages store 3x3 convolutions as (default {DEFAULT_INT8_CONVS})")
+    p.add_argument("--pack", default="reference", choices=dvo_packing.FAMILIES,
+                   help="store int8/fp16 Linear weights in this kernel family's layout (default reference)")
+    p.add_argument("--calibrate", metavar="FRAMES_DIR",
+                   help="PNG/JPG frames of a video: static activation scales + per-layer error report")
+    p.add_argument("--calib-frames", type=int, default=24, help="frames used for calibration (default 24; 0: all)")
+    p.add_argument("--calib-percentile", type=float, default=99.99,
+                   help="input_scale = this percentile of |x| / 127 (default 99.99; 100 = max)")
+    p.add_argument("--activations", choices=("static", "dynamic"),
+                   help="int8 activation scales: static (default with --calibrate) or dynamic per token")
+    p.add_argument("--report", metavar="REPORT.json", help="write the calibration report as JSON")
+    p.add_argument("--auto-precision", action="store_true",
+                   help="move the int8 layers that hurt most (per multiply-add) to fp16 until the emulated "
+                        "end-to-end error on the calibration frames meets --budget")
+    p.add_argument("--budget", metavar="absrel=A,rot=R,trans=T",
+                   help="--auto-precision's target: depth AbsRel, rotation and translation-direction differences "
+                        "in degrees (default absrel=0.01,rot=0.05,trans=1)")
     p.add_argument("--height", type=int, help="target image height (multiple of the patch); default: the checkpoint's")
     p.add_argument("--width", type=int, help="target image width (multiple of the patch); default: the checkpoint's")
     p.add_argument("--variant", help="variant name (dvo, dvo+ad, dvo+dpt, dvo+dpt+ad, dvo-dpt(e), dvo+dpt(e)+ad); "
@@ -482,7 +795,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if not args.output:
             raise ConvertError("no output file given (-o OUT.dvo)")
         convert(args.checkpoint, args.output, precision=args.precision, height=args.height, width=args.width,
-                variant=args.variant, dpt_hooks=args.dpt_hooks, name=args.name, quiet=args.quiet)
+                variant=args.variant, dpt_hooks=args.dpt_hooks, name=args.name, quiet=args.quiet,
+                stage_precision=args.stage_precision, layer_precision=args.layer_precision,
+                int8_convs=args.int8_convs, pack=args.pack, calibrate=args.calibrate, calib_frames=args.calib_frames,
+                calib_percentile=args.calib_percentile, activations=args.activations, report=args.report,
+                auto_precision=args.auto_precision, budget=args.budget)
     except BrokenPipeError:  # `dvo_convert --inspect F | head`: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -8,6 +8,11 @@
 This module depends on numpy and the generated bindings under converter/dvo/fb only (no torch),
 so tools and tests can read a file without the PyTorch reference.  `python3 dvo_format.py FILE`
 prints the preamble, the hyper-parameters and the tensor table.
+
+Format 1.1 (docs/MODEL_FORMAT.md) adds fp16 (F16) and int8 (I8, symmetric per-output-channel
+`quant`, optional static activation scale `quant.input_scale`) tensors and pre-packed Linear
+weights (`packing`, layouts in dvo_packing.py). A file that uses none of them is written as 1.0,
+byte for byte what format 1.0 wrote.
 """
 from __future__ import annotations
 
@@ -28,11 +33,15 @@ import flatbuffers  # noqa: E402
 from dvo.fb import DType as _DType  # noqa: E402
 from dvo.fb import HyperParams as _HP  # noqa: E402
 from dvo.fb import Model as _Model  # noqa: E402
+from dvo.fb import Quantization as _Quant  # noqa: E402
 from dvo.fb import Tensor as _Tensor  # noqa: E402
+
+import dvo_packing  # noqa: E402
 
 MAGIC = b"CROCODVO"
 VERSION_MAJOR = 1
-VERSION_MINOR = 0
+VERSION_MINOR = 1          # this reader/writer's version: reads every 1.x file
+VERSION_MINOR_FP32 = 0     # what a plain fp32, unpacked file is written as (format 1.0 bytes)
 PREAMBLE_SIZE = 64
 ALIGN = 64
 FILE_IDENTIFIER = b"DVOM"
@@ -49,8 +58,9 @@ _DTYPES = {  # schema DType -> (name, numpy dtype, bytes per element)
     _DType.DType.U8: ("U8", np.dtype("u1"), 1),
     _DType.DType.I32: ("I32", np.dtype("<i4"), 4),
 }
-# What this reader returns as arrays (a later version adds quantised dtypes).
-_READABLE_DTYPES = {_DType.DType.F32}
+_DTYPE_BY_NAME = {v[0]: k for k, v in _DTYPES.items()}
+# What this reader returns as arrays: fp32, fp16 (float16 arrays) and int8 with quantisation.
+_READABLE_DTYPES = {_DType.DType.F32, _DType.DType.F16, _DType.DType.I8}
 
 _POS_EMBED = {"cosine": 0, "RoPE": 1}
 _DEPTH_HEAD = {"linear": 0, "dpt": 1}
@@ -91,7 +101,7 @@ def format_rope(base: float) -> str:
 # ---- preamble ------------------------------------------------------------------------------
 
 def pack_preamble(fb_size: int, data_offset: int, data_size: int, *,
-                  version: Tuple[int, int] = (VERSION_MAJOR, VERSION_MINOR), flags: int = 0,
+                  version: Tuple[int, int] = (VERSION_MAJOR, VERSION_MINOR_FP32), flags: int = 0,
                   fb_offset: int = PREAMBLE_SIZE) -> bytes:
     head = _PREAMBLE.pack(MAGIC, version[0], version[1], PREAMBLE_SIZE, fb_offset, fb_size,
                           data_offset, data_size, data_offset + data_size, flags)
@@ -150,20 +160,32 @@ def config_dict_from_hparams(hp: Mapping[str, Any], name: str, variant: str) -> 
     return d
 
 
-def _build_flatbuffer(hp: Mapping[str, Any], table: Sequence[Tuple[str, Tuple[int, ...], int, int]],
+def _build_flatbuffer(hp: Mapping[str, Any], table: Sequence["_Entry"],
                       name: str, variant: str, producer: str, description: str) -> bytes:
     b = flatbuffers.Builder(4096)
     b.ForceDefaults(True)  # every scalar is present: a reader never depends on schema defaults
     t_offs = []
-    for tname, shape, off, size in table:
-        s_name = b.CreateString(tname)
-        s_shape = b.CreateNumpyVector(np.asarray(shape, dtype="<i8").reshape(-1))
+    for e in table:
+        s_name = b.CreateString(e.name)
+        s_shape = b.CreateNumpyVector(np.asarray(e.shape, dtype="<i8").reshape(-1))
+        o_quant = None
+        if e.scale is not None:
+            v_scale = b.CreateNumpyVector(np.asarray(e.scale, dtype="<f4").reshape(-1))
+            _Quant.Start(b)
+            _Quant.AddScale(b, v_scale)
+            _Quant.AddAxis(b, e.axis)
+            _Quant.AddInputScale(b, e.input_scale)
+            o_quant = _Quant.End(b)
         _Tensor.Start(b)
         _Tensor.AddName(b, s_name)
         _Tensor.AddShape(b, s_shape)
-        _Tensor.AddDtype(b, _DType.DType.F32)
-        _Tensor.AddDataOffset(b, off)
-        _Tensor.AddDataSize(b, size)
+        _Tensor.AddDtype(b, _DTYPE_BY_NAME[e.dtype])
+        _Tensor.AddDataOffset(b, e.offset)
+        _Tensor.AddDataSize(b, e.size)
+        if o_quant is not None:
+            _Tensor.AddQuant(b, o_quant)
+        if e.packing != "reference":  # format 1.1 field, absent (= Reference) otherwise
+            _Tensor.AddPacking(b, dvo_packing.PACKING_ENUM[e.packing])
         t_offs.append(_Tensor.End(b))
     _Model.StartTensorsVector(b, len(t_offs))
     for o in reversed(t_offs):
@@ -197,42 +219,129 @@ def _build_flatbuffer(hp: Mapping[str, Any], table: Sequence[Tuple[str, Tuple[in
 
 # ---- writer --------------------------------------------------------------------------------
 
-def write_dvo(path: str, cfg: Any, tensors: Iterable[Tuple[str, np.ndarray]], name: str = None,
+@dataclass
+class TensorData:
+    """One tensor for write_dvo beyond plain float32 (format 1.1).
+
+    data: the stored layout as float32 / float16 / int8, or, for a packed tensor, the packed bytes
+    (uint8, dvo_packing.pack) with `shape` the logical stored shape and `dtype` "I8" or "F16".
+    int8 tensors carry `scale` (one per index of `axis`, 0: per output channel) and optionally the
+    static activation scale `input_scale` (0 = dynamic).
+    """
+    name: str
+    data: np.ndarray
+    shape: Tuple[int, ...] = None
+    dtype: str = None
+    packing: str = "reference"
+    scale: np.ndarray = None
+    axis: int = 0
+    input_scale: float = 0.0
+
+
+@dataclass
+class _Entry:
+    name: str
+    shape: Tuple[int, ...]
+    dtype: str
+    offset: int
+    size: int
+    packing: str
+    scale: Any
+    axis: int
+    input_scale: float
+
+
+def _as_tensor_data(item) -> TensorData:
+    if isinstance(item, TensorData):
+        return item
+    tname, arr = item
+    return TensorData(str(tname), np.asarray(arr))
+
+
+def _prepare(t: TensorData) -> Tuple[TensorData, bytes]:
+    """Validates one tensor; returns it with shape/dtype filled in, and its bytes."""
+    arr = np.asarray(t.data)
+    np_to_dtype = {np.dtype(np.float32): "F32", np.dtype(np.float16): "F16", np.dtype(np.int8): "I8"}
+    if t.packing != "reference":
+        if t.packing not in dvo_packing.FAMILIES:
+            raise ValueError(f"tensor {t.name!r}: unknown packing {t.packing!r}")
+        if t.dtype not in dvo_packing.PACKED_DTYPES or t.shape is None or arr.dtype != np.uint8:
+            raise ValueError(f"tensor {t.name!r}: a packed tensor needs uint8 bytes, its logical shape and dtype I8/F16")
+        shape = tuple(int(v) for v in t.shape)
+        n, k = shape[0], int(np.prod(shape[1:], dtype=np.int64))
+        want = dvo_packing.packed_bytes(t.packing, t.dtype, n, k)
+        if arr.size != want:
+            raise ValueError(f"tensor {t.name!r}: {arr.size} packed bytes, {t.packing} {t.dtype} {list(shape)} needs {want}")
+        dtype, raw = t.dtype, np.ascontiguousarray(arr).tobytes()
+    else:
+        if arr.dtype not in np_to_dtype:
+            raise ValueError(f"tensor {t.name!r}: dtype {arr.dtype}; format {VERSION_MAJOR}.{VERSION_MINOR} writes "
+                             f"float32, float16 and int8")
+        dtype = np_to_dtype[arr.dtype]
+        if t.dtype is not None and t.dtype != dtype:
+            raise ValueError(f"tensor {t.name!r}: dtype {t.dtype} given for a {arr.dtype} array")
+        shape = tuple(int(v) for v in arr.shape)
+        if t.shape is not None and tuple(t.shape) != shape:
+            raise ValueError(f"tensor {t.name!r}: shape {tuple(t.shape)} given for an array of shape {shape}")
+        raw = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes()
+    if dtype == "I8":
+        if t.scale is None:
+            raise ValueError(f"tensor {t.name!r}: int8 needs per-channel scales")
+        scale = np.asarray(t.scale, dtype=np.float32).reshape(-1)
+        if not (0 <= t.axis < len(shape)) or scale.size != shape[t.axis]:
+            raise ValueError(f"tensor {t.name!r}: {scale.size} scales for axis {t.axis} of {list(shape)}")
+        if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
+            raise ValueError(f"tensor {t.name!r}: int8 scales must be finite and > 0")
+        if not (np.isfinite(t.input_scale) and t.input_scale >= 0):
+            raise ValueError(f"tensor {t.name!r}: input_scale {t.input_scale} must be finite and >= 0")
+    elif t.scale is not None:
+        raise ValueError(f"tensor {t.name!r}: only int8 tensors carry quantisation scales")
+    if dtype == "F16" and t.packing == "reference" and not np.all(np.isfinite(arr)):
+        raise ValueError(f"tensor {t.name!r}: fp16 values must be finite (a weight beyond +-65504?)")
+    out = TensorData(t.name, arr, shape, dtype, t.packing,
+                     None if t.scale is None else np.asarray(t.scale, dtype=np.float32).reshape(-1),
+                     int(t.axis), float(np.float32(t.input_scale)))
+    return out, raw
+
+
+def write_dvo(path: str, cfg: Any, tensors: Iterable[Any], name: str = None,
               variant: str = None, producer: str = DEFAULT_PRODUCER, description: str = "") -> Dict[str, int]:
-    """Writes a .dvo file; returns {"tensors", "file_size", "data_size", "flatbuffer_size"}.
+    """Writes a .dvo file; returns {"tensors", "file_size", "data_size", "flatbuffer_size", "version_minor"}.
 
     cfg: a DVOConfig or a mapping with its field names.  tensors: (state-dict name, float32
-    array already in the stored layout), written in the given order.  name/variant default to
-    cfg's.  The output is a pure function of the arguments (no timestamps), so conversion is
-    reproducible byte for byte.  The file is written to PATH.tmp and renamed into place.
+    array already in the stored layout) pairs, or TensorData for fp16 / int8 / packed tensors,
+    written in the given order.  name/variant default to cfg's.  The version is 1.0 when every
+    tensor is plain float32 (the exact bytes format 1.0 wrote), else 1.1.  The output is a pure
+    function of the arguments (no timestamps), so conversion is reproducible byte for byte.  The
+    file is written to PATH.tmp and renamed into place.
     """
     get = (lambda k: cfg[k]) if isinstance(cfg, Mapping) else (lambda k: getattr(cfg, k))
     name = get("name") if name is None else name
     variant = get("variant") if variant is None else variant
     hp = hparams_from_config(cfg)
 
-    arrays: List[Tuple[str, np.ndarray]] = []
+    prepared: List[Tuple[TensorData, bytes]] = []
     seen = set()
-    for tname, arr in tensors:
-        if tname in seen:
-            raise ValueError(f"tensor {tname!r} given twice")
-        seen.add(tname)
-        arr = np.asarray(arr)
-        if arr.dtype != np.float32:
-            raise ValueError(f"tensor {tname!r}: dtype {arr.dtype}, only float32 is written by format "
-                             f"{VERSION_MAJOR}.{VERSION_MINOR}")
-        arrays.append((tname, np.ascontiguousarray(arr, dtype="<f4")))
+    for item in tensors:
+        t = _as_tensor_data(item)
+        if t.name in seen:
+            raise ValueError(f"tensor {t.name!r} given twice")
+        seen.add(t.name)
+        prepared.append(_prepare(t))
 
-    table, off = [], 0
-    for tname, arr in arrays:
+    table: List[_Entry] = []
+    off = 0
+    for t, raw in prepared:
         off = align_up(off)
-        table.append((tname, tuple(int(s) for s in arr.shape), off, arr.nbytes))
-        off += arr.nbytes
+        table.append(_Entry(t.name, t.shape, t.dtype, off, len(raw), t.packing, t.scale, t.axis, t.input_scale))
+        off += len(raw)
     data_size = off
+    plain = all(e.dtype == "F32" and e.packing == "reference" and e.scale is None for e in table)
+    minor = VERSION_MINOR_FP32 if plain else VERSION_MINOR
 
     fb = _build_flatbuffer(hp, table, str(name), str(variant), str(producer), str(description))
     data_offset = align_up(PREAMBLE_SIZE + len(fb))
-    pre = pack_preamble(len(fb), data_offset, data_size)
+    pre = pack_preamble(len(fb), data_offset, data_size, version=(VERSION_MAJOR, minor))
 
     tmp = path + ".tmp"
     with open(tmp, "wb") as f:
@@ -240,13 +349,13 @@ def write_dvo(path: str, cfg: Any, tensors: Iterable[Tuple[str, np.ndarray]], na
         f.write(fb)
         f.write(b"\0" * (data_offset - PREAMBLE_SIZE - len(fb)))
         pos = 0
-        for (tname, arr), (_, _, t_off, _) in zip(arrays, table):
-            f.write(b"\0" * (t_off - pos))
-            f.write(arr.tobytes())
-            pos = t_off + arr.nbytes
+        for (_, raw), e in zip(prepared, table):
+            f.write(b"\0" * (e.offset - pos))
+            f.write(raw)
+            pos = e.offset + len(raw)
     os.replace(tmp, path)
-    return {"tensors": len(arrays), "file_size": data_offset + data_size, "data_size": data_size,
-            "flatbuffer_size": len(fb)}
+    return {"tensors": len(table), "file_size": data_offset + data_size, "data_size": data_size,
+            "flatbuffer_size": len(fb), "version_minor": minor}
 
 
 # ---- reader --------------------------------------------------------------------------------
@@ -255,12 +364,37 @@ def write_dvo(path: str, cfg: Any, tensors: Iterable[Tuple[str, np.ndarray]], na
 class DvoFile:
     preamble: Dict[str, Any]
     hparams: Dict[str, Any]                 # config-level values, see hparams_from_config
-    tensors: Dict[str, np.ndarray]          # name -> array in the stored layout, file order
+    # name -> array in the stored layout, file order: float32 (F32), float16 (F16), int8 (I8);
+    # a pre-packed tensor (table "packing" != "reference") is its raw packed bytes (uint8, 1-D).
+    tensors: Dict[str, np.ndarray]
     meta: Dict[str, Any] = field(default_factory=dict)  # name, variant, producer, description, table
 
     def config_dict(self) -> Dict[str, Any]:
         """A dict for models.crocodvo.config.config_from_dict (the DVOConfig the file describes)."""
         return config_dict_from_hparams(self.hparams, self.meta["name"], self.meta["variant"])
+
+    def entry(self, name: str) -> Dict[str, Any]:
+        """The tensor table row of `name` (name, shape, dtype, packing, quant, offsets)."""
+        for t in self.meta["table"]:
+            if t["name"] == name:
+                return t
+        raise KeyError(name)
+
+    def float_tensor(self, name: str) -> np.ndarray:
+        """The tensor as float32 in its stored layout: fp16 widened, int8 dequantised
+        (q * scale along the quantisation axis), packed tensors unpacked first."""
+        t = self.entry(name)
+        a = self.tensors[name]
+        if t["packing"] != "reference":
+            n, k = t["shape"][0], int(np.prod(t["shape"][1:], dtype=np.int64))
+            a, _ = dvo_packing.unpack(t["packing"], t["dtype"], a, n, k)
+            a = a.reshape(t["shape"])
+        if t["dtype"] == "I8":
+            q = t["quant"]
+            shape = [1] * a.ndim
+            shape[q["axis"]] = -1
+            return (a.astype(np.float32) * q["scale"].reshape(shape)).astype(np.float32)
+        return np.asarray(a, dtype=np.float32)
 
 
 def _check(cond: bool, what: str, path: str) -> None:
@@ -347,9 +481,18 @@ def read_dvo(path: str) -> DvoFile:
             tname = t.Name()
             _check(tname is not None, f"tensor #{i} has no name", path)
             shape = tuple(int(t.Shape(j)) for j in range(t.ShapeLength()))
+            q = t.Quant()
+            quant = None
+            if q is not None:
+                quant = {"scale": np.array([q.Scale(j) for j in range(q.ScaleLength())], dtype=np.float32),
+                         "zero_point": (None if q.ZeroPointIsNone() else
+                                        np.array([q.ZeroPoint(j) for j in range(q.ZeroPointLength())], dtype=np.int64)),
+                         "axis": int(q.Axis()), "input_scale": float(np.float32(q.InputScale()))}
+            pk = int(t.Packing())
             table.append({"name": tname.decode("utf-8"), "shape": shape, "dtype": t.Dtype(),
                           "data_offset": int(t.DataOffset()), "data_size": int(t.DataSize()),
-                          "quantized": t.Quant() is not None})
+                          "quantized": q is not None, "quant": quant,
+                          "packing": dvo_packing.FAMILIES[pk] if 0 <= pk < len(dvo_packing.FAMILIES) else pk})
     except ValueError:
         raise
     except Exception as e:  # a corrupt flatbuffer surfaces as struct/index errors
@@ -362,20 +505,46 @@ def read_dvo(path: str) -> DvoFile:
         _check(tn not in tensors, f"tensor {tn!r} appears twice", path)
         _check(t["dtype"] in _DTYPES, f"tensor {tn!r}: unknown dtype {t['dtype']}", path)
         dname, npdt, isz = _DTYPES[t["dtype"]]
+        code = t["dtype"]
         t["dtype"] = dname
-        _check(t["dtype"] == "F32" and not t["quantized"],
-               f"tensor {tn!r}: dtype {dname} is not supported by this reader (fp32 only)", path)
+        _check(code in _READABLE_DTYPES, f"tensor {tn!r}: dtype {dname} is not supported by this reader "
+               f"(F32, F16, I8)", path)
+        _check(isinstance(t["packing"], str), f"tensor {tn!r}: unknown packing enum value {t['packing']}", path)
         _check(all(s >= 0 for s in t["shape"]), f"tensor {tn!r}: negative dimension in {t['shape']}", path)
         n = int(np.prod(t["shape"], dtype=np.int64))
-        _check(t["data_size"] == n * isz,
-               f"tensor {tn!r}: data_size {t['data_size']} != prod{list(t['shape'])} * {isz}", path)
+        if dname == "I8":
+            q = t["quant"]
+            _check(q is not None, f"tensor {tn!r}: int8 without quantisation parameters", path)
+            _check(0 <= q["axis"] < len(t["shape"]) and q["scale"].size == t["shape"][q["axis"]],
+                   f"tensor {tn!r}: {q['scale'].size} quantisation scales for axis {q['axis']} of {list(t['shape'])}",
+                   path)
+            _check(bool(np.all(np.isfinite(q["scale"])) and np.all(q["scale"] > 0)),
+                   f"tensor {tn!r}: quantisation scales must be finite and > 0", path)
+            _check(q["zero_point"] is None or not np.any(q["zero_point"]),
+                   f"tensor {tn!r}: asymmetric int8 (non-zero zero points) is not supported", path)
+            _check(np.isfinite(q["input_scale"]) and q["input_scale"] >= 0,
+                   f"tensor {tn!r}: input_scale {q['input_scale']} must be finite and >= 0", path)
+        else:
+            _check(not t["quantized"], f"tensor {tn!r}: dtype {dname} carries quantisation parameters", path)
+        if t["packing"] != "reference":
+            _check(dname in dvo_packing.PACKED_DTYPES and len(t["shape"]) >= 2,
+                   f"tensor {tn!r}: {dname} {list(t['shape'])} cannot be packed for {t['packing']}", path)
+            want = dvo_packing.packed_bytes(t["packing"], dname, t["shape"][0], n // max(1, t["shape"][0]))
+            _check(t["data_size"] == want, f"tensor {tn!r}: data_size {t['data_size']} != the {t['packing']} "
+                   f"{dname} layout's {want} bytes", path)
+        else:
+            _check(t["data_size"] == n * isz,
+                   f"tensor {tn!r}: data_size {t['data_size']} != prod{list(t['shape'])} * {isz}", path)
         _check(t["data_offset"] % ALIGN == 0, f"tensor {tn!r}: data_offset {t['data_offset']} "
                f"is not a multiple of {ALIGN}", path)
         _check(t["data_offset"] + t["data_size"] <= d_size,
                f"tensor {tn!r}: bytes [{t['data_offset']}, {t['data_offset'] + t['data_size']}) "
                f"lie outside the data section ({d_size} bytes)", path)
         spans.append((t["data_offset"], t["data_offset"] + t["data_size"], tn))
-        tensors[tn] = np.frombuffer(raw, dtype=npdt, count=n, offset=d_off + t["data_offset"]).reshape(t["shape"])
+        if t["packing"] != "reference":
+            tensors[tn] = np.frombuffer(raw, dtype=np.uint8, count=t["data_size"], offset=d_off + t["data_offset"])
+        else:
+            tensors[tn] = np.frombuffer(raw, dtype=npdt, count=n, offset=d_off + t["data_offset"]).reshape(t["shape"])
     spans.sort()
     for (a0, a1, an), (b0, b1, bn) in zip(spans, spans[1:]):
         _check(a1 <= b0 or a0 == a1 or b0 == b1, f"tensors {an!r} and {bn!r} overlap", path)
@@ -397,14 +566,26 @@ def describe(path: str, tensors: bool = True) -> str:
     lines.append("hparams:")
     for k, v in d.hparams.items():
         lines.append(f"  {k:18s} {v}")
-    n_params = sum(int(a.size) for a in d.tensors.values())
-    lines.append(f"tensors: {len(d.tensors)}, {n_params} parameters")
+    n_params = sum(int(np.prod(t["shape"], dtype=np.int64)) for t in d.meta["table"])
+    counts = {}
+    for t in d.meta["table"]:
+        counts[t["dtype"]] = counts.get(t["dtype"], 0) + 1
+    lines.append(f"tensors: {len(d.tensors)}, {n_params} parameters ("
+                 + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) + ")")
     if tensors:
         w = max([len(t["name"]) for t in d.meta["table"]] + [4])
-        lines.append(f"  {'name':{w}s}  {'dtype':5s} {'shape':22s} {'offset':>10s} {'bytes':>10s}")
+        lines.append(f"  {'name':{w}s}  {'dtype':5s} {'shape':22s} {'offset':>10s} {'bytes':>10s}  notes")
         for t in d.meta["table"]:
             shape = "[" + ", ".join(str(s) for s in t["shape"]) + "]"
-            lines.append(f"  {t['name']:{w}s}  {t['dtype']:5s} {shape:22s} {t['data_offset']:>10d} {t['data_size']:>10d}")
+            notes = []
+            if t["packing"] != "reference":
+                notes.append(f"packed {t['packing']}")
+            if t["quant"] is not None:
+                q = t["quant"]
+                notes.append(f"per-channel scales {q['scale'].min():.3g}..{q['scale'].max():.3g}")
+                notes.append(f"input_scale {q['input_scale']:.4g}" if q["input_scale"] > 0 else "dynamic activations")
+            lines.append(f"  {t['name']:{w}s}  {t['dtype']:5s} {shape:22s} {t['data_offset']:>10d} {t['data_size']:>10d}"
+                         + ("  " + ", ".join(notes) if notes else ""))
     return "\n".join(lines)
 
 

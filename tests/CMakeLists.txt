@@ -17,3 +17,7 @@ target_include_directories(test_runtime PRIVATE ${DVO_ROOT}/runtime/src ${DVO_GE
 target_link_libraries(test_runtime PRIVATE dvo dvo_kernels GTest::gtest_main)
 target_compile_definitions(test_runtime PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
 gtest_discover_tests(test_runtime DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
+
+include(${DVO_ROOT}/tests/tools_tests.cmake)
+include(${DVO_ROOT}/tests/cpp/families_tests.cmake)
+include(${DVO_ROOT}/tests/cpp/quant_tests.cmake)

@@ -6,7 +6,7 @@
 //
 // Micro-kernel: 6 rows x 16 columns (12 ymm accumulators, 2 ymm of weights, 1 broadcast of a).
 // A is read in place (rows of the token matrix, lda). Loops, outer to inner:
-//   rows in chunks of up to kMc (the chunk of A stays in L2 while every panel sweeps it)
+//   rows in chunks of up to kMc = 168 (every panel sweeps the chunk's rows of A)
 //   panels of 16 columns
 //   k in blocks of kKc (one block of a panel, kKc x 16 floats, stays in L1 for all row tiles)
 //   row tiles of 6 (a last tile of 1..5 rows)
@@ -36,16 +36,12 @@ namespace {
 constexpr int kNr = 16;   // columns of a micro tile (2 ymm)
 constexpr int kMr = 6;    // rows of a micro tile
 constexpr int kKc = 256;  // k block: kKc x 16 floats of a panel = 16 KiB
-constexpr int kMcMax = 96;
+// Rows per chunk: a panel's weights are streamed once per chunk, so it is as tall as the stack
+// buffer allows (see vnni_f32.cc).
+constexpr int kMc = 28 * kMr;
 
 std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
 
-// Rows per chunk: the chunk's rows of A (mc x k floats) should stay in L2 (~512 KiB of it).
-int rows_per_chunk(int k) {
-  const int budget = (512 * 1024) / (4 * std::max(k, 1));
-  int mc = std::min(kMcMax, std::max(kMr, budget - budget % kMr));
-  return mc;
-}
 
 struct Epilogue {
   float* c;           // row 0 of the tile, column 0 of the half-panel
@@ -159,8 +155,8 @@ template <int PS>
 void gemm(const float* packed, int n, int k, const float* bias, const float* a, int lda, float* c, int ldc,
           float alpha, bool accumulate, int m_begin, int m_end) {
   if (m_end <= m_begin || n <= 0) return;
-  alignas(64) float part[kMcMax * kNr];
-  const int mc = rows_per_chunk(k);
+  alignas(64) float part[kMc * kNr];
+  const int mc = kMc;
   const int panels = (n + PS - 1) / PS;
   for (int i0 = m_begin; i0 < m_end; i0 += mc) {
     const int i1 = std::min(m_end, i0 + mc);

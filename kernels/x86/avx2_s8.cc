@@ -161,39 +161,58 @@ struct RunArgs {
 // ---- x86_avx2: vpmaddubsw / vpmaddwd with the sign trick -----------------------------------------
 constexpr int kAvx2Mr = 4;
 
+// Accumulators are indexed only by unrolled constant loops (so they stay in registers) and are
+// stored to an int32 block once per tile for the epilogue.
 template <int MR>
-inline void avx2_tile(const RunArgs& r, int row0, int p) {
-  __m256i acc[MR][2];
-  for (int i = 0; i < MR; ++i) acc[i][0] = acc[i][1] = _mm256_setzero_si256();
+inline void avx2_dot(const RunArgs& r, int row0, int p, int32_t* out) {
+  __m256i acc[MR * 2];
+#pragma GCC unroll 16
+  for (int t = 0; t < MR * 2; ++t) acc[t] = _mm256_setzero_si256();
   const __m256i ones = _mm256_set1_epi16(1);
   const uint8_t* wp = r.panel + std::size_t(p) * r.G * 64;
-  const uint8_t* ap[MR];
-  for (int i = 0; i < MR; ++i) ap[i] = r.qa + std::size_t(row0 + i) * r.qs;
+  const uint8_t* ap = r.qa + std::size_t(row0) * r.qs;
+  const std::size_t qs = r.qs;
   for (int g = 0; g < r.G; ++g) {
-    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + g * 64));
-    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + g * 64 + 32));
+    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + std::size_t(g) * 64));
+    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + std::size_t(g) * 64 + 32));
+#pragma GCC unroll 8
     for (int i = 0; i < MR; ++i) {
       int32_t a4;
-      std::memcpy(&a4, ap[i] + g * 4, 4);
+      std::memcpy(&a4, ap + i * qs + std::size_t(g) * 4, 4);
       const __m256i av = _mm256_set1_epi32(a4);
       const __m256i aa = _mm256_abs_epi8(av);
       const __m256i t0 = _mm256_madd_epi16(_mm256_maddubs_epi16(aa, _mm256_sign_epi8(w0, av)), ones);
       const __m256i t1 = _mm256_madd_epi16(_mm256_maddubs_epi16(aa, _mm256_sign_epi8(w1, av)), ones);
-      acc[i][0] = _mm256_add_epi32(acc[i][0], t0);
-      acc[i][1] = _mm256_add_epi32(acc[i][1], t1);
+      acc[2 * i] = _mm256_add_epi32(acc[2 * i], t0);
+      acc[2 * i + 1] = _mm256_add_epi32(acc[2 * i + 1], t1);
     }
   }
-  const int j0 = p * kPanel;
-  for (int i = 0; i < MR; ++i) {
-    float* crow = r.c + std::size_t(row0 + i) * r.ldc;
-    for (int h = 0; h < 2; ++h) {
-      const int j = j0 + h * 8;
-      const int valid = std::min(8, r.n - j);
-      if (valid <= 0) break;
-      epilogue8(acc[i][h], r.sa[row0 + i], r.scales + j, r.bias ? r.bias + j : nullptr, r.alpha, r.accumulate,
-                crow + j, valid);
+#pragma GCC unroll 16
+  for (int t = 0; t < MR * 2; ++t) _mm256_store_si256(reinterpret_cast<__m256i*>(out + t * 8), acc[t]);
+}
+
+// The epilogue of one tile from its int32 block; `corr` true subtracts 128 * col_sums (u8 inputs).
+void tile_epilogue(const RunArgs& r, int row0, int p, int rows, const int32_t* acc, bool corr) {
+  for (int h = 0; h < 2; ++h) {
+    const int j = p * kPanel + h * 8;
+    const int valid = std::min(8, r.n - j);
+    if (valid <= 0) break;
+    const __m256i cs = corr ? _mm256_slli_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(r.col_sums + j)), 7)
+                            : _mm256_setzero_si256();
+    for (int i = 0; i < rows; ++i) {
+      __m256i d = _mm256_load_si256(reinterpret_cast<const __m256i*>(acc + (2 * i + h) * 8));
+      if (corr) d = _mm256_sub_epi32(d, cs);
+      epilogue8(d, r.sa[row0 + i], r.scales + j, r.bias ? r.bias + j : nullptr, r.alpha, r.accumulate,
+                r.c + std::size_t(row0 + i) * r.ldc + j, valid);
     }
   }
+}
+
+template <int MR>
+void avx2_tile(const RunArgs& r, int row0, int p) {
+  alignas(32) int32_t acc[MR * 16];
+  avx2_dot<MR>(r, row0, p, acc);
+  tile_epilogue(r, row0, p, MR, acc, false);
 }
 
 template <typename Tile>
@@ -278,32 +297,28 @@ constexpr int kVnniYmmMr = 6;
 
 template <int MR>
 __attribute__((target("avxvnni"))) inline void avxvnni_tile(const RunArgs& r, int row0, int p) {
-  __m256i acc[MR][2];
-  for (int i = 0; i < MR; ++i) acc[i][0] = acc[i][1] = _mm256_setzero_si256();
+  __m256i acc[MR * 2];
+#pragma GCC unroll 16
+  for (int t = 0; t < MR * 2; ++t) acc[t] = _mm256_setzero_si256();
   const uint8_t* wp = r.panel + std::size_t(p) * r.G * 64;
-  const uint8_t* ap[MR];
-  for (int i = 0; i < MR; ++i) ap[i] = r.qa + std::size_t(row0 + i) * r.qs;
+  const uint8_t* ap = r.qa + std::size_t(row0) * r.qs;
+  const std::size_t qs = r.qs;
   for (int g = 0; g < r.G; ++g) {
-    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + g * 64));
-    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + g * 64 + 32));
+    const __m256i w0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + std::size_t(g) * 64));
+    const __m256i w1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(wp + std::size_t(g) * 64 + 32));
+#pragma GCC unroll 8
     for (int i = 0; i < MR; ++i) {
       int32_t a4;
-      std::memcpy(&a4, ap[i] + g * 4, 4);
+      std::memcpy(&a4, ap + i * qs + std::size_t(g) * 4, 4);
       const __m256i av = _mm256_set1_epi32(a4);
-      acc[i][0] = _mm256_dpbusd_avx_epi32(acc[i][0], av, w0);
-      acc[i][1] = _mm256_dpbusd_avx_epi32(acc[i][1], av, w1);
+      acc[2 * i] = _mm256_dpbusd_avx_epi32(acc[2 * i], av, w0);
+      acc[2 * i + 1] = _mm256_dpbusd_avx_epi32(acc[2 * i + 1], av, w1);
     }
   }
-  const int j0 = p * kPanel;
-  for (int h = 0; h < 2; ++h) {
-    const int j = j0 + h * 8;
-    const int valid = std::min(8, r.n - j);
-    if (valid <= 0) break;
-    const __m256i corr = _mm256_slli_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(r.col_sums + j)), 7);
-    for (int i = 0; i < MR; ++i)
-      epilogue8(_mm256_sub_epi32(acc[i][h], corr), r.sa[row0 + i], r.scales + j, r.bias ? r.bias + j : nullptr,
-                r.alpha, r.accumulate, r.c + std::size_t(row0 + i) * r.ldc + j, valid);
-  }
+  alignas(32) int32_t out[MR * 16];
+#pragma GCC unroll 16
+  for (int t = 0; t < MR * 2; ++t) _mm256_store_si256(reinterpret_cast<__m256i*>(out + t * 8), acc[t]);
+  tile_epilogue(r, row0, p, MR, out, true);
 }
 
 __attribute__((target("avxvnni"))) void avxvnni_sweep(const RunArgs& r, int rows) {

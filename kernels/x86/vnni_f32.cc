@@ -6,11 +6,11 @@
 //
 // Micro-kernel: kMr rows x 32 columns (2 zmm per row: 2 * kMr accumulators, 2 zmm of weights, the
 // a values broadcast from memory). A is read in place. Loops, outer to inner:
-//   rows in chunks of up to kMcMax (the chunk of A stays in L2 while every panel sweeps it)
+//   rows in chunks of up to kMc = 168 (every panel sweeps the chunk's rows of A)
 //   panels of 32 columns
 //   k in blocks of kKc (kKc x 32 floats of the panel stay in L1 for all row tiles of the chunk)
 //   row tiles of kMr (a last tile of fewer rows)
-// Partial sums between k blocks live in a stack buffer [kMcMax][32]; the epilogue runs after the
+// Partial sums between k blocks live in a stack buffer [kMc][32] (21 KiB); the epilogue runs after the
 // last k block: v = sum; v += bias; v *= alpha; v += c (accumulate), the reference's order.
 //
 // Determinism: every output element is the FMA chain acc = fma(a[i], w[i], acc), i = 0..k-1, from
@@ -38,14 +38,13 @@ namespace {
 constexpr int kNr = 32;   // columns of a micro tile (2 zmm)
 constexpr int kMr = 14;   // rows of a micro tile: 28 accumulators + 2 weight registers
 constexpr int kKc = 256;  // k block: kKc x 32 floats = 32 KiB of the panel
-constexpr int kMcMax = 126;
+// Rows per chunk (12 tiles): a panel's weights are streamed from L3 once per chunk, so the chunk is
+// as tall as the stack buffer allows; measured better than sizing it for A to stay in L2 (K = 3072:
+// 42 rows) on the ViT shapes — weight reuse wins over A locality.
+constexpr int kMc = 12 * kMr;
 
 std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
 
-int rows_per_chunk(int k) {
-  const int budget = (512 * 1024) / (4 * std::max(k, 1));
-  return std::min(kMcMax, std::max(kMr, budget - budget % kMr));
-}
 
 struct Epilogue {
   float* c;
@@ -129,8 +128,8 @@ inline void tile_rows(int rows, const float* a, std::ptrdiff_t lda, const float*
 void gemm(const float* packed, int n, int k, const float* bias, const float* a, int lda, float* c, int ldc,
           float alpha, bool accumulate, int m_begin, int m_end) {
   if (m_end <= m_begin || n <= 0) return;
-  alignas(64) float part[kMcMax * kNr];
-  const int mc = rows_per_chunk(k);
+  alignas(64) float part[kMc * kNr];
+  const int mc = kMc;
   const int panels = (n + kNr - 1) / kNr;
   for (int i0 = m_begin; i0 < m_end; i0 += mc) {
     const int i1 = std::min(m_end, i0 + mc);

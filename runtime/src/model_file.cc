@@ -85,7 +85,8 @@ bool is_float(fb::DType t) { return t == fb::DType::F32 || t == fb::DType::F16; 
 
 // Affine quantisation parameters (schema: real = scale * (q - zero_point), one pair for the
 // tensor when axis = -1, else one per index along `axis`): only on integer tensors, tables as
-// long as the axis, scales finite and > 0, zero points representable in the dtype.
+// long as the axis, scales finite and > 0, zero points representable in the dtype, the static
+// input scale finite and >= 0. (The weight binder then checks what its kernels support.)
 dvo_status check_quantization(const fb::Tensor* t, const std::vector<int64_t>& shape) {
   const fb::Quantization* q = t->quant();
   const char* name = t->name()->c_str();
@@ -110,6 +111,10 @@ dvo_status check_quantization(const fb::Tensor* t, const std::vector<int64_t>& s
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': quantisation scale[%u] = %g must be finite and > 0", name,
                   i, v);
   }
+  // Static activation scale (format 1.1): 0 = dynamic, else a positive finite scale.
+  if (!std::isfinite(q->input_scale()) || q->input_scale() < 0)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': quantisation input_scale %g must be finite and >= 0", name,
+                q->input_scale());
   int64_t lo = INT32_MIN, hi = INT32_MAX;
   if (t->dtype() == fb::DType::I8) lo = -128, hi = 127;
   if (t->dtype() == fb::DType::U8) lo = 0, hi = 255;

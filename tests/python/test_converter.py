@@ -360,8 +360,8 @@ def test_cli_errors_exit_2_with_one_line(tmp_path):
 
     good = tmp_path / "good.pth"
     torch.save(training_ckpt("dvo"), good)
-    r = run_cli(good, "-o", tmp_path / "x.dvo", "--precision", "int8")
-    assert r.returncode == 2 and "not supported yet" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    r = run_cli(good, "-o", tmp_path / "x.dvo", "--precision", "int8", "--stage-precision", "bogus=fp16")
+    assert r.returncode == 2 and "bogus: unknown stage" in r.stderr and r.stderr.count("\n") == 1, r.stderr
     r = run_cli(tmp_path / "nope.pth", "-o", tmp_path / "x.dvo")
     assert r.returncode == 2 and "no such checkpoint" in r.stderr
     assert not (tmp_path / "x.dvo").exists()
@@ -369,8 +369,8 @@ def test_cli_errors_exit_2_with_one_line(tmp_path):
 
 def test_precision_and_resolution_errors(tmp_path):
     ck = training_ckpt("dvo")
-    with pytest.raises(dvo_convert.ConvertError, match="--precision fp16 is not supported yet"):
-        convert(ck, tmp_path, precision="fp16")
+    with pytest.raises(dvo_convert.ConvertError, match="--stage-precision encoder=int4: precision must be one of"):
+        convert(ck, tmp_path, precision="fp16", stage_precision="encoder=int4")
     with pytest.raises(dvo_convert.ConvertError, match="--precision bf16: expected one of"):
         convert(ck, tmp_path, precision="bf16")
     with pytest.raises(dvo_convert.ConvertError, match=r"112x72: both must be positive multiples of the patch size 16"):
@@ -472,7 +472,7 @@ def test_reader_rejects_wrong_magic(good_file, tmp_path):
 
 def test_reader_rejects_newer_major(good_file, tmp_path):
     bad = _rewrite(good_file, str(tmp_path / "v2.dvo"), lambda r: r.__setitem__(slice(8, 12), struct.pack("<HH", 2, 3)))
-    with pytest.raises(ValueError, match=r"version 2\.3 is newer than this reader's 1\.0"):
+    with pytest.raises(ValueError, match=r"version 2\.3 is newer than this reader's 1\.1"):
         dvo_format.read_dvo(bad)
     # A newer minor is fine (additive).
     ok = _rewrite(good_file, str(tmp_path / "v1_7.dvo"), lambda r: r.__setitem__(slice(8, 12), struct.pack("<HH", 1, 7)))
