@@ -58,6 +58,7 @@ endif()
 
 option(DVO_BUILD_BENCH "Build dvo_bench and dvo_gemm_bench" ON)
 if(DVO_BUILD_BENCH)
+  add_subdirectory(bench)
   include(${DVO_ROOT}/bench/kernels_bench.cmake)
 endif()
 

@@ -10,6 +10,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
   libeigen3-dev libopencv-dev
   python3-torch python3-numpy python3-flatbuffers python3-pytest libopenblas0-pthread
+  python3-onnx
 )
 
 missing=()

@@ -19,5 +19,7 @@ target_compile_definitions(test_runtime PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/test
 gtest_discover_tests(test_runtime DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
 
 include(${DVO_ROOT}/tests/tools_tests.cmake)
+include(${DVO_ROOT}/tests/bench_tests.cmake)
 include(${DVO_ROOT}/tests/cpp/families_tests.cmake)
 include(${DVO_ROOT}/tests/cpp/quant_tests.cmake)
+

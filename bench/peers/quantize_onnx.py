@@ -1,0 +1,173 @@
+#!/usr/bin/env -S /usr/bin/python3
+"""Dynamic int8 quantisation of an ONNX graph's weight MatMuls, written out by hand.
+
+    quantize_onnx.py IN.onnx -o OUT.onnx
+
+Every MatMul whose second input B is a constant 2-D float initializer [K, N] (the exported Linear
+layers: qkv, proj, MLP, adapters, decoder_embed, the pose and linear depth heads) becomes
+
+    A (float) --DynamicQuantizeLinear--> A_q (uint8), A_scale, A_zp
+    MatMulInteger(A_q, B_q, A_zp, B_zp) -> int32          B_q int8 [K, N], B_zp int8 zeros [N]
+    Cast(to float) -> Mul(., Mul(A_scale, B_scale)) -> the MatMul's output    B_scale float [N]
+
+the form ONNX Runtime's own quantize_dynamic emits (per-channel, signed weights), which its graph
+optimiser fuses into DynamicQuantizeMatMul / MatMulIntegerToFloat. Weights are symmetric per output
+column: B_scale[n] = max_k |B[k, n]| / 127, B_q = round(B / B_scale) clipped to [-127, 127].
+Activations are quantised per tensor at run time (uint8, asymmetric); an activation read by several
+MatMuls (e.g. projk and projv of the same memory) is quantised once. Attention products (both
+inputs computed) and convolutions stay float: "weight MatMuls dynamically quantised, convs fp32".
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Dict, Tuple
+
+
+def _onnx():
+    try:
+        import onnx
+    except ImportError:
+        raise SystemExit("quantize_onnx: the onnx package is missing (apt-get install python3-onnx)")
+    return onnx
+
+
+def quantize_weight(w):
+    """[K, N] float -> (int8 [K, N], float32 scale [N]): symmetric per output column."""
+    import numpy as np
+    w = np.asarray(w, dtype=np.float32)
+    amax = np.abs(w).max(axis=0)
+    scale = np.where(amax > 0, amax / 127.0, 1.0).astype(np.float32)
+    q = np.clip(np.rint(w / scale), -127, 127).astype(np.int8)
+    return q, scale
+
+
+def _constant_source(name: str, inits, producers):
+    """The initializer a tensor is, directly or through Identity nodes (the exporter inserts an
+    Identity for each further use of a shared weight, e.g. the encoder run on the second frame)."""
+    seen = 0
+    while name not in inits:
+        node = producers.get(name)
+        if node is None or node.op_type != "Identity" or seen > 16:
+            return None
+        name = node.input[0]
+        seen += 1
+    return name
+
+
+def quantize_matmuls(model):
+    """Rewrites `model` (an onnx.ModelProto) in place; returns (model, number of MatMuls rewritten)."""
+    _onnx()
+    import numpy as np
+    from onnx import TensorProto, helper, numpy_helper
+
+    graph = model.graph
+    inits = {t.name: t for t in graph.initializer}
+    producers = {o: n for n in graph.node for o in n.output}
+    names = set(inits) | set(producers) | {i.name for i in graph.input}
+
+    def fresh(base: str) -> str:
+        k, name = 0, base
+        while name in names:
+            k += 1
+            name = f"{base}_{k}"
+        names.add(name)
+        return name
+
+    new_nodes, new_inits = [], []
+    quantized_acts: Dict[str, Tuple[str, str, str]] = {}
+    quantized_weights: Dict[str, Tuple[str, str, str]] = {}
+    rewritten = 0
+    for node in graph.node:
+        src = None
+        if node.op_type == "MatMul" and len(node.input) == 2:
+            src = _constant_source(node.input[1], inits, producers)
+        t = inits.get(src) if src else None
+        if t is None or t.data_type != TensorProto.FLOAT or len(t.dims) != 2:
+            new_nodes.append(node)
+            continue
+        a = node.input[0]
+        tag = node.name or node.output[0]
+        if a not in quantized_acts:
+            qa = (fresh(a + "_quantized"), fresh(a + "_scale"), fresh(a + "_zero_point"))
+            new_nodes.append(helper.make_node("DynamicQuantizeLinear", [a], list(qa), name=fresh(tag + "_dql")))
+            quantized_acts[a] = qa
+        a_q, a_scale, a_zp = quantized_acts[a]
+        if src not in quantized_weights:
+            w_q, w_scale = quantize_weight(numpy_helper.to_array(t))
+            qw = (fresh(src + "_quantized"), fresh(src + "_scale"), fresh(src + "_zero_point"))
+            new_inits += [numpy_helper.from_array(w_q, qw[0]), numpy_helper.from_array(w_scale, qw[1]),
+                          numpy_helper.from_array(np.zeros(w_q.shape[1], dtype=np.int8), qw[2])]
+            quantized_weights[src] = qw
+        b_q, b_scale, b_zp = quantized_weights[src]
+        y_int, y_float, scale = fresh(tag + "_int32"), fresh(tag + "_float"), fresh(tag + "_scale_product")
+        new_nodes += [
+            helper.make_node("MatMulInteger", [a_q, b_q, a_zp, b_zp], [y_int], name=fresh(tag + "_matmulinteger")),
+            helper.make_node("Mul", [a_scale, b_scale], [scale], name=fresh(tag + "_scales")),
+            helper.make_node("Cast", [y_int], [y_float], to=TensorProto.FLOAT, name=fresh(tag + "_cast")),
+            helper.make_node("Mul", [y_float, scale], [node.output[0]], name=fresh(tag + "_rescale")),
+        ]
+        rewritten += 1
+
+    del graph.node[:]
+    graph.node.extend(_live_nodes(new_nodes, {o.name for o in graph.output}))
+    used = {i for n in graph.node for i in n.input}
+    kept = [t for t in list(graph.initializer) + new_inits if t.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    # Graph inputs that duplicate removed initializers (older exporters list them): drop them too.
+    for i in [i for i in graph.input if i.name in inits and i.name not in used]:
+        graph.input.remove(i)
+    # DynamicQuantizeLinear needs opset 11+ of the default domain.
+    for op in model.opset_import:
+        if op.domain in ("", "ai.onnx") and op.version < 11:
+            op.version = 11
+    return model, rewritten
+
+
+def _live_nodes(nodes, outputs):
+    """Nodes (in order) that some graph output depends on: the Identity nodes of the replaced
+    float weights fall away here."""
+    needed = set(outputs)
+    live = []
+    for node in reversed(nodes):
+        if any(o in needed for o in node.output):
+            live.append(node)
+            needed.update(i for i in node.input if i)
+    return live[::-1]
+
+
+def float_weight_matmuls(model) -> int:
+    """MatMuls left whose B is a constant float matrix, directly or through Identity nodes (what
+    the rewrite must leave none of)."""
+    from onnx import TensorProto
+    inits = {t.name: t for t in model.graph.initializer}
+    producers = {o: n for n in model.graph.node for o in n.output}
+    count = 0
+    for n in model.graph.node:
+        if n.op_type == "MatMul" and len(n.input) == 2:
+            src = _constant_source(n.input[1], inits, producers)
+            if src is not None and inits[src].data_type == TensorProto.FLOAT:
+                count += 1
+    return count
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True)
+    args = p.parse_args(argv)
+    onnx = _onnx()
+    model = onnx.load(args.input)
+    total = sum(1 for n in model.graph.node if n.op_type == "MatMul")
+    model, n = quantize_matmuls(model)
+    onnx.checker.check_model(model)
+    onnx.save(model, args.output)
+    print(f"quantize_onnx: {args.output}: {n} of {total} MatMuls rewritten to int8 "
+          f"({total - n} with computed inputs stay float), {os.path.getsize(args.output) / 1e6:.1f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+#!/usr/bin/env node
+// ONNX Runtime (onnxruntime-node, CPU) on a pair-form CroCo-DVO graph (export_onnx.py).
+//
+//   node run_ort.js --model M.onnx --res WxH [--threads 2] [--warmup 1]            serve mode
+//   node run_ort.js --model M.onnx --res WxH --check IN.bin --out OUT.bin           one run
+//
+// Session: intra-op threads 2 (--threads), inter-op 1, sequential execution, all graph
+// optimisations. Serve mode (bench/peers/run_bench.py): after loading and warm-up prints one JSON
+// line {"event": "ready", ...}, then answers "run N" on stdin with one line of N latencies (ms)
+// and "quit" by exiting. Check mode: IN.bin holds cur then prev (float32 [1,3,H,W] each, raw
+// little-endian); OUT.bin receives depth then pose6.
+'use strict';
+
+const fs = require('fs');
+const path = require('path');
+const readline = require('readline');
+
+function loadOrt() {
+  try {
+    return require(path.join(__dirname, 'node_modules', 'onnxruntime-node'));
+  } catch (e) {
+    process.stderr.write('run_ort: onnxruntime-node is not installed in bench/peers/node_modules ' +
+                         '(cd bench/peers && npm install --ignore-scripts --no-package-lock)\n');
+    process.exit(3);
+  }
+}
+
+function parseArgs(argv) {
+  const a = {threads: 2, warmup: 1};
+  for (let i = 2; i < argv.length; ++i) {
+    const k = argv[i];
+    const v = argv[i + 1];
+    if (k === '--model') a.model = v, ++i;
+    else if (k === '--res') a.res = v, ++i;
+    else if (k === '--threads') a.threads = parseInt(v, 10), ++i;
+    else if (k === '--warmup') a.warmup = parseInt(v, 10), ++i;
+    else if (k === '--check') a.check = v, ++i;
+    else if (k === '--out') a.out = v, ++i;
+    else throw new Error('unknown option ' + k);
+  }
+  if (!a.model || !a.res) throw new Error('--model and --res are required');
+  const m = /^(\d+)x(\d+)$/i.exec(a.res);
+  if (!m) throw new Error('--res expects WxH');
+  a.width = parseInt(m[1], 10);
+  a.height = parseInt(m[2], 10);
+  return a;
+}
+
+function residentMemory() {
+  const out = {};
+  try {
+    for (const line of fs.readFileSync('/proc/self/status', 'utf8').split('\n')) {
+      if (line.startsWith('VmRSS:')) out.vm_rss_kib = parseInt(line.slice(6), 10);
+      if (line.startsWith('VmHWM:')) out.vm_hwm_kib = parseInt(line.slice(6), 10);
+    }
+  } catch (e) { /* no /proc */ }
+  return out;
+}
+
+function emit(obj) { process.stdout.write(JSON.stringify(obj) + '\n'); }
+
+async function main() {
+  const a = parseArgs(process.argv);
+  const ort = loadOrt();
+  const options = {
+    intraOpNumThreads: a.threads,
+    interOpNumThreads: 1,
+    executionMode: 'sequential',
+    graphOptimizationLevel: 'all',
+  };
+  const t0 = performance.now();
+  const session = await ort.InferenceSession.create(a.model, options);
+  const loadMs = performance.now() - t0;
+  const n = 3 * a.width * a.height;
+  const dims = [1, 3, a.height, a.width];
+
+  if (a.check) {
+    const buf = fs.readFileSync(a.check);
+    const all = new Float32Array(buf.buffer, buf.byteOffset, buf.byteLength / 4);
+    if (all.length !== 2 * n) throw new Error(`${a.check}: ${all.length} floats, expected ${2 * n}`);
+    const feeds = {cur: new ort.Tensor('float32', all.slice(0, n), dims),
+                   prev: new ort.Tensor('float32', all.slice(n, 2 * n), dims)};
+    const out = await session.run(feeds);
+    const depth = out.depth.data, pose6 = out.pose6.data;
+    const res = new Float32Array(depth.length + pose6.length);
+    res.set(depth, 0);
+    res.set(pose6, depth.length);
+    fs.writeFileSync(a.out, Buffer.from(res.buffer));
+    return;
+  }
+
+  // Timing inputs: any values do (no runtime's speed depends on them); fixed for repeatability.
+  const cur = new Float32Array(n), prev = new Float32Array(n);
+  let s = 12345;
+  for (let i = 0; i < n; ++i) {
+    s = (s * 1103515245 + 12345) >>> 0;
+    cur[i] = ((s >>> 8) / 16777216) * 4 - 2;
+    prev[i] = cur[i] * 0.9 + 0.05;
+  }
+  const feeds = {cur: new ort.Tensor('float32', cur, dims), prev: new ort.Tensor('float32', prev, dims)};
+  for (let i = 0; i < a.warmup; ++i) await session.run(feeds);
+  emit({event: 'ready', runtime: 'onnxruntime-node', version: ort.env.versions ? ort.env.versions.node : '',
+        model_load_ms: loadMs, threads: a.threads, options, memory: residentMemory()});
+
+  const rl = readline.createInterface({input: process.stdin, terminal: false});
+  for await (const raw of rl) {
+    const line = raw.trim();
+    if (line === 'quit') break;
+    const m = /^run (\d+)$/.exec(line);
+    if (!m) {
+      emit({event: 'error', message: 'unknown command: ' + line});
+      continue;
+    }
+    const lat = [];
+    for (let i = 0; i < parseInt(m[1], 10); ++i) {
+      const t = performance.now();
+      await session.run(feeds);
+      lat.push(performance.now() - t);
+    }
+    emit({event: 'samples', samples: {latency_ms: lat}, memory: residentMemory()});
+  }
+  rl.close();
+  if (session.release) await session.release();
+}
+
+main().catch((e) => {
+  process.stderr.write('run_ort: ' + (e && e.stack ? e.stack : e) + '\n');
+  process.exit(1);
+});
