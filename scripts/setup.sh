@@ -9,6 +9,7 @@ packages=(
   libxnnpack-dev libpthreadpool-dev libcpuinfo-dev
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
   libeigen3-dev libopencv-dev
+  clang libclang-rt-14-dev llvm
   python3-torch python3-numpy python3-flatbuffers python3-pytest libopenblas0-pthread
   python3-onnx
 )

@@ -23,3 +23,34 @@ include(${DVO_ROOT}/tests/bench_tests.cmake)
 include(${DVO_ROOT}/tests/cpp/families_tests.cmake)
 include(${DVO_ROOT}/tests/cpp/quant_tests.cmake)
 
+# Reliability (docs/RELIABILITY.md). Sanitizer builds (DVO_ALLOC_COUNTER=OFF) do not interpose
+# malloc: test_runtime counts allocations through the sanitizer's allocator hooks instead.
+if(NOT DVO_ALLOC_COUNTER)
+  if(NOT DVO_SANITIZE)
+    message(FATAL_ERROR "DVO_ALLOC_COUNTER=OFF counts allocations through a sanitizer's hooks: set DVO_SANITIZE")
+  endif()
+  set_source_files_properties(cpp/alloc_counter.cc PROPERTIES HEADER_FILE_ONLY ON)
+  target_sources(test_runtime PRIVATE cpp/alloc_counter_sanitizer.cc)
+endif()
+
+# Hardened model checks, hostile frames, refusals and resets mid-stream, shared models on threads.
+add_executable(test_reliability cpp/test_reliability.cc cpp/test_util.cc)
+target_include_directories(test_reliability PRIVATE ${DVO_ROOT}/runtime/src ${DVO_GEN_DIR} ${DVO_FLATBUFFERS_INCLUDE} ${DVO_ROOT}/tests/cpp)
+target_link_libraries(test_reliability PRIVATE dvo GTest::gtest_main)
+target_compile_definitions(test_reliability PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden"
+                                                    DVO_FUZZ_MODELS_DIR="${DVO_ROOT}/tests/fuzz/models")
+gtest_discover_tests(test_reliability DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST PROPERTIES LABELS reliability)
+
+# The soak (label "soak"): a short stream in the default suite; scripts/ci_sanitizers.sh runs the
+# binary for 10,000 frames (DVO_SOAK_FRAMES in the environment of a direct run sets the count).
+set(DVO_SOAK_FRAMES 300 CACHE STRING "Frames of the soak test when ctest runs it")
+add_executable(test_soak cpp/test_soak.cc cpp/test_util.cc)
+target_include_directories(test_soak PRIVATE ${DVO_GEN_DIR} ${DVO_FLATBUFFERS_INCLUDE} ${DVO_ROOT}/tests/cpp)
+target_link_libraries(test_soak PRIVATE dvo GTest::gtest_main)
+target_compile_definitions(test_soak PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
+gtest_discover_tests(test_soak DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST PROPERTIES LABELS soak ENVIRONMENT DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES} TIMEOUT 900)
+
+if(DVO_FUZZ)
+  include(${DVO_ROOT}/tests/fuzz/fuzz.cmake)
+endif()
+

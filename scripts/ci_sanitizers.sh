@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The C++ test suite under AddressSanitizer + UndefinedBehaviorSanitizer (build/asan) and
+# ThreadSanitizer (build/tsan), with clang, then the 10,000-frame soak on the Release build
+# (build/, as scripts/build.sh makes it). docs/RELIABILITY.md says what each covers.
+#
+#   bash scripts/ci_sanitizers.sh            # all three
+#   DVO_SANITIZERS="asan" bash scripts/ci_sanitizers.sh   # a subset: asan, tsan, soak
+#
+# Sanitizer builds set DVO_ALLOC_COUNTER=OFF: test_runtime then counts allocations through the
+# sanitizer's allocator hooks instead of interposing malloc (which would fight the sanitizer).
+# Any sanitizer report fails the run (halt_on_error, -fno-sanitize-recover=all).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+bash scripts/setup.sh
+jobs=${DVO_JOBS:-2}
+which=${DVO_SANITIZERS:-asan tsan soak}
+start_all=$(date +%s)
+
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1:check_initialization_order=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1}
+
+# TSan of LLVM 14 cannot map its shadow with the kernel's high-entropy ASLR (vm.mmap_rnd_bits
+# 32 on recent kernels): run its tests without address randomisation when setarch allows.
+no_aslr=()
+if setarch "$(uname -m)" -R true 2>/dev/null; then no_aslr=(setarch "$(uname -m)" -R); fi
+
+configure_and_test() {  # name, sanitizers, soak frames, extra ctest args...
+  local name=$1 sanitize=$2 soak_frames=$3
+  shift 3
+  local dir="$root/build/$name" t0
+  t0=$(date +%s)
+  mkdir -p "$dir"
+  CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DDVO_BUILD_TOOLS=OFF -DDVO_SANITIZE="$sanitize" -DDVO_ALLOC_COUNTER=OFF \
+    -DDVO_SOAK_FRAMES="$soak_frames" > "$dir.configure.log" 2>&1 || { cat "$dir.configure.log"; exit 1; }
+  nice cmake --build "$dir" -j "$jobs"
+  local t1
+  t1=$(date +%s)
+  (cd "$dir" && "${no_aslr[@]}" ctest --output-on-failure -j "$jobs" --timeout 1200 "$@")
+  echo "ci_sanitizers: $name ($sanitize) built in $((t1 - t0)) s, tests ran in $(($(date +%s) - t1)) s"
+}
+
+for w in $which; do
+  case "$w" in
+    asan) configure_and_test asan address,undefined 2000 ;;
+    tsan) configure_and_test tsan thread 200 ;;
+    soak)
+      t0=$(date +%s)
+      [ -x build/tests/test_soak ] || bash scripts/build.sh
+      cmake --build build -j "$jobs" --target test_soak
+      DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES:-10000} build/tests/test_soak
+      echo "ci_sanitizers: soak ran in $(($(date +%s) - t0)) s"
+      ;;
+    *) echo "ci_sanitizers: unknown part '$w' (asan, tsan, soak)"; exit 2 ;;
+  esac
+done
+echo "ci_sanitizers: done in $(($(date +%s) - start_all)) s"

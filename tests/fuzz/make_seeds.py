@@ -1,0 +1,131 @@
+#!/usr/bin/env -S /usr/bin/python3
+"""Seed inputs for the libFuzzer harnesses (docs/RELIABILITY.md).
+
+    /usr/bin/python3 tests/fuzz/make_seeds.py OUT_DIR
+
+Writes OUT_DIR/model_open/ and OUT_DIR/push_frame/, and the micro models to tests/fuzz/models/
+(committed: fuzz_push_frame runs its frames on them and on two golden models):
+
+* model_open: micro CroCo-DVO models (a few KB to 40 KB, random weights, converted by
+  dvo_convert) for the linear / DPT / DPT(E) heads, cosine / RoPE, with and without adapters,
+  plus truncated and bit-flipped copies of each, and the golden models' preambles. The golden
+  models themselves (300-390 KB) are seeds of the long runs (scripts/ci_fuzz.sh --long), not of
+  the committed corpus.
+* push_frame: inputs in fuzz_push_frame.cc's layout (header, then pixel bytes) for model-size,
+  resized, padded and refused frames.
+
+The committed corpus (tests/fuzz/corpus/) is these seeds and what fuzzing found, minimised with
+libFuzzer's -merge=1 (scripts/ci_fuzz.sh --merge).
+"""
+from __future__ import annotations
+
+import os
+import random
+import struct
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+for _p in (os.path.join(ROOT, "models"), os.path.join(ROOT, "converter")):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+MICRO = dict(enc_dim=8, enc_heads=2, enc_mlp_dim=8, dec_dim=8, dec_heads=2, dec_mlp_dim=8,
+             enc_depth=1, dec_depth=1, adapter_dim=2, pose_hidden_dim=4,
+             dpt_layer_dims=(4, 4, 4, 4), dpt_feature_dim=4, dpt_last_dim=2)
+
+# (file name, variant, pos_embed, overrides)
+MODELS = [
+    ("linear-cosine", "dvo", "cosine", dict(patch_size=4, img_height=8, img_width=12)),
+    ("linear-ad-rope", "dvo+ad", "RoPE100", dict(patch_size=4, img_height=12, img_width=8)),
+    ("dpt-ad-rope", "dvo+dpt+ad", "RoPE100", dict(img_height=32, img_width=48, dpt_hooks=(0, 1, 1, 1))),
+    ("dpte-cosine", "dvo-dpt(e)", "cosine", dict(img_height=48, img_width=32, dpt_hooks=(0, 0, 0, 0))),
+]
+
+
+def micro_models(tmp: str):
+    import torch
+    from crocodvo.checkpoint import save_training_checkpoint
+    from crocodvo.config import get_config
+    from crocodvo.model import CroCoDVO, randomize_for_tests
+    from dvo_convert import convert
+
+    out = []
+    for i, (name, variant, pos, extra) in enumerate(MODELS):
+        torch.manual_seed(i)
+        fields = dict(MICRO, **extra)
+        if not variant.endswith("+ad"):
+            fields["adapter_dim"] = 0
+        cfg = get_config("crocodvo-tiny", variant, pos_embed=pos, **fields)
+        model = randomize_for_tests(CroCoDVO(cfg), 100 + i).eval()
+        ckpt = os.path.join(tmp, name + ".pth")
+        dvo = os.path.join(tmp, name + ".dvo")
+        save_training_checkpoint(ckpt, model, cfg)
+        convert(ckpt, dvo, quiet=True)
+        with open(dvo, "rb") as f:
+            out.append((name, f.read()))
+    return out
+
+
+def push_frame_input(model: int, width: int, height: int, bgr: bool, pad: int, frames: int, flags: int,
+                     pixels: bytes) -> bytes:
+    # fuzz_push_frame.cc: u8 model, u16 width, u16 height, u8 format|pad, u8 frames, u8 flags, pixels
+    return struct.pack("<BHHBBB", model, width, height, (pad << 1) | int(bgr), frames, flags) + pixels
+
+
+def main(argv) -> int:
+    if len(argv) != 2:
+        print(__doc__)
+        return 2
+    out_dir = argv[1]
+    rng = random.Random(8)
+    model_dir = os.path.join(out_dir, "model_open")
+    frame_dir = os.path.join(out_dir, "push_frame")
+    os.makedirs(model_dir, exist_ok=True)
+    os.makedirs(frame_dir, exist_ok=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        models = micro_models(tmp)
+    # The micro models are also fuzz_push_frame's models (fast frames: more inputs per second).
+    models_dir = os.path.join(HERE, "models")
+    os.makedirs(models_dir, exist_ok=True)
+    for name, data in models:
+        with open(os.path.join(model_dir, name + ".dvo"), "wb") as f:
+            f.write(data)
+        with open(os.path.join(models_dir, name + ".dvo"), "wb") as f:
+            f.write(data)
+        for cut in (63, 64, 200, len(data) // 2, len(data) - 1):
+            with open(os.path.join(model_dir, f"{name}.cut{cut}"), "wb") as f:
+                f.write(data[:cut])
+        for k in range(3):
+            b = bytearray(data)
+            for _ in range(4):
+                i = rng.randrange(64, len(b))
+                b[i] ^= 1 << rng.randrange(8)
+            with open(os.path.join(model_dir, f"{name}.flip{k}"), "wb") as f:
+                f.write(bytes(b))
+    # Golden preambles and metadata only (the first 4 KB): exercise the size checks.
+    golden = os.path.join(ROOT, "tests", "golden", "dvo_dpt_ad-rope", "model.dvo")
+    with open(golden, "rb") as f:
+        head = f.read(4096)
+    with open(os.path.join(model_dir, "golden-head"), "wb") as f:
+        f.write(head)
+
+    seeds = [
+        ("model-size", push_frame_input(0, 112, 80, False, 0, 2, 0, bytes(rng.randrange(256) for _ in range(3000)))),
+        ("resized-bgr", push_frame_input(1, 37, 23, True, 5, 2, 1, bytes(rng.randrange(256) for _ in range(500)))),
+        ("tiny", push_frame_input(2, 1, 1, False, 0, 3, 2, b"\x00\xff\x80")),
+        ("tall", push_frame_input(3, 2, 700, False, 3, 1, 0, bytes(range(256)))),
+        ("refused", push_frame_input(0, 112, 80, False, 0, 2, 4, b"\x10" * 64)),
+        ("empty-pixels", push_frame_input(1, 113, 81, True, 0, 2, 3, b"")),
+    ]
+    for name, data in seeds:
+        with open(os.path.join(frame_dir, name), "wb") as f:
+            f.write(data)
+    print(f"make_seeds: {len(os.listdir(model_dir))} model_open and {len(seeds)} push_frame seeds in {out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
