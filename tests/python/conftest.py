@@ -8,3 +8,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 # Debian's torch starts with one thread; the target machine has two cores.
 torch.set_num_threads(2)
+
+
+def require_file(path: str, what: str) -> None:
+    """Fail (never skip) when a build product or bundled file a test needs is missing:
+    scripts/test.sh builds and ships everything, so a missing file is a real failure."""
+    import pytest
+    if not os.path.exists(path):
+        pytest.fail(f"{what} is missing: {path} (build with scripts/build.sh, or set DVO_BUILD_DIR)")

@@ -411,8 +411,7 @@ def test_cli(tmp_path):
 
 def test_sample_stream_matches_generator():
     seq = os.path.join(REPO, "data", "sample_stream")
-    if not os.path.isfile(os.path.join(seq, "rgb.txt")):
-        pytest.skip("data/sample_stream not generated")
+    assert os.path.isfile(os.path.join(seq, "rgb.txt")), "data/sample_stream is shipped with the repository"
     K, w, h = load_intrinsics(seq)
     assert (w, h) == (160, 128)
     _, rows = parse_listing(os.path.join(seq, "rgb.txt"))

@@ -1,0 +1,554 @@
+"""Self-supervised CroCo-DVO finetuning (the paper's Section 3.2 and 4): the trainer.
+
+    from crocodvo.train import make_train_config, Trainer
+    tcfg = make_train_config("tum", data_root="/data/tum", out_dir="runs/tum")
+    Trainer(tcfg).train()
+
+or `scripts/train.py --preset tum --data-root /data/tum --out runs/tum` (single process), or
+`torchrun --nproc_per_node 8 scripts/train.py ...` (DistributedDataParallel: NCCL on GPUs, gloo
+on CPUs; every rank reads the same dataset through a DistributedSampler).
+
+One step: a batch of pairs (cur, prev) -> the shared encoder on both frames -> the model's
+output for (cur, prev) (depth of cur, T_prev_cur) and for (prev, cur) (depth of prev,
+T_cur_prev) -> losses.pair_loss (both warping directions) -> AdamW.
+
+Presets are the paper's recipes (AdamW; lr 1e-4, 1e-5 on KITTI; NYUv2/TUM/Bonn 50 epochs with
+batch 12/8/8; KITTI/Gibson/DDAD 25 epochs with batch 4; 320x256, 832x256 on KITTI, 640x384 on
+DDAD; depth caps 10 m indoors, 80 m KITTI, 200 m DDAD) plus `synthetic-small`, the CPU recipe
+of the bundled model (docs/TRAINING.md). `batch_size` is the global batch: each of the
+world_size ranks takes batch_size / world_size pairs per step.
+
+Outputs in out_dir: checkpoint.pth (the training layout the converter reads: 'model',
+'dvo_config', plus optimizer, step, RNG states and the train config for resuming),
+metrics.jsonl (one JSON object per line: {"type": "train", ...} every log_every steps,
+{"type": "eval", ...} per evaluation), train_config.json.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from .checkpoint import (config_from_croco, load_croco_backbone, load_training_checkpoint,
+                         parse_croco_kwargs, save_training_checkpoint)
+from .config import DVOConfig, get_config
+from .dpt import DPTHead
+from .losses import LossWeights, model_pair_loss
+from .model import CroCoDVO, freeze_backbone_for_adapters
+
+# ---- recipes ----------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainConfig:
+    preset: str = "custom"
+    # data
+    dataset: str = "tum"                  # data.DATASET_KINDS
+    data_root: Optional[str] = None
+    split_file: Optional[str] = None      # KITTI Eigen split (frames used as `cur`)
+    sequences: Optional[List[str]] = None  # folder names to use under data_root (None = all)
+    intrinsics: Optional[List[float]] = None  # fx fy cx cy at the native resolution (override)
+    strides: List[int] = field(default_factory=lambda: [1])
+    cache_frames: bool = False
+    num_workers: int = 0
+    # held-out evaluation (a sequence with depth and/or ground-truth poses)
+    eval_root: Optional[str] = None
+    eval_dataset: Optional[str] = None    # defaults to `dataset`
+    eval_sequences: Optional[List[str]] = None
+    eval_max_frames: Optional[int] = None
+    eval_stride: int = 1
+    eval_max_depth: Optional[float] = None  # ground-truth cap (defaults to max_depth)
+    # model
+    model_config: str = "crocodvo-base"
+    variant: str = "dvo+dpt+ad"
+    img_width: int = 320
+    img_height: int = 256
+    min_depth: float = 0.1
+    max_depth: float = 10.0
+    model_overrides: Dict[str, Any] = field(default_factory=dict)
+    croco_checkpoint: Optional[str] = None   # official CroCo weights for the backbone
+    init_checkpoint: Optional[str] = None    # a CroCo-DVO training checkpoint to start from
+    freeze_backbone: Optional[bool] = None   # None: frozen exactly for the "+ad" variants
+    depth_init: Optional[float] = None       # initial depth [m] set through the last depth bias
+    pose_init: str = "default"               # "zero": pose_head.fc2 zeroed, the first poses are I
+    # optimisation
+    epochs: int = 50
+    max_steps: Optional[int] = None        # overrides epochs when set
+    batch_size: int = 8                    # global
+    lr: float = 1e-4
+    weight_decay: float = 0.01             # on weight matrices / kernels only
+    betas: Tuple[float, float] = (0.9, 0.999)
+    lr_schedule: str = "constant"          # constant | cosine
+    warmup_steps: int = 0
+    min_lr_ratio: float = 0.1              # cosine floor, as a fraction of lr
+    grad_clip: Optional[float] = None
+    # loss
+    ssim_weight: float = 0.85
+    geometry_weight: float = 0.5
+    smoothness_weight: float = 0.1
+    smooth_power: int = 2
+    detach_mask: bool = False
+    # bookkeeping
+    seed: int = 0
+    out_dir: str = "runs/crocodvo"
+    log_every: int = 10
+    eval_every: Optional[int] = None       # steps; None = at the end only
+    ckpt_every: Optional[int] = 500        # steps; always at the end
+    resume: Optional[str] = None           # a checkpoint path, or "auto" (out_dir/checkpoint.pth if present)
+    threads: Optional[int] = None          # torch.set_num_threads on CPU
+
+    def loss_weights(self) -> LossWeights:
+        return LossWeights(self.ssim_weight, self.geometry_weight, self.smoothness_weight,
+                           self.smooth_power, self.detach_mask)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(d: Dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown train config fields: {', '.join(sorted(unknown))}")
+        d = dict(d)
+        if "betas" in d:
+            d["betas"] = tuple(d["betas"])
+        return TrainConfig(**d)
+
+
+_PAPER = dict(model_config="crocodvo-base", variant="dvo+dpt+ad", min_depth=0.1, lr_schedule="constant")
+
+PRESETS: Dict[str, Dict[str, Any]] = {
+    "nyuv2": dict(_PAPER, dataset="nyuv2", img_width=320, img_height=256, epochs=50, batch_size=12, lr=1e-4,
+                  max_depth=10.0),
+    "tum": dict(_PAPER, dataset="tum", img_width=320, img_height=256, epochs=50, batch_size=8, lr=1e-4,
+                max_depth=10.0),
+    "bonn": dict(_PAPER, dataset="bonn", img_width=320, img_height=256, epochs=50, batch_size=8, lr=1e-4,
+                 max_depth=10.0),
+    "kitti": dict(_PAPER, dataset="kitti", img_width=832, img_height=256, epochs=25, batch_size=4, lr=1e-5,
+                  max_depth=80.0),
+    "gibson": dict(_PAPER, dataset="folder", img_width=320, img_height=256, epochs=25, batch_size=4, lr=1e-4,
+                   max_depth=10.0),
+    "ddad": dict(_PAPER, dataset="folder", img_width=640, img_height=384, epochs=25, batch_size=4, lr=1e-4,
+                 max_depth=200.0),
+    # The bundled model's CPU recipe (docs/TRAINING.md): crocodvo-small, all weights trained
+    # (there is no pretrained small CroCo to freeze), frame strides 1-4 for parallax.
+    "synthetic-small": dict(dataset="synthetic", model_config="crocodvo-small", variant="dvo+dpt+ad",
+                            img_width=160, img_height=128, min_depth=0.1, max_depth=10.0,
+                            freeze_backbone=False, pose_init="zero", epochs=1000, max_steps=4000, batch_size=4, lr=2e-4,
+                            lr_schedule="cosine", warmup_steps=100, grad_clip=1.0,
+                            strides=[1, 2, 3, 4], cache_frames=True, log_every=20, eval_every=500,
+                            ckpt_every=250, threads=1, eval_max_frames=90),
+}
+PRESET_NAMES = tuple(PRESETS)
+
+
+def make_train_config(preset: str = "custom", **overrides) -> TrainConfig:
+    """A preset's recipe with any TrainConfig field overridden (None values are ignored)."""
+    if preset != "custom" and preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; known: {', '.join(PRESET_NAMES)}")
+    fields = dict(PRESETS.get(preset, {}))
+    fields.update({k: v for k, v in overrides.items() if v is not None})
+    return TrainConfig.from_dict(dict(fields, preset=preset))
+
+
+# ---- distributed ------------------------------------------------------------------------------
+@dataclass
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+
+def init_distributed(backend: Optional[str] = None) -> DistInfo:
+    """From torchrun's environment (RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR/PORT); a single
+    process when WORLD_SIZE is unset or 1. NCCL when CUDA is available, else gloo."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    cuda = torch.cuda.is_available()
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    device = torch.device("cuda", local) if cuda else torch.device("cpu")
+    if cuda:
+        torch.cuda.set_device(device)
+    if world <= 1:
+        return DistInfo(0, 1, 0, device)
+    if not dist.is_initialized():
+        dist.init_process_group(backend or ("nccl" if cuda else "gloo"))
+    return DistInfo(dist.get_rank(), dist.get_world_size(), local, device)
+
+
+class PairForward(nn.Module):
+    """One DDP forward per step: both frames encoded once, the model's output for (cur, prev)
+    and for (prev, cur)."""
+
+    def __init__(self, model: CroCoDVO):
+        super().__init__()
+        self.model = model
+
+    def forward(self, cur: torch.Tensor, prev: torch.Tensor):
+        m = self.model
+        enc_c, hooks_c = m.encode(cur)
+        enc_p, hooks_p = m.encode(prev)
+        return m.forward_tokens(enc_c, hooks_c, enc_p), m.forward_tokens(enc_p, hooks_p, enc_c)
+
+
+class _SkipSampler(torch.utils.data.Sampler):
+    """The first `skip` indices of a sampler's epoch dropped (resuming mid-epoch)."""
+
+    def __init__(self, base, skip: int):
+        self.base, self.skip = base, skip
+
+    def __iter__(self):
+        return itertools.islice(iter(self.base), self.skip, None)
+
+    def __len__(self):
+        return max(0, len(self.base) - self.skip)
+
+
+# ---- model set-up -----------------------------------------------------------------------------
+def build_model_config(tcfg: TrainConfig, croco_ckpt: Optional[dict] = None) -> DVOConfig:
+    fields = dict(img_height=tcfg.img_height, img_width=tcfg.img_width, min_depth=tcfg.min_depth,
+                  max_depth=tcfg.max_depth, **tcfg.model_overrides)
+    if croco_ckpt is not None:
+        return config_from_croco(parse_croco_kwargs(croco_ckpt), variant=tcfg.variant,
+                                 name=fields.pop("name", f"{tcfg.model_config}-from-croco"), **fields)
+    return get_config(tcfg.model_config, tcfg.variant, **fields)
+
+
+def set_initial_depth(model: CroCoDVO, depth: float) -> None:
+    """Shifts the last depth layer's bias so that a zero pre-bias output maps to `depth`."""
+    cfg = model.cfg
+    lo, hi = 1.0 / cfg.max_depth, 1.0 / cfg.min_depth
+    s = min(max((1.0 / depth - lo) / (hi - lo), 1e-4), 1 - 1e-4)
+    head = model.depth_head
+    last = head.head[4] if isinstance(head, DPTHead) else head.proj
+    with torch.no_grad():
+        last.bias.fill_(math.log(s / (1 - s)))
+
+
+def zero_pose_head(model: CroCoDVO) -> None:
+    """pose_head.fc2 = 0: every initial pose is exactly the identity (the zero-motion warp),
+    instead of a random small motion that the photometric loss must first undo. fc1 still
+    gets gradient once fc2 moves off zero (as with AdaptFormer's zero up_proj)."""
+    with torch.no_grad():
+        model.pose_head.fc2.weight.zero_()
+        model.pose_head.fc2.bias.zero_()
+
+
+def build_model(tcfg: TrainConfig, log=print) -> Tuple[CroCoDVO, DVOConfig]:
+    croco = None
+    if tcfg.croco_checkpoint:
+        croco = torch.load(tcfg.croco_checkpoint, map_location="cpu")
+    if tcfg.init_checkpoint:
+        cfg, state, _ = load_training_checkpoint(tcfg.init_checkpoint)
+        model = CroCoDVO(cfg)
+        model.load_state_dict(state, strict=True)
+        log(f"initialised from CroCo-DVO checkpoint {tcfg.init_checkpoint}")
+    else:
+        cfg = build_model_config(tcfg, croco)
+        model = CroCoDVO(cfg)
+        if croco is not None:
+            rep = load_croco_backbone(model, croco)
+            log(f"CroCo backbone from {tcfg.croco_checkpoint}: {len(rep.loaded)} tensors loaded, "
+                f"{len(rep.recomputed)} recomputed, {len(rep.ignored)} pretraining-only ignored")
+        if tcfg.depth_init:
+            set_initial_depth(model, tcfg.depth_init)
+        if tcfg.pose_init == "zero":
+            zero_pose_head(model)
+        elif tcfg.pose_init != "default":
+            raise ValueError(f"pose_init must be 'default' or 'zero', got {tcfg.pose_init!r}")
+    freeze = tcfg.freeze_backbone if tcfg.freeze_backbone is not None else cfg.variant.endswith("+ad")
+    if freeze:
+        freeze_backbone_for_adapters(model)
+    return model, cfg
+
+
+def _param_groups(model: nn.Module, weight_decay: float):
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        if not p.requires_grad:
+            continue
+        (decay if p.dim() >= 2 else no_decay).append(p)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def lr_at(tcfg: TrainConfig, step: int, total: int) -> float:
+    if tcfg.warmup_steps and step < tcfg.warmup_steps:
+        return tcfg.lr * (step + 1) / tcfg.warmup_steps
+    if tcfg.lr_schedule == "constant":
+        return tcfg.lr
+    if tcfg.lr_schedule == "cosine":
+        span = max(1, total - tcfg.warmup_steps)
+        p = min(1.0, (step - tcfg.warmup_steps) / span)
+        return tcfg.lr * (tcfg.min_lr_ratio + (1 - tcfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * p)))
+    raise ValueError(f"unknown lr_schedule {tcfg.lr_schedule!r}")
+
+
+def _rng_state() -> Dict[str, Any]:
+    st = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    if torch.cuda.is_available():
+        st["cuda"] = torch.cuda.get_rng_state_all()
+    return st
+
+
+def _set_rng_state(st: Dict[str, Any]) -> None:
+    torch.set_rng_state(st["torch"])
+    np.random.set_state(st["numpy"])
+    random.setstate(st["python"])
+    if "cuda" in st and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(st["cuda"])
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % (2 ** 32))
+    torch.manual_seed(seed)
+
+
+# ---- the trainer ------------------------------------------------------------------------------
+class Trainer:
+    """Builds model, data, optimizer from a TrainConfig; `train()` runs to max_steps/epochs.
+
+    model / train_set / eval_data may be passed in (tests); otherwise they come from the config.
+    eval_data: (frames uint8 list, gt depths list or None, gt poses [N,4,4] or None).
+    """
+
+    def __init__(self, tcfg: TrainConfig, model: Optional[CroCoDVO] = None,
+                 train_set: Optional[torch.utils.data.Dataset] = None, eval_data=None,
+                 dist_info: Optional[DistInfo] = None, quiet: bool = False):
+        self.tcfg = tcfg
+        self.quiet = quiet
+        self.dist = dist_info or init_distributed()
+        if tcfg.threads and self.dist.device.type == "cpu":
+            torch.set_num_threads(int(tcfg.threads))
+        seed_everything(tcfg.seed)
+        if model is None:
+            model, cfg = build_model(tcfg, log=self.log)
+        else:
+            cfg = model.cfg
+        self.cfg = cfg
+        self.model = model.to(self.dist.device)
+        self.trainable = [n for n, p in self.model.named_parameters() if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(_param_groups(self.model, tcfg.weight_decay), lr=tcfg.lr,
+                                           betas=tuple(tcfg.betas))
+        self.pair = PairForward(self.model)
+        if self.dist.distributed:
+            # DPT(E) leaves the decoder without gradient: DDP must be told.
+            unused = not self.model.needs_decoder and any(n.startswith("dec") for n in self.trainable)
+            ids = [self.dist.device.index] if self.dist.device.type == "cuda" else None
+            self.pair = nn.parallel.DistributedDataParallel(self.pair, device_ids=ids,
+                                                            find_unused_parameters=unused)
+        self.train_set = train_set if train_set is not None else self._build_train_set()
+        self.eval_data = eval_data if eval_data is not None else self._build_eval_data()
+        if tcfg.batch_size % self.dist.world_size:
+            raise ValueError(f"batch_size {tcfg.batch_size} is not divisible by world_size {self.dist.world_size}")
+        self.local_batch = tcfg.batch_size // self.dist.world_size
+        self.sampler = torch.utils.data.DistributedSampler(
+            self.train_set, num_replicas=self.dist.world_size, rank=self.dist.rank, shuffle=True,
+            seed=tcfg.seed, drop_last=True)
+        self.steps_per_epoch = len(self.sampler) // self.local_batch
+        if self.steps_per_epoch == 0:
+            raise ValueError(f"{len(self.train_set)} pairs are fewer than one batch per rank "
+                             f"({self.local_batch}, world size {self.dist.world_size})")
+        self.total_steps = tcfg.max_steps or tcfg.epochs * self.steps_per_epoch
+        self.step = 0
+        self.weights = tcfg.loss_weights()
+        self.history: List[Dict[str, Any]] = []
+        if tcfg.resume:
+            path = os.path.join(tcfg.out_dir, "checkpoint.pth") if tcfg.resume == "auto" else tcfg.resume
+            if os.path.isfile(path):
+                self.load(path)
+            elif tcfg.resume != "auto":
+                raise FileNotFoundError(f"resume: {path} does not exist")
+
+    # ---- logging ----
+    def log(self, msg: str) -> None:
+        if not self.quiet and (not hasattr(self, "dist") or self.dist.is_main):
+            print(msg, flush=True)
+
+    def _write_metrics(self, rec: Dict[str, Any]) -> None:
+        self.history.append(rec)
+        if not self.dist.is_main:
+            return
+        os.makedirs(self.tcfg.out_dir, exist_ok=True)
+        with open(os.path.join(self.tcfg.out_dir, "metrics.jsonl"), "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+    # ---- data ----
+    def _build_train_set(self):
+        from .data import PairDataset, load_sequences
+        t = self.tcfg
+        if not t.data_root:
+            raise ValueError("data_root is required (or pass train_set)")
+        seqs = load_sequences(t.dataset, t.data_root, t.split_file, t.intrinsics, t.sequences)
+        ds = PairDataset(seqs, t.img_width, t.img_height, t.strides, cache=t.cache_frames)
+        self.log(f"train data: {len(seqs)} sequences, {sum(len(s) for s in seqs)} frames, {len(ds)} pairs "
+                 f"(strides {list(t.strides)})")
+        return ds
+
+    def _build_eval_data(self):
+        from .data import load_sequences
+        from .eval_metrics import load_eval_sequence
+        t = self.tcfg
+        if not t.eval_root:
+            return None
+        seqs = load_sequences(t.eval_dataset or t.dataset, t.eval_root, None, t.intrinsics, t.eval_sequences)
+        return load_eval_sequence(seqs[0], t.eval_max_frames, t.eval_stride)
+
+    # ---- checkpoints ----
+    def save(self, path: Optional[str] = None) -> Optional[str]:
+        if not self.dist.is_main:
+            return None
+        path = path or os.path.join(self.tcfg.out_dir, "checkpoint.pth")
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        tmp = path + ".tmp"
+        save_training_checkpoint(tmp, self.model, self.cfg, optimizer=self.optimizer.state_dict(),
+                                 step=self.step, epoch=self.step // self.steps_per_epoch,
+                                 rng=_rng_state(), train_config=self.tcfg.to_dict(),
+                                 trainable=self.trainable)
+        os.replace(tmp, path)
+        return path
+
+    def load(self, path: str) -> None:
+        cfg, state, ckpt = load_training_checkpoint(path)
+        if cfg != self.cfg:
+            raise ValueError(f"{path}: its dvo_config differs from this run's model config")
+        self.model.load_state_dict(state, strict=True)
+        if "optimizer" in ckpt:
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.step = int(ckpt.get("step", 0))
+        if "rng" in ckpt:
+            _set_rng_state(ckpt["rng"])
+        self.log(f"resumed from {path} at step {self.step}")
+
+    # ---- one step ----
+    def train_step(self, batch: Dict[str, torch.Tensor]) -> Dict[str, float]:
+        dev = self.dist.device
+        cur, prev, K = batch["cur"].to(dev), batch["prev"].to(dev), batch["K"].to(dev)
+        mean = torch.tensor(self.cfg.mean, device=dev).view(1, 3, 1, 1)
+        std = torch.tensor(self.cfg.std, device=dev).view(1, 3, 1, 1)
+        lr = lr_at(self.tcfg, self.step, self.total_steps)
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        self.pair.train()
+        out_cur, out_prev = self.pair((cur - mean) / std, (prev - mean) / std)
+        terms = model_pair_loss(out_cur, out_prev, cur, prev, K, self.weights)
+        self.optimizer.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        if self.tcfg.grad_clip:
+            torch.nn.utils.clip_grad_norm_([p for p in self.model.parameters() if p.requires_grad],
+                                           self.tcfg.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        stats = {k: float(v.detach()) for k, v in terms.items()}
+        with torch.no_grad():
+            stats["depth_median"] = float(out_cur.depth.median())
+            stats["trans_norm"] = float(out_cur.pose6[:, 3:].norm(dim=1).mean())
+            stats["rot_deg"] = float(out_cur.pose6[:, :3].norm(dim=1).mean() * 180.0 / math.pi)
+        stats["lr"] = lr
+        return stats
+
+    def _reduce(self, stats: Dict[str, float]) -> Dict[str, float]:
+        if not self.dist.distributed:
+            return stats
+        keys = sorted(stats)
+        t = torch.tensor([stats[k] for k in keys], dtype=torch.float64, device=self.dist.device)
+        dist.all_reduce(t)
+        return {k: float(v) / self.dist.world_size for k, v in zip(keys, t.tolist())}
+
+    # ---- evaluation ----
+    def evaluate(self) -> Optional[Dict[str, float]]:
+        if self.eval_data is None or not self.dist.is_main:
+            return None
+        from .eval_metrics import evaluate_sequence
+        frames, depths, poses = self.eval_data
+        cap = self.tcfg.eval_max_depth or self.cfg.max_depth
+        res = evaluate_sequence(self.model, frames, depths, poses, min_depth=1e-3, max_depth=cap)
+        rec = {"type": "eval", "step": self.step, **res}
+        self._write_metrics(rec)
+        self.log(f"eval step {self.step}: " + ", ".join(f"{k} {res[k]:.4f}" for k in
+                 ("abs_rel", "a1", "ate_rmse", "ate_rmse_zero_motion") if k in res))
+        return res
+
+    # ---- the loop ----
+    def batches_from(self, step: int):
+        """(epoch, batch) pairs from `step` on; the order depends on (seed, epoch) only."""
+        while True:
+            epoch, offset = divmod(step, self.steps_per_epoch)
+            self.sampler.set_epoch(epoch)
+            sampler = _SkipSampler(self.sampler, offset * self.local_batch)
+            loader = torch.utils.data.DataLoader(self.train_set, batch_size=self.local_batch, sampler=sampler,
+                                                 drop_last=True, num_workers=self.tcfg.num_workers)
+            for batch in loader:
+                yield epoch, batch
+                step += 1
+            # an epoch ends exactly at a multiple of steps_per_epoch (drop_last)
+
+    def train(self) -> Dict[str, Any]:
+        t = self.tcfg
+        if self.dist.is_main:
+            os.makedirs(t.out_dir, exist_ok=True)
+            with open(os.path.join(t.out_dir, "train_config.json"), "w") as f:
+                json.dump(t.to_dict(), f, indent=1)
+        n_train = sum(p.numel() for p in self.model.parameters() if p.requires_grad)
+        n_all = sum(p.numel() for p in self.model.parameters())
+        self.log(f"training {self.cfg.name} {self.cfg.variant} {self.cfg.img_width}x{self.cfg.img_height}: "
+                 f"{n_train}/{n_all} parameters trainable, {self.total_steps} steps "
+                 f"({self.steps_per_epoch}/epoch, batch {t.batch_size} over {self.dist.world_size} ranks)")
+        if self.step == 0 and t.eval_every and self.eval_data is not None:
+            self.evaluate()
+        t0 = time.time()
+        last_t, last_step, acc = t0, self.step, []
+        if self.step < self.total_steps:
+            for epoch, batch in self.batches_from(self.step):
+                acc.append(self.train_step(batch))
+                if self.step % t.log_every == 0 or self.step == self.total_steps:
+                    now = time.time()
+                    mean = {k: float(np.mean([a[k] for a in acc])) for k in acc[0]}
+                    mean = self._reduce(mean)
+                    rate = (self.step - last_step) * t.batch_size / max(now - last_t, 1e-9)
+                    rec = {"type": "train", "step": self.step, "epoch": epoch, **mean,
+                           "pairs_per_s": rate, "elapsed_s": now - t0}
+                    self._write_metrics(rec)
+                    self.log(f"step {self.step}/{self.total_steps} ep {epoch} loss {mean['loss']:.4f} "
+                             f"(Lp^m {mean['photometric']:.4f} Lg {mean['geometric']:.4f} "
+                             f"Ls {mean['smoothness']:.4f}) lr {mean['lr']:.2e} "
+                             f"|t| {mean['trans_norm']:.4f} rot {mean['rot_deg']:.2f}deg "
+                             f"{rate:.1f} pairs/s")
+                    last_t, last_step, acc = now, self.step, []
+                if t.eval_every and self.step % t.eval_every == 0 and self.step != self.total_steps:
+                    self.evaluate()
+                if t.ckpt_every and self.step % t.ckpt_every == 0:
+                    self.save()
+                if self.step >= self.total_steps:
+                    break
+        final = self.evaluate()
+        path = self.save()
+        if self.dist.distributed:
+            dist.barrier()
+        return {"step": self.step, "checkpoint": path, "eval": final, "wall_s": time.time() - t0}
+
+
+def main_worker(tcfg: TrainConfig, quiet: bool = False) -> Dict[str, Any]:
+    """What scripts/train.py runs in every process."""
+    return Trainer(tcfg, quiet=quiet).train()

@@ -1,0 +1,176 @@
+"""The trainer (crocodvo.train), its presets, checkpoints, resume, and the evaluation metrics."""
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from crocodvo import CroCoDVO, get_config, model_from_training_checkpoint, synthetic
+from crocodvo.data import PairDataset, load_tum_sequence
+from crocodvo.eval_metrics import (ate, best_constant_abs_rel, chain_relative_poses,
+                                   median_scaled_depth_metrics, umeyama_sim3)
+from crocodvo.pretrain import CroCoPretrainNet, save_pretrain_checkpoint
+from crocodvo.train import PRESETS, Trainer, lr_at, make_train_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_paper_presets():
+    want = {"nyuv2": (50, 12, 1e-4, 320, 256), "tum": (50, 8, 1e-4, 320, 256), "bonn": (50, 8, 1e-4, 320, 256),
+            "kitti": (25, 4, 1e-5, 832, 256), "gibson": (25, 4, 1e-4, 320, 256), "ddad": (25, 4, 1e-4, 640, 384)}
+    for name, (ep, bs, lr, w, h) in want.items():
+        t = make_train_config(name)
+        assert (t.epochs, t.batch_size, t.lr, t.img_width, t.img_height) == (ep, bs, lr, w, h), name
+        assert t.model_config == "crocodvo-base" and t.variant == "dvo+dpt+ad"
+        assert (t.geometry_weight, t.smoothness_weight, t.ssim_weight) == (0.5, 0.1, 0.85)
+    assert make_train_config("kitti").max_depth == 80.0 and make_train_config("ddad").max_depth == 200.0
+    assert make_train_config("bonn").max_depth == 10.0
+    assert make_train_config("synthetic-small").model_config == "crocodvo-small"
+    assert make_train_config("tum", lr=3e-4, batch_size=None).lr == 3e-4
+    with pytest.raises(ValueError, match="unknown train config"):
+        make_train_config("tum", bogus=1)
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_train_config("imagenet")
+
+
+def test_lr_schedules():
+    t = make_train_config("custom", lr=1.0, warmup_steps=10, lr_schedule="cosine", min_lr_ratio=0.1)
+    assert lr_at(t, 0, 110) == pytest.approx(0.1) and lr_at(t, 10, 110) == pytest.approx(1.0)
+    assert lr_at(t, 60, 110) == pytest.approx(0.55) and lr_at(t, 110, 110) == pytest.approx(0.1)
+    assert lr_at(make_train_config("tum"), 1000, 2000) == 1e-4
+
+
+# ---- evaluation metrics ----
+def test_median_scaling_makes_depth_metrics_scale_free():
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(1, 5, (10, 12))
+    m1 = median_scaled_depth_metrics([gt * 3.7], [gt])
+    assert m1["abs_rel"] < 1e-12 and m1["a1"] == 1.0 and m1["median_scale_mean"] == pytest.approx(1 / 3.7)
+    noisy = gt * rng.uniform(0.9, 1.1, gt.shape)
+    assert median_scaled_depth_metrics([noisy * 10], [gt])["abs_rel"] == pytest.approx(
+        median_scaled_depth_metrics([noisy], [gt])["abs_rel"])
+    c = best_constant_abs_rel([gt])
+    flat = median_scaled_depth_metrics([np.ones_like(gt)], [gt])["abs_rel"]
+    assert c["abs_rel_median_constant"] == pytest.approx(flat)
+    assert c["abs_rel_best_constant"] <= c["abs_rel_median_constant"] + 1e-12
+
+
+def test_sim3_alignment_and_ate():
+    rng = np.random.default_rng(1)
+    gt = np.cumsum(rng.normal(size=(30, 3)) * 0.1, axis=0)
+    a = 0.4
+    R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    pred = (0.3 * (R @ gt.T)).T + np.array([1.0, -2.0, 0.5])
+    s, R2, t = umeyama_sim3(pred, gt)
+    assert s == pytest.approx(1 / 0.3) and np.allclose(R2, R.T, atol=1e-9)
+    assert ate(pred, gt)["ate_rmse"] < 1e-9
+    zero = ate(np.zeros_like(gt), gt)["ate_rmse"]
+    assert zero == pytest.approx(np.sqrt(((gt - gt.mean(0)) ** 2).sum(1).mean()))
+
+
+def test_chain_relative_poses():
+    step = np.eye(4)
+    step[:3, 3] = [0.0, 0.0, 0.1]
+    P = chain_relative_poses([step] * 3)
+    assert P.shape == (4, 4, 4) and np.allclose(P[3, :3, 3], [0, 0, 0.3])
+
+
+# ---- the trainer on a tiny sequence ----
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trainer")
+    synthetic.generate_sequence(str(root / "data" / "seq0"), 6, 56, 40, seed=21, supersample=1)
+    synthetic.generate_sequence(str(root / "val" / "seq1"), 4, 56, 40, seed=22, supersample=1)
+    return root
+
+
+def _cfg(tmp, data, **kw):
+    base = dict(dataset="synthetic", data_root=str(data / "data"), model_config="crocodvo-tiny",
+                img_width=112, img_height=80, batch_size=2, max_steps=2, lr=5e-4, log_every=1,
+                ckpt_every=None, out_dir=str(tmp), strides=[1, 2], seed=4, cache_frames=True,
+                freeze_backbone=False, pose_init="zero")
+    base.update(kw)
+    return make_train_config("custom", **base)
+
+
+def test_train_checkpoint_metrics_and_eval_hook(tmp_path, tiny_data):
+    tcfg = _cfg(tmp_path, tiny_data, eval_root=str(tiny_data / "val"), eval_every=1)
+    res = Trainer(tcfg, quiet=True).train()
+    assert res["step"] == 2
+    recs = [json.loads(l) for l in open(tmp_path / "metrics.jsonl")]
+    train = [r for r in recs if r["type"] == "train"]
+    evals = [r for r in recs if r["type"] == "eval"]
+    assert [r["step"] for r in train] == [1, 2] and [r["step"] for r in evals] == [0, 1, 2]
+    for k in ("loss", "photometric", "geometric", "smoothness", "lr", "pairs_per_s"):
+        assert math.isfinite(train[-1][k])
+    for k in ("abs_rel", "a1", "ate_rmse", "ate_rmse_zero_motion", "abs_rel_best_constant"):
+        assert math.isfinite(evals[-1][k])
+    ck = torch.load(tmp_path / "checkpoint.pth")
+    assert {"model", "dvo_config", "optimizer", "step", "rng", "train_config"} <= set(ck)
+    model = model_from_training_checkpoint(tmp_path / "checkpoint.pth")
+    assert model.cfg.variant == "dvo+dpt+ad" and model.cfg.max_depth == 10.0
+    assert json.load(open(tmp_path / "train_config.json"))["max_steps"] == 2
+
+
+def test_resume_is_bit_identical(tmp_path, tiny_data):
+    straight = Trainer(_cfg(tmp_path / "a", tiny_data, max_steps=2), quiet=True)
+    straight.train()
+    first = Trainer(_cfg(tmp_path / "b", tiny_data, max_steps=2), quiet=True)
+    first.total_steps = 1  # stop half-way (mid-epoch: 9 pairs, 4 steps per epoch)
+    first.train()
+    resumed = Trainer(_cfg(tmp_path / "b", tiny_data, max_steps=2, resume="auto"), quiet=True)
+    assert resumed.step == 1
+    resumed.train()
+    a, b = straight.model.state_dict(), resumed.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    la = [json.loads(l)["loss"] for l in open(tmp_path / "a" / "metrics.jsonl")]
+    lb = [json.loads(l)["loss"] for l in open(tmp_path / "b" / "metrics.jsonl")]
+    assert la == lb
+
+
+def test_adapter_variant_trains_only_adapters_and_heads(tmp_path, tiny_data):
+    tr = Trainer(_cfg(tmp_path, tiny_data, variant="dvo+dpt+ad", freeze_backbone=None), quiet=True)
+    before = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    tr.train()
+    after = tr.model.state_dict()
+    for name, _ in tr.model.named_parameters():
+        moved = not torch.equal(before[name], after[name])
+        trainable = name.startswith(("depth_head.", "pose_head.")) or ".adapter." in name
+        if not trainable:
+            assert not moved, name
+    assert not torch.equal(before["enc_blocks.0.adapter.up_proj.weight"], after["enc_blocks.0.adapter.up_proj.weight"])
+
+
+def test_init_from_croco_checkpoint(tmp_path, tiny_data):
+    torch.manual_seed(9)
+    net = CroCoPretrainNet(get_config("crocodvo-tiny", "dvo+dpt", enc_mlp_dim=48, dec_mlp_dim=48))
+    save_pretrain_checkpoint(str(tmp_path / "croco.pth"), net)
+    tcfg = _cfg(tmp_path, tiny_data, croco_checkpoint=str(tmp_path / "croco.pth"), max_steps=1,
+                model_overrides={"adapter_dim": 5})
+    tr = Trainer(tcfg, quiet=True)
+    assert torch.equal(tr.model.dec_blocks[2].cross_attn.projk.weight, net.dec_blocks[2].cross_attn.projk.weight)
+    assert tr.cfg.enc_mlp_dim == 48 and tr.cfg.adapter_dim == 5
+
+
+def _train_cli():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("train_cli", os.path.join(ROOT, "scripts", "train.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_cli_print_config_and_run(tmp_path, tiny_data, capsys):
+    cli = _train_cli()
+    assert cli.main(["--preset", "kitti", "--print-config"]) == 0
+    assert json.loads(capsys.readouterr().out)["lr"] == 1e-5
+    assert cli.main(["--preset", "tum", "--set", "bogus=1"]) == 2
+    capsys.readouterr()
+    rc = cli.main(["--dataset", "synthetic", "--data-root", str(tiny_data / "data"), "--config", "crocodvo-tiny",
+                   "--width", "112", "--height", "80", "--batch-size", "2", "--max-steps", "1",
+                   "--out", str(tmp_path), "--quiet", "--set", "ckpt_every=null", "--variant", "dvo"])
+    assert rc == 0
+    assert json.loads(capsys.readouterr().out)["step"] == 1
+    assert model_from_training_checkpoint(tmp_path / "checkpoint.pth").cfg.depth_head == "linear"
