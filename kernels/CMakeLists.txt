@@ -19,6 +19,7 @@ add_library(dvo_kernels STATIC
   reference/quant.cc
   reference/resize.cc
   reference/rope.cc
+  reference/selfcheck.cc
 )
 
 set(DVO_ARCH_X86 OFF)

@@ -15,7 +15,8 @@ add_library(dvo
   src/stages/encoder.cc
   src/stages/linear_head.cc
   src/stages/pose_head.cc
-  src/stages/preprocess.cc)
+  src/stages/preprocess.cc
+  src/stages/self_check.cc)
 add_dependencies(dvo dvo_schema)
 target_include_directories(dvo
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>

@@ -54,3 +54,15 @@ if(DVO_FUZZ)
   include(${DVO_ROOT}/tests/fuzz/fuzz.cmake)
 endif()
 
+# The run-time self-check (docs/EVALUATION.md): kernels on ground truth, and its buffers in the plan
+# (exact arena, no allocation per frame, threads).
+add_executable(test_self_check cpp/test_self_check.cc cpp/alloc_counter.cc cpp/test_util.cc)
+if(NOT DVO_ALLOC_COUNTER)
+  target_sources(test_self_check PRIVATE cpp/alloc_counter_sanitizer.cc)
+endif()
+target_include_directories(test_self_check PRIVATE ${DVO_ROOT}/runtime/src ${DVO_GEN_DIR} ${DVO_FLATBUFFERS_INCLUDE}
+                                                   ${DVO_ROOT}/tests/cpp)
+target_link_libraries(test_self_check PRIVATE dvo dvo_kernels GTest::gtest_main)
+target_compile_definitions(test_self_check PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
+gtest_discover_tests(test_self_check DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
+

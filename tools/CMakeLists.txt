@@ -1,5 +1,30 @@
 # User tools on top of the runtime; OpenCV lives here, never in the runtime core.
-add_executable(dvo_run dvo_run.cc trajectory.cc)
+#   dvo_run:  a folder, TUM sequence, video or camera through a model (outputs, preview, self-check)
+#   dvo_eval: depth and odometry metrics against ground truth (docs/EVALUATION.md); needs Eigen
+# highgui (dvo_run --show) is optional: without it --show is refused with a message.
+find_package(OpenCV QUIET COMPONENTS highgui)
+set(DVO_HAVE_HIGHGUI ${OpenCV_highgui_FOUND})
+if(NOT DVO_HAVE_HIGHGUI AND TARGET opencv_highgui)
+  set(DVO_HAVE_HIGHGUI ON)
+endif()
+find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+
+add_executable(dvo_run dvo_run.cc trajectory.cc dataset.cc)
 target_include_directories(dvo_run PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(dvo_run PRIVATE dvo ${OpenCV_LIBS})
 target_compile_options(dvo_run PRIVATE -Wall -Wextra)
+if(DVO_HAVE_HIGHGUI)
+  target_compile_definitions(dvo_run PRIVATE DVO_HAVE_HIGHGUI=1)
+  target_link_libraries(dvo_run PRIVATE opencv_highgui)
+endif()
+
+find_package(Eigen3 3.3 QUIET NO_MODULE)
+if(TARGET Eigen3::Eigen)
+  add_executable(dvo_eval dvo_eval.cc metrics.cc umeyama.cc trajectory.cc dataset.cc)
+  target_include_directories(dvo_eval PRIVATE ${OpenCV_INCLUDE_DIRS})
+  # dvo_kernels for --self-check-oracle: the runtime's self-check kernel on ground truth.
+  target_link_libraries(dvo_eval PRIVATE dvo dvo_kernels Eigen3::Eigen ${OpenCV_LIBS})
+  target_compile_options(dvo_eval PRIVATE -Wall -Wextra)
+else()
+  message(STATUS "Eigen3 not found: dvo_eval is not built")
+endif()

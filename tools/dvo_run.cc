@@ -1,15 +1,28 @@
-// dvo_run: streams an image folder, a TUM-style sequence or a video file through a .dvo model and
-// writes, per frame, a 16-bit depth PNG (depth * 256, 0 = invalid, the KITTI convention) and a
-// colour-mapped preview of inverse depth, plus the camera trajectory in TUM format.
+// dvo_run: streams an image folder, a TUM-style sequence, a video file or a camera through a .dvo
+// model and writes, per frame, a 16-bit depth PNG (depth * 256, 0 = invalid, the KITTI convention)
+// and a colour-mapped preview of inverse depth, plus the camera trajectory in TUM format. With
+// --self-check (needs intrinsics) also the per-frame quality (self_check.txt) and the confidence
+// maps; optionally a side-by-side preview video and a live window.
 //
-//   dvo_run --model M.dvo --input DIR|rgb.txt-folder|VIDEO --out OUT [--threads 2] [--max-frames N]
+//   dvo_run --model M.dvo (--input DIR|rgb.txt-folder|VIDEO | --camera N) --out OUT [--threads 2]
+//           [--max-frames N] [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check]
+//           [--preview-video OUT.avi] [--show] [--quiet]
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
+#ifdef DVO_HAVE_HIGHGUI
+#include <opencv2/highgui.hpp>
+#endif
+
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -18,6 +31,7 @@
 #include <string>
 #include <vector>
 
+#include "dataset.h"
 #include "dvo/dvo.h"
 #include "trajectory.h"
 
@@ -25,29 +39,60 @@ namespace fs = std::filesystem;
 
 namespace {
 
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
 struct Args {
-  std::string model, input, out;
+  std::string model, input, out, intrinsics, preview_video;
+  int camera = -1;
   int threads = 2;
   long max_frames = -1;
-  bool quiet = false;
+  bool quiet = false, self_check = false, show = false;
+  double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
 void usage() {
   std::fprintf(stderr,
-               "usage: dvo_run --model MODEL.dvo --input DIR|VIDEO --out OUT_DIR [--threads N] [--max-frames N] "
-               "[--quiet]\n"
-               "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n");
+               "usage: dvo_run --model MODEL.dvo (--input DIR|VIDEO | --camera N) --out OUT_DIR [--threads N]\n"
+               "               [--max-frames N] [--quiet]\n"
+               "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check]\n"
+               "               [--preview-video OUT.avi] [--show]\n"
+               "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
+               "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
+               "  --intrinsics FILE: one line 'fx fy cx cy width height' (pixels at width x height); the\n"
+               "      flags give them at the input frames' resolution. Both are scaled to the model's.\n"
+               "      A TUM-style folder's intrinsics.txt is used when neither is given.\n"
+               "  --self-check: the run-time consistency check (needs intrinsics): quality per frame in\n"
+               "      OUT/self_check.txt, confidence maps in OUT/confidence/\n"
+               "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
+               "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
+               "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n");
 }
 
 bool parse_args(int argc, char** argv, Args* a) {
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
     auto value = [&](std::string* dst) {
-      if (i + 1 >= argc) return false;
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "dvo_run: %s needs a value\n", k.c_str());
+        return false;
+      }
       *dst = argv[++i];
       return true;
     };
+    auto number = [&](double* dst) {
+      std::string v;
+      if (!value(&v)) return false;
+      char* end = nullptr;
+      *dst = std::strtod(v.c_str(), &end);
+      if (!end || *end) {
+        std::fprintf(stderr, "dvo_run: %s: '%s' is not a number\n", k.c_str(), v.c_str());
+        return false;
+      }
+      return true;
+    };
     std::string v;
+    double d = 0;
     if (k == "--model") {
       if (!value(&a->model)) return false;
     } else if (k == "--input") {
@@ -60,6 +105,25 @@ bool parse_args(int argc, char** argv, Args* a) {
     } else if (k == "--max-frames") {
       if (!value(&v)) return false;
       a->max_frames = std::atol(v.c_str());
+    } else if (k == "--camera") {
+      if (!number(&d)) return false;
+      a->camera = static_cast<int>(d);
+    } else if (k == "--intrinsics") {
+      if (!value(&a->intrinsics)) return false;
+    } else if (k == "--fx") {
+      if (!number(&a->fx)) return false;
+    } else if (k == "--fy") {
+      if (!number(&a->fy)) return false;
+    } else if (k == "--cx") {
+      if (!number(&a->cx)) return false;
+    } else if (k == "--cy") {
+      if (!number(&a->cy)) return false;
+    } else if (k == "--self-check") {
+      a->self_check = true;
+    } else if (k == "--preview-video") {
+      if (!value(&a->preview_video)) return false;
+    } else if (k == "--show") {
+      a->show = true;
     } else if (k == "--quiet") {
       a->quiet = true;
     } else if (k == "-h" || k == "--help") {
@@ -69,14 +133,22 @@ bool parse_args(int argc, char** argv, Args* a) {
       return false;
     }
   }
-  return !a->model.empty() && !a->input.empty() && !a->out.empty();
+  if ((a->camera >= 0) == !a->input.empty()) {
+    std::fprintf(stderr, "dvo_run: give exactly one of --input and --camera\n");
+    return false;
+  }
+  return !a->model.empty() && !a->out.empty();
 }
 
-// A source of frames with timestamps: an image list or a video.
+// A source of frames with timestamps: an image list, a video or a camera.
 class FrameSource {
  public:
   bool open(const std::string& input) {
     if (fs::is_directory(input)) return open_folder(input);
+    if (!fs::exists(input)) {
+      std::fprintf(stderr, "dvo_run: '%s' does not exist\n", input.c_str());
+      return false;
+    }
     video_.open(input);
     if (!video_.isOpened()) {
       std::fprintf(stderr, "dvo_run: cannot open '%s' as a folder or a video\n", input.c_str());
@@ -87,10 +159,34 @@ class FrameSource {
     return true;
   }
 
+  bool open_camera(int index) {
+#ifdef __linux__
+    // Checked first so that a machine without the device gets one clear line (OpenCV's V4L
+    // backend would print its own warnings, then fail the same way).
+    const std::string dev = "/dev/video" + std::to_string(index);
+    if (!fs::exists(dev)) {
+      std::fprintf(stderr, "dvo_run: no camera %d (%s does not exist)\n", index, dev.c_str());
+      return false;
+    }
+#endif
+    video_.open(index);
+    if (!video_.isOpened()) {
+      std::fprintf(stderr, "dvo_run: cannot open camera %d (busy, no permission, or not a capture device)\n", index);
+      return false;
+    }
+    camera_ = true;
+    start_ = std::chrono::steady_clock::now();
+    fps_ = video_.get(cv::CAP_PROP_FPS);
+    if (!(fps_ > 0)) fps_ = 30.0;
+    return true;
+  }
+
   bool next(cv::Mat* bgr, double* stamp) {
     if (video_.isOpened()) {
-      if (!video_.read(*bgr)) return false;
-      *stamp = double(index_++) / fps_;
+      if (!video_.read(*bgr) || bgr->empty()) return false;
+      *stamp = camera_ ? std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count()
+                       : double(index_) / fps_;
+      ++index_;
       return true;
     }
     if (index_ >= files_.size()) return false;
@@ -104,10 +200,21 @@ class FrameSource {
     return true;
   }
 
-  long size() const { return video_.isOpened() ? long(video_.get(cv::CAP_PROP_FRAME_COUNT)) : long(files_.size()); }
+  // -1: unknown (a camera, or a video whose container does not say)
+  long size() const {
+    if (camera_) return -1;
+    if (video_.isOpened()) {
+      const long n = long(video_.get(cv::CAP_PROP_FRAME_COUNT));
+      return n > 0 ? n : -1;
+    }
+    return long(files_.size());
+  }
+  double fps() const { return fps_; }
+  const std::string& folder() const { return folder_; }
 
  private:
   bool open_folder(const fs::path& dir) {
+    folder_ = dir.string();
     const fs::path list = dir / "rgb.txt";
     if (fs::exists(list)) {  // TUM RGB-D: "timestamp filename" lines, '#' comments
       std::ifstream in(list);
@@ -139,7 +246,10 @@ class FrameSource {
   }
 
   cv::VideoCapture video_;
+  bool camera_ = false;
+  std::chrono::steady_clock::time_point start_;
   double fps_ = 30.0;
+  std::string folder_;
   std::vector<std::string> files_;
   std::vector<double> stamps_;
   std::size_t index_ = 0;
@@ -151,16 +261,10 @@ bool check(dvo_status s, const char* what) {
   return false;
 }
 
-void write_outputs(const fs::path& out, long index, const dvo_frame_result& r) {
+// Inverse depth stretched between its 2nd and 98th percentiles, MAGMA.
+cv::Mat depth_colour(const dvo_frame_result& r) {
   const cv::Mat depth(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
                       std::size_t(r.depth_stride) * sizeof(float));
-  cv::Mat depth16;
-  depth.convertTo(depth16, CV_16U, 256.0);
-  char name[32];
-  std::snprintf(name, sizeof(name), "%06ld.png", index);
-  cv::imwrite((out / "depth" / name).string(), depth16);
-
-  // Preview: inverse depth stretched between its 2nd and 98th percentiles.
   cv::Mat inv = 1.0f / depth;
   std::vector<float> v(inv.begin<float>(), inv.end<float>());
   std::nth_element(v.begin(), v.begin() + v.size() / 50, v.end());
@@ -170,8 +274,141 @@ void write_outputs(const fs::path& out, long index, const dvo_frame_result& r) {
   cv::Mat grey, colour;
   inv.convertTo(grey, CV_8U, 255.0 / (hi - lo), -255.0 * lo / (hi - lo));
   cv::applyColorMap(grey, colour, cv::COLORMAP_MAGMA);
-  cv::imwrite((out / "preview" / name).string(), colour);
+  return colour;
 }
+
+cv::Mat confidence_map(const dvo_frame_result& r) {
+  return cv::Mat(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.confidence),
+                 std::size_t(r.depth_stride) * sizeof(float));
+}
+
+void write_outputs(const fs::path& out, long index, const dvo_frame_result& r, const cv::Mat& colour) {
+  const cv::Mat depth(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
+                      std::size_t(r.depth_stride) * sizeof(float));
+  cv::Mat depth16;
+  depth.convertTo(depth16, CV_16U, 256.0);
+  char name[32];
+  std::snprintf(name, sizeof(name), "%06ld.png", index);
+  cv::imwrite((out / "depth" / name).string(), depth16);
+  cv::imwrite((out / "preview" / name).string(), colour);
+  if (r.confidence) {
+    cv::Mat c8;
+    confidence_map(r).convertTo(c8, CV_8U, 255.0);
+    cv::imwrite((out / "confidence" / name).string(), c8);
+  }
+}
+
+// input | depth | self-check confidence, each at the model's resolution, with labels.
+cv::Mat side_by_side(const cv::Mat& frame, const dvo_frame_result& r, const cv::Mat& colour) {
+  const int w = r.depth_width, h = r.depth_height;
+  cv::Mat input, conf;
+  cv::resize(frame, input, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  if (r.confidence) {
+    cv::Mat c8;
+    confidence_map(r).convertTo(c8, CV_8U, 255.0);
+    cv::applyColorMap(c8, conf, cv::COLORMAP_VIRIDIS);
+  } else {
+    conf = cv::Mat(h, w, CV_8UC3, cv::Scalar(60, 60, 60));
+    cv::putText(conf, "self-check off", cv::Point(6, h / 2), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(220, 220, 220),
+                1, cv::LINE_AA);
+  }
+  cv::Mat row;
+  cv::hconcat(std::vector<cv::Mat>{input, colour, conf}, row);
+  const double font = std::max(0.35, h / 320.0);
+  char q[64];
+  if (r.confidence && r.quality >= 0)
+    std::snprintf(q, sizeof(q), "confidence  q=%.2f", r.quality);
+  else
+    std::snprintf(q, sizeof(q), "confidence");
+  const char* labels[3] = {"input", "depth", q};
+  for (int k = 0; k < 3; ++k) {
+    const cv::Point at(k * w + 4, static_cast<int>(14 * font / 0.35));
+    cv::putText(row, labels[k], at, cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
+    cv::putText(row, labels[k], at, cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+  }
+  return row;
+}
+
+// Four-character code by extension: MJPG (.avi, and anything else), mp4v (.mp4, .m4v).
+int fourcc_for(const std::string& path, std::string* name) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+  if (ext == ".mp4" || ext == ".m4v") {
+    *name = "mp4v";
+    return cv::VideoWriter::fourcc('m', 'p', '4', 'v');
+  }
+  *name = "MJPG";
+  return cv::VideoWriter::fourcc('M', 'J', 'P', 'G');
+}
+
+class Progress {
+ public:
+  Progress(bool enabled, long total) : enabled_(enabled), tty_(isatty(fileno(stderr))), total_(total) {
+    start_ = std::chrono::steady_clock::now();
+  }
+  void update(long count, double latency_ms, double mean_ms, float quality) {
+    if (!enabled_) return;
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    const double fps = wall > 0 ? count / wall : 0;
+    char q[32] = "";
+    if (quality >= 0) std::snprintf(q, sizeof(q), "  quality %.2f", quality);
+    if (tty_) {
+      std::string bar;
+      if (total_ > 0) {
+        const int width = 24, done = static_cast<int>(width * std::min(1.0, double(count) / total_));
+        bar = "[" + std::string(done, '#') + std::string(width - done, '-') + "] ";
+        std::fprintf(stderr, "\r%s%ld/%ld %3.0f%%  %.1f fps  latency %.1f ms (mean %.1f)%s   ", bar.c_str(), count,
+                     total_, 100.0 * count / total_, fps, latency_ms, mean_ms, q);
+      } else {
+        std::fprintf(stderr, "\rframe %ld  %.1f fps  latency %.1f ms (mean %.1f)%s   ", count, fps, latency_ms, mean_ms,
+                     q);
+      }
+      dirty_ = true;
+    } else {
+      // Not a terminal: one line now and then, not a carriage-return stream.
+      const long every = total_ > 0 ? std::max(1L, total_ / 10) : 30;
+      if (count % every == 0 || count == total_)
+        std::fprintf(stderr, "dvo_run: frame %ld%s  %.1f fps  latency %.1f ms (mean %.1f)%s\n", count,
+                     total_ > 0 ? ("/" + std::to_string(total_)).c_str() : "", fps, latency_ms, mean_ms, q);
+    }
+  }
+  void finish() {
+    if (enabled_ && dirty_) std::fprintf(stderr, "\n");
+  }
+
+ private:
+  bool enabled_, tty_;
+  long total_;
+  bool dirty_ = false;
+  std::chrono::steady_clock::time_point start_;
+};
+
+#ifdef DVO_HAVE_HIGHGUI
+// Some highgui backends (Qt) abort the process when the display cannot be reached: try a window
+// in a child process first, so that a missing display is a clean error here.
+bool window_probe() {
+  std::fflush(nullptr);
+  const pid_t pid = fork();
+  if (pid < 0) return false;
+  if (pid == 0) {
+    const int devnull = open("/dev/null", O_WRONLY);
+    if (devnull >= 0) {
+      dup2(devnull, STDERR_FILENO);
+      dup2(devnull, STDOUT_FILENO);
+    }
+    try {
+      cv::namedWindow("dvo_run probe", cv::WINDOW_AUTOSIZE);
+      cv::destroyAllWindows();
+    } catch (...) {
+      _exit(1);
+    }
+    _exit(0);
+  }
+  int status = 0;
+  if (waitpid(pid, &status, 0) != pid) return false;
+  return WIFEXITED(status) && WEXITSTATUS(status) == 0;
+}
+#endif
 
 }  // namespace
 
@@ -181,12 +418,29 @@ int main(int argc, char** argv) {
     usage();
     return 2;
   }
+#ifndef DVO_HAVE_HIGHGUI
+  if (args.show) {
+    std::fprintf(stderr, "dvo_run: --show needs OpenCV highgui, which this build does not have\n");
+    return 1;
+  }
+#else
+  if (args.show && !std::getenv("DISPLAY") && !std::getenv("WAYLAND_DISPLAY")) {
+    std::fprintf(stderr, "dvo_run: --show needs a display (DISPLAY / WAYLAND_DISPLAY is not set)\n");
+    return 1;
+  }
+  if (args.show && !window_probe()) {
+    const char* d = std::getenv("DISPLAY");
+    std::fprintf(stderr, "dvo_run: --show: OpenCV highgui cannot open a window on display '%s'\n", d ? d : "");
+    return 1;
+  }
+#endif
   FrameSource source;
-  if (!source.open(args.input)) return 1;
+  if (args.camera >= 0 ? !source.open_camera(args.camera) : !source.open(args.input)) return 1;
   const fs::path out(args.out);
   std::error_code ec;
   fs::create_directories(out / "depth", ec);
-  fs::create_directories(out / "preview", ec);
+  if (!ec) fs::create_directories(out / "preview", ec);
+  if (!ec && args.self_check) fs::create_directories(out / "confidence", ec);
   if (ec) {
     std::fprintf(stderr, "dvo_run: cannot create '%s': %s\n", args.out.c_str(), ec.message().c_str());
     return 1;
@@ -208,23 +462,119 @@ int main(int argc, char** argv) {
   options.input_width = frame.cols;
   options.input_height = frame.rows;
   options.pixel_format = DVO_PIXEL_BGR8;  // OpenCV's order; the session swaps channels itself
+
+  // Intrinsics: --intrinsics, else the flags (at the input resolution), else a TUM-style folder's
+  // intrinsics.txt; scaled to the model's resolution.
+  dvo::tools::Intrinsics k;
+  std::string k_source;
+  std::string error;
+  if (!args.intrinsics.empty()) {
+    if (!dvo::tools::read_intrinsics_file(args.intrinsics, &k, &error)) {
+      std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+      return 1;
+    }
+    k_source = args.intrinsics;
+  } else if (args.fx > 0 || args.fy > 0) {
+    if (!(args.fx > 0) || !(args.fy > 0)) {
+      std::fprintf(stderr, "dvo_run: --fx and --fy must both be given and positive\n");
+      return 1;
+    }
+    k = {args.fx, args.fy, args.cx >= 0 ? args.cx : 0.5 * frame.cols - 0.5,
+         args.cy >= 0 ? args.cy : 0.5 * frame.rows - 0.5, frame.cols, frame.rows};
+    k_source = "flags";
+  } else if (!source.folder().empty() && fs::exists(fs::path(source.folder()) / "intrinsics.txt")) {
+    if (!dvo::tools::read_intrinsics_file((fs::path(source.folder()) / "intrinsics.txt").string(), &k, &error)) {
+      std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+      return 1;
+    }
+    k_source = (fs::path(source.folder()) / "intrinsics.txt").string();
+  }
+  if (k.valid() && k.width <= 0) {
+    k.width = frame.cols;
+    k.height = frame.rows;
+  }
+  if (args.self_check) {
+    if (!k.valid()) {
+      std::fprintf(stderr,
+                   "dvo_run: --self-check needs the camera intrinsics: --intrinsics FILE ('fx fy cx cy width "
+                   "height') or --fx --fy [--cx --cy] at the input resolution\n");
+      return 1;
+    }
+    const dvo::tools::Intrinsics km = dvo::tools::scale_intrinsics(k, info.width, info.height);
+    options.self_check = 1;
+    options.fx = static_cast<float>(km.fx);
+    options.fy = static_cast<float>(km.fy);
+    options.cx = static_cast<float>(km.cx);
+    options.cy = static_cast<float>(km.cy);
+  }
+
   dvo_arena_info arena;
   if (!check(dvo_session_arena_size(model, &options, &arena), "sizing the arena")) return 1;
   dvo_session* session = nullptr;
   if (!check(dvo_session_create(model, &options, &session), "creating the session")) return 1;
-  if (!args.quiet)
+  if (!args.quiet) {
     std::fprintf(stderr,
                  "dvo_run: model %s (%s) %dx%d, frames %dx%d, %d threads, arena %.2f MiB (lower bound %.2f MiB)\n",
                  info.name, info.variant, info.width, info.height, frame.cols, frame.rows, options.num_threads,
                  arena.arena_bytes / 1048576.0, arena.lower_bound_bytes / 1048576.0);
+    if (args.self_check)
+      std::fprintf(stderr, "dvo_run: self-check on, intrinsics from %s: fx %.2f fy %.2f cx %.2f cy %.2f at %dx%d\n",
+                   k_source.c_str(), options.fx, options.fy, options.cx, options.cy, info.width, info.height);
+  }
+
+  cv::VideoWriter video;
+  if (!args.preview_video.empty()) {
+    std::string codec;
+    const int fourcc = fourcc_for(args.preview_video, &codec);
+    const double fps = source.fps() > 0 ? source.fps() : 30.0;
+    video.open(args.preview_video, fourcc, fps, cv::Size(3 * info.width, info.height));
+    if (!video.isOpened()) {
+      std::fprintf(stderr,
+                   "dvo_run: cannot write the preview video '%s' with codec %s (OpenCV's Debian build writes MJPG in "
+                   ".avi: try --preview-video out.avi)\n",
+                   args.preview_video.c_str(), codec.c_str());
+      return 1;
+    }
+  }
+#ifdef DVO_HAVE_HIGHGUI
+  const char* window = "dvo_run";
+  if (args.show) {
+    try {
+      cv::namedWindow(window, cv::WINDOW_AUTOSIZE);
+    } catch (const cv::Exception& e) {
+      std::fprintf(stderr, "dvo_run: --show: cannot open a window: %s\n", e.what());
+      return 1;
+    }
+  }
+#endif
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+
+  FILE* quality_file = nullptr;
+  if (args.self_check) {
+    quality_file = std::fopen((out / "self_check.txt").c_str(), "w");
+    if (!quality_file) {
+      std::fprintf(stderr, "dvo_run: cannot write %s\n", (out / "self_check.txt").c_str());
+      return 1;
+    }
+    std::fprintf(quality_file, "# frame timestamp quality (-1: first frame, nothing to check against)\n");
+  }
 
   dvo::tools::Trajectory trajectory;
-  const long total = args.max_frames >= 0 ? std::min(args.max_frames, source.size()) : source.size();
-  double total_ms = 0;
-  long count = 0;
+  const long size = source.size();
+  const long total = args.max_frames >= 0 ? (size >= 0 ? std::min(args.max_frames, size) : args.max_frames) : size;
+  Progress progress(!args.quiet, total);
+  double total_ms = 0, quality_sum = 0;
+  long count = 0, quality_frames = 0;
   do {
     if (args.max_frames >= 0 && count >= args.max_frames) break;
+    if (g_stop) break;
     if (!frame.isContinuous()) frame = frame.clone();
+    if (frame.cols != options.input_width || frame.rows != options.input_height) {
+      std::fprintf(stderr, "dvo_run: frame %ld is %dx%d, the stream started at %dx%d; stopping\n", count, frame.cols,
+                   frame.rows, options.input_width, options.input_height);
+      break;
+    }
     const dvo_image image{frame.data, frame.cols, frame.rows, static_cast<int>(frame.step[0])};
     dvo_frame_result result;
     const auto t0 = std::chrono::steady_clock::now();
@@ -232,12 +582,33 @@ int main(int argc, char** argv) {
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     total_ms += ms;
     trajectory.push(stamp, result.pose);
-    write_outputs(out, count, result);
+    const cv::Mat colour = depth_colour(result);
+    write_outputs(out, count, result, colour);
+    if (quality_file) {
+      std::fprintf(quality_file, "%ld %.6f %.6f\n", count, stamp, result.quality);
+      if (result.quality >= 0) {
+        quality_sum += result.quality;
+        ++quality_frames;
+      }
+    }
+    if (video.isOpened() || args.show) {
+      const cv::Mat panel = side_by_side(frame, result, colour);
+      if (video.isOpened()) video.write(panel);
+#ifdef DVO_HAVE_HIGHGUI
+      if (args.show) {
+        cv::imshow(window, panel);
+        const int key = cv::waitKey(1);
+        if (key == 'q' || key == 27) g_stop = true;
+      }
+#endif
+    }
     ++count;
-    if (!args.quiet)
-      std::fprintf(stderr, "\rframe %ld/%ld  %.1f ms  %.1f fps   ", count, total, ms, 1000.0 * count / total_ms);
-  } while (source.next(&frame, &stamp));
-  if (!args.quiet) std::fprintf(stderr, "\n");
+    progress.update(count, ms, total_ms / count, result.quality);
+  } while (!g_stop && source.next(&frame, &stamp));
+  progress.finish();
+  if (g_stop && !args.quiet) std::fprintf(stderr, "dvo_run: stopped after %ld frames\n", count);
+  if (quality_file) std::fclose(quality_file);
+  video.release();
 
   const std::string traj = (out / "trajectory.txt").string();
   if (!trajectory.write_tum(traj)) {
@@ -248,6 +619,11 @@ int main(int argc, char** argv) {
               "%s/preview, trajectory %s\n",
               count, total_ms / std::max(1L, count), 1000.0 * count / std::max(1e-9, total_ms), args.out.c_str(),
               args.out.c_str(), traj.c_str());
+  if (args.self_check)
+    std::printf("dvo_run: self-check mean quality %.4f over %ld frames (%s/self_check.txt, %s/confidence)\n",
+                quality_frames ? quality_sum / quality_frames : -1.0, quality_frames, args.out.c_str(),
+                args.out.c_str());
+  if (!args.preview_video.empty()) std::printf("dvo_run: preview video %s\n", args.preview_video.c_str());
   dvo_session_destroy(session);
   dvo_model_close(model);
   return 0;

@@ -1,7 +1,9 @@
 #include "trajectory.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 
 namespace dvo::tools {
 
@@ -69,6 +71,118 @@ bool Trajectory::write_tum(const std::string& path) const {
                  q[3]);
   }
   return std::fclose(f) == 0;
+}
+
+}  // namespace dvo::tools
+
+namespace dvo::tools {
+
+Mat4 inverse_rigid(const Mat4& t) {
+  Mat4 r = identity4();
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) r[4 * i + j] = t[4 * j + i];
+  for (int i = 0; i < 3; ++i) r[4 * i + 3] = -(r[4 * i] * t[3] + r[4 * i + 1] * t[7] + r[4 * i + 2] * t[11]);
+  return r;
+}
+
+Mat4 pose_from_quaternion(double tx, double ty, double tz, double qx, double qy, double qz, double qw) {
+  const double n = std::sqrt(qx * qx + qy * qy + qz * qz + qw * qw);
+  const double x = qx / n, y = qy / n, z = qz / n, w = qw / n;
+  return {1 - 2 * (y * y + z * z), 2 * (x * y - z * w),     2 * (x * z + y * w),     tx,
+          2 * (x * y + z * w),     1 - 2 * (x * x + z * z), 2 * (y * z - x * w),     ty,
+          2 * (x * z - y * w),     2 * (y * z + x * w),     1 - 2 * (x * x + y * y), tz,
+          0,                       0,                       0,                       1};
+}
+
+bool read_trajectory(const std::string& path, std::vector<double>* stamps, std::vector<Mat4>* poses,
+                     std::string* format, std::string* error) {
+  FILE* f = std::fopen(path.c_str(), "r");
+  if (!f) {
+    *error = "cannot open " + path;
+    return false;
+  }
+  stamps->clear();
+  poses->clear();
+  format->clear();
+  char line[4096];
+  int lineno = 0;
+  bool ok = true;
+  while (std::fgets(line, sizeof(line), f)) {
+    ++lineno;
+    const char* p = line;
+    while (*p == ' ' || *p == '\t') ++p;
+    if (*p == '#' || *p == '\n' || *p == '\r' || *p == '\0') continue;
+    double v[13];
+    int n = 0;
+    char* end = nullptr;
+    for (const char* q = p; n < 13; q = end) {
+      const double x = std::strtod(q, &end);
+      if (end == q) break;
+      v[n++] = x;
+    }
+    if (format->empty()) {
+      if (n == 8) *format = "tum";
+      else if (n == 12) *format = "kitti";
+      else {
+        *error = path + ":" + std::to_string(lineno) + ": expected 8 (TUM) or 12 (KITTI) numbers, found " +
+                 std::to_string(n);
+        ok = false;
+        break;
+      }
+    }
+    if ((*format == "tum" && n != 8) || (*format == "kitti" && n != 12)) {
+      *error = path + ":" + std::to_string(lineno) + ": wrong number of values for the " + *format + " format";
+      ok = false;
+      break;
+    }
+    if (*format == "tum") {
+      stamps->push_back(v[0]);
+      poses->push_back(pose_from_quaternion(v[1], v[2], v[3], v[4], v[5], v[6], v[7]));
+    } else {
+      Mat4 m = identity4();
+      for (int i = 0; i < 12; ++i) m[i] = v[i];
+      stamps->push_back(static_cast<double>(poses->size()));
+      poses->push_back(m);
+    }
+  }
+  std::fclose(f);
+  if (ok && poses->empty()) {
+    *error = path + ": no poses";
+    ok = false;
+  }
+  return ok;
+}
+
+std::vector<int> associate(const std::vector<double>& a, const std::vector<double>& b, double max_dt) {
+  struct Candidate {
+    double dt;
+    int i, j;
+  };
+  std::vector<Candidate> cand;
+  // b sorted copy of indices for a window search
+  std::vector<int> order(b.size());
+  for (std::size_t j = 0; j < b.size(); ++j) order[j] = static_cast<int>(j);
+  std::sort(order.begin(), order.end(), [&](int x, int y) { return b[x] < b[y] || (b[x] == b[y] && x < y); });
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    auto lo = std::lower_bound(order.begin(), order.end(), a[i] - max_dt, [&](int j, double v) { return b[j] < v; });
+    for (auto it = lo; it != order.end() && b[*it] <= a[i] + max_dt; ++it) {
+      const double dt = std::fabs(a[i] - b[*it]);
+      if (dt < max_dt) cand.push_back({dt, static_cast<int>(i), *it});
+    }
+  }
+  std::sort(cand.begin(), cand.end(), [](const Candidate& x, const Candidate& y) {
+    if (x.dt != y.dt) return x.dt < y.dt;
+    if (x.i != y.i) return x.i < y.i;
+    return x.j < y.j;
+  });
+  std::vector<int> match(a.size(), -1);
+  std::vector<char> used(b.size(), 0);
+  for (const Candidate& c : cand) {
+    if (match[c.i] >= 0 || used[c.j]) continue;
+    match[c.i] = c.j;
+    used[c.j] = 1;
+  }
+  return match;
 }
 
 }  // namespace dvo::tools

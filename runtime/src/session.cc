@@ -69,6 +69,21 @@ dvo_status Session::check_options(const Model& model, const dvo_session_options&
   return DVO_OK;
 }
 
+dvo_status Session::check_self_check_options(const dvo_session_options& o) {
+  if (o.self_check != 0 && o.self_check != 1)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check = %d, must be 0 (off) or 1", o.self_check);
+  if (!o.self_check) return DVO_OK;
+  const float k[4] = {o.fx, o.fy, o.cx, o.cy};
+  for (float v : k)
+    if (!std::isfinite(v))
+      return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check: the intrinsics fx fy cx cy must be finite");
+  if (!(o.fx > 0) || !(o.fy > 0))
+    return fail(DVO_ERROR_INVALID_ARGUMENT,
+                "self_check = 1 needs the camera intrinsics: set fx, fy, cx, cy (pixels at the model's resolution; "
+                "0 = unknown, the self-check cannot run)");
+  return DVO_OK;
+}
+
 void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
   const HParams& hp = model_->hparams();
   const int n = hp.num_patches();
@@ -102,6 +117,14 @@ void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
     };
     p_.enc_rope = tables(hp.enc_head_dim(), "rope.enc_cos", "rope.enc_sin");
     p_.dec_rope = tables(hp.dec_head_dim(), "rope.dec_cos", "rope.dec_sin");
+  }
+  if (options_.self_check) {
+    const std::size_t map_bytes = std::size_t(hp.img_height) * hp.img_width * sizeof(float);
+    p_.sc_grey[0] = plan->add_persistent(map_bytes, "selfcheck.grey.0");
+    p_.sc_grey[1] = plan->add_persistent(map_bytes, "selfcheck.grey.1");
+    p_.sc_prev_depth = plan->add_persistent(map_bytes, "selfcheck.prev_depth");
+    p_.sc_confidence = plan->add_persistent(map_bytes, "out.confidence");
+    p_.sc_score = plan->add_persistent(8 * sizeof(float), "out.quality");
   }
 }
 
@@ -148,12 +171,19 @@ void Session::run_program(ExecContext& ctx) {
     StageTimer t(running, &stage_ms_[kPoseHead]);
     stages::pose_head(ctx, *model_, p_.enc_tokens[prev], p_.enc_tokens[cur_], p_.pose);
   }
+  if (options_.self_check) {
+    const float intrinsics[4] = {options_.fx, options_.fy, options_.cx, options_.cy};
+    stages::self_check(ctx, *model_, image_, intrinsics, !first_, p_.depth, p_.pose, p_.sc_grey[cur_],
+                       p_.sc_grey[prev], p_.sc_prev_depth, p_.sc_confidence, p_.sc_score);
+  }
 }
 
 dvo_status Session::plan(const Model& model, const dvo_session_options& options, MemoryPlan* out) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
+  DVO_RETURN_IF_ERROR(check_self_check_options(options));
   Session s;
   s.model_ = &model;
+  s.options_ = options;
   s.declare_persistent(out, options.num_threads);
   ExecContext ctx(out, options.num_threads);
   s.run_program(ctx);
@@ -168,6 +198,7 @@ Session::~Session() {
 
 dvo_status Session::init(const Model& model, const dvo_session_options& options) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
+  DVO_RETURN_IF_ERROR(check_self_check_options(options));
   model_ = &model;
   options_ = options;
   const HParams& hp = model.hparams();
@@ -249,6 +280,12 @@ dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result)
   result->depth_stride = hp.img_width;
   result->is_first_frame = first_ ? 1 : 0;
   result->frame_index = stream_frames_;
+  result->quality = -1.0f;
+  result->confidence = nullptr;
+  if (options_.self_check) {
+    result->quality = ctx.f32(p_.sc_score)[0];
+    result->confidence = ctx.f32(p_.sc_confidence);
+  }
   if (!first_) {
     const float* raw = ctx.f32(p_.pose);
     for (int i = 0; i < 3; ++i) {

@@ -31,9 +31,13 @@ class Session {
     Buffer depth, pose;
     Buffer kernel_scratch;  // num_threads slices of kernel_scratch_bytes
     ops::RopeTables enc_rope, dec_rope;
+    // Self-check (options.self_check): grey copies of this and the previous frame (ping-pong with
+    // the token cache), the previous depth, the confidence map and the frame's score.
+    Buffer sc_grey[2], sc_prev_depth, sc_confidence, sc_score;
   };
 
   static dvo_status check_options(const Model& model, const dvo_session_options& o);
+  static dvo_status check_self_check_options(const dvo_session_options& o);
   void declare_persistent(MemoryPlan* plan, int num_threads);
   // The frame program, for planning and for running (exec_context.h).
   void run_program(ExecContext& ctx);

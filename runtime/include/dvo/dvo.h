@@ -146,6 +146,13 @@ typedef struct dvo_session_options {
   void* arena;                     /* optional caller memory, DVO_ALIGNMENT-aligned; null: the
                                       session allocates its own, once, at creation */
   size_t arena_size;               /* bytes at `arena`; at least dvo_session_arena_size's figure */
+  /* Run-time self-check (docs/EVALUATION.md): 1 warps the previous frame into the current view
+   * after every frame and reports result.quality and result.confidence; default 0 (off: no
+   * extra memory, no extra work). Needs the camera intrinsics below. */
+  int self_check;
+  float fx, fy, cx, cy;            /* pinhole intrinsics in pixels at the MODEL's resolution
+                                      (dvo_model_info width x height, pixel centres at integer
+                                      coordinates); 0 = unknown: self_check = 1 is then refused */
 } dvo_session_options;
 
 DVO_API dvo_session_options dvo_session_default_options(void);
@@ -182,6 +189,13 @@ typedef struct dvo_frame_result {
   float pose6[6];       /* rx ry rz (axis-angle, radians), tx ty tz */
   int is_first_frame;
   uint64_t frame_index; /* 0-based since creation or reset */
+  /* Self-check (options.self_check = 1; docs/EVALUATION.md). quality in [0, 1]: the share of the
+   * frame's pixels that the previous frame explains (geometrically consistent, D_diff < 0.15,
+   * weighted by photometric agreement); -1 when not computed (self-check off, or the first frame
+   * of a stream). confidence: m_s = 1 - D_diff per pixel (0 where the warp is invalid), the depth's
+   * size and stride, owned by the session like depth; null when the self-check is off. */
+  float quality;
+  const float* confidence;
 } dvo_frame_result;
 
 /* Runs the encoder once on the new frame, decodes it against the previous frame's cached tokens,

@@ -50,4 +50,11 @@ void dpt_depth_head(ExecContext& ctx, const Model& m, const Hooks& hooks, Buffer
 void pose_head(ExecContext& ctx, const Model& m, const ops::Mat& enc_prev, const ops::Mat& enc_cur,
                Buffer pose6);
 
+// The self-check (docs/EVALUATION.md): this frame's grey copy into grey_cur, the previous frame
+// (grey_prev, prev_depth) warped by the current depth and raw pose into confidence [H][W] and score
+// [quality, valid, photometric, D_diff, consistent]; then depth is kept in prev_depth.
+void self_check(ExecContext& ctx, const Model& m, const ImageInput& image, const float intrinsics[4], bool have_prev,
+                Buffer depth, Buffer pose, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence,
+                Buffer score);
+
 }  // namespace dvo::stages

@@ -160,3 +160,62 @@ void sigmoid_disparity_to_depth(const float* x, float* depth, std::size_t n, flo
                                 float max_depth);
 
 }  // namespace dvo::kernels::ref
+
+// ---- self-check (runtime/src/stages/self_check.cc, docs/EVALUATION.md) -------------------------
+// The run-time consistency check of a frame against the previous one, without gradients: the
+// previous frame is warped into the current view with the current depth and T_prev_cur.
+namespace dvo::kernels::ref {
+
+// Grey levels: Rec. 601 luma of the [0, 1] RGB values.
+constexpr float kGreyR = 0.299f, kGreyG = 0.587f, kGreyB = 0.114f;
+// Points closer than this (model units) to the previous camera's plane are not projected.
+constexpr float kSelfCheckMinZ = 1e-6f;
+
+// Grey [0, 1] copy of an 8-bit RGB/BGR image (3 bytes a pixel, rows `stride` bytes apart) at
+// out_w x out_h: resized bilinearly as patchify_image resizes (align_corners=false, no
+// antialias), copied when the sizes agree. Output rows [y_begin, y_end) of grey[out_h][out_w].
+void image_to_grey(const uint8_t* image, int width, int height, std::ptrdiff_t stride, bool bgr, float* grey,
+                   int out_w, int out_h, int y_begin, int y_end);
+
+// Bilinear sample of map[height][width] at (x, y), pixel centres at integer coordinates. False (and
+// *out untouched) outside [0, width-1] x [0, height-1] or for a NaN position.
+bool sample_bilinear(const float* map, int width, int height, float x, float y, float* out);
+
+// Rigid transform [R | t] (3x4 row-major) of axis-angle rx ry rz and translation tx ty tz
+// (Rodrigues, in double, series below |r| = 1e-4: the session's pose_matrix).
+void pose6_to_matrix(const float pose6[6], float out[12]);
+
+// Per pixel p = (x, y) of the current frame with depth d > 0: X = d K^-1 (x, y, 1),
+// X_prev = R X + t (pose = T_prev_cur), (u, v) = projection of X_prev; the pixel is valid when
+// z_prev > kSelfCheckMinZ, (u, v) lies inside the image and the previous depth sampled there D' > 0.
+// On valid pixels: D_diff = |z_prev - D'| / (z_prev + D'), photometric error e = |grey(p) -
+// prev_grey(u, v)| (bilinear), agreement a = max(0, 1 - e / photo_tau), score = a if D_diff <
+// max_ddiff else 0; confidence = 1 - D_diff (0 on invalid pixels). Rows [y_begin, y_end) of the
+// confidence map (when not null) and of row_stats: per row kSelfCheckRowStats sums (valid pixels,
+// score, e, D_diff, pixels with D_diff < max_ddiff).
+constexpr int kSelfCheckRowStats = 5;
+struct SelfCheckArgs {
+  const float* depth = nullptr;       // current depth [height][width]
+  const float* prev_depth = nullptr;  // previous frame's depth
+  const float* grey = nullptr;        // current grey [0, 1]
+  const float* prev_grey = nullptr;   // previous grey
+  int width = 0, height = 0;
+  float fx = 0, fy = 0, cx = 0, cy = 0;  // at this resolution
+  float pose[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};  // T_prev_cur, [R | t] row-major
+  float max_ddiff = 0.15f;
+  float photo_tau = 0.1f;
+  float* confidence = nullptr;  // [height][width] or null
+  double* row_stats = nullptr;  // [height][kSelfCheckRowStats]
+};
+void self_check_rows(const SelfCheckArgs& args, int y_begin, int y_end);
+
+// The frame's figures from the per-row sums, reduced in row order: quality = sum of scores /
+// (width * height) (pixels that leave the view count as 0), valid_fraction = valid / pixels,
+// photometric = mean e, ddiff = mean D_diff, consistent_fraction = share of valid pixels with
+// D_diff < max_ddiff (the last three over valid pixels, 0 when there are none).
+struct SelfCheckScore {
+  float quality = 0, valid_fraction = 0, photometric = 0, ddiff = 0, consistent_fraction = 0;
+};
+SelfCheckScore self_check_reduce(const double* row_stats, int width, int height);
+
+}  // namespace dvo::kernels::ref

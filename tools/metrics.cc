@@ -1,0 +1,250 @@
+#include "metrics.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace dvo::tools {
+
+const char* const kDepthMetricNames[kNumDepthMetrics] = {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"};
+
+bool parse_crop(const std::string& name, Crop* out) {
+  if (name == "none") *out = Crop::None;
+  else if (name == "garg") *out = Crop::Garg;
+  else if (name == "eigen") *out = Crop::Eigen;
+  else if (name == "nyu") *out = Crop::Nyu;
+  else return false;
+  return true;
+}
+
+const char* crop_name(Crop c) {
+  switch (c) {
+    case Crop::None: return "none";
+    case Crop::Garg: return "garg";
+    case Crop::Eigen: return "eigen";
+    case Crop::Nyu: return "nyu";
+  }
+  return "none";
+}
+
+Box crop_box(Crop c, int w, int h) {
+  Box b{0, h, 0, w};
+  switch (c) {
+    case Crop::None: break;
+    case Crop::Garg:
+      b = {static_cast<int>(0.40810811 * h), static_cast<int>(0.99189189 * h), static_cast<int>(0.03594771 * w),
+           static_cast<int>(0.96405229 * w)};
+      break;
+    case Crop::Eigen:
+      b = {static_cast<int>(0.3324324 * h), static_cast<int>(0.91351351 * h), static_cast<int>(0.0359477 * w),
+           static_cast<int>(0.96405229 * w)};
+      break;
+    case Crop::Nyu: b = {45 * h / 480, 471 * h / 480, 41 * w / 640, 601 * w / 640}; break;
+  }
+  return b;
+}
+
+double depth_metric(const DepthMetrics& m, int k) {
+  const double v[kNumDepthMetrics] = {m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, m.a2, m.a3};
+  return v[k];
+}
+
+namespace {
+
+double median(std::vector<double> v) {
+  const std::size_t n = v.size(), h = n / 2;
+  std::nth_element(v.begin(), v.begin() + h, v.end());
+  const double hi = v[h];
+  if (n % 2) return hi;
+  const double lo = *std::max_element(v.begin(), v.begin() + h);
+  return (lo + hi) / 2.0;
+}
+
+}  // namespace
+
+bool depth_metrics(const float* pred, const float* gt, int w, int h, const DepthParams& p, DepthMetrics* out,
+                   double* scale, long* valid_pixels) {
+  const Box b = crop_box(p.crop, w, h);
+  std::vector<double> g, q;
+  for (int y = std::max(0, b.y0); y < std::min(h, b.y1); ++y)
+    for (int x = std::max(0, b.x0); x < std::min(w, b.x1); ++x) {
+      const double gv = gt[std::size_t(y) * w + x], pv = pred[std::size_t(y) * w + x];
+      if (gv > p.min_depth && gv < p.max_depth && std::isfinite(pv) && pv > 0) {
+        g.push_back(gv);
+        q.push_back(pv);
+      }
+    }
+  *valid_pixels = static_cast<long>(g.size());
+  if (g.empty()) return false;
+  const double s = p.median_scaling ? median(g) / median(q) : 1.0;
+  *scale = s;
+  double abs_rel = 0, sq_rel = 0, se = 0, sle = 0;
+  long a1 = 0, a2 = 0, a3 = 0;
+  for (std::size_t i = 0; i < g.size(); ++i) {
+    const double pv = std::min(p.max_depth, std::max(p.min_depth, q[i] * s));
+    const double gv = g[i], d = gv - pv;
+    abs_rel += std::fabs(d) / gv;
+    sq_rel += d * d / gv;
+    se += d * d;
+    const double ld = std::log(gv) - std::log(pv);
+    sle += ld * ld;
+    const double r = std::max(gv / pv, pv / gv);
+    a1 += r < 1.25;
+    a2 += r < 1.25 * 1.25;
+    a3 += r < 1.25 * 1.25 * 1.25;
+  }
+  const double n = static_cast<double>(g.size());
+  out->abs_rel = abs_rel / n;
+  out->sq_rel = sq_rel / n;
+  out->rmse = std::sqrt(se / n);
+  out->rmse_log = std::sqrt(sle / n);
+  out->a1 = a1 / n;
+  out->a2 = a2 / n;
+  out->a3 = a3 / n;
+  return true;
+}
+
+DepthMetrics mean_depth_metrics(const std::vector<DepthMetrics>& v) {
+  DepthMetrics m;
+  if (v.empty()) return m;
+  for (const DepthMetrics& x : v) {
+    m.abs_rel += x.abs_rel;
+    m.sq_rel += x.sq_rel;
+    m.rmse += x.rmse;
+    m.rmse_log += x.rmse_log;
+    m.a1 += x.a1;
+    m.a2 += x.a2;
+    m.a3 += x.a3;
+  }
+  const double n = static_cast<double>(v.size());
+  m.abs_rel /= n;
+  m.sq_rel /= n;
+  m.rmse /= n;
+  m.rmse_log /= n;
+  m.a1 /= n;
+  m.a2 /= n;
+  m.a3 /= n;
+  return m;
+}
+
+double rotation_angle(const Mat4& t) {
+  const double ax = t[9] - t[6], ay = t[2] - t[8], az = t[4] - t[1];
+  const double sin2 = std::sqrt(ax * ax + ay * ay + az * az);  // 2 sin(angle)
+  const double cos2 = t[0] + t[5] + t[10] - 1.0;                // 2 cos(angle)
+  return std::atan2(sin2, cos2);
+}
+
+namespace {
+
+Vec3 position(const Mat4& m) { return {m[3], m[7], m[11]}; }
+
+double yaw(const double R02, const double R22) { return std::atan2(R02, R22); }
+
+double wrap_deg(double d) {
+  while (d >= 180.0) d -= 360.0;
+  while (d < -180.0) d += 360.0;
+  return d;
+}
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+}  // namespace
+
+bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& gt_in, OdometryMetrics* out) {
+  const std::size_t n = est_in.size();
+  if (n < 2 || gt_in.size() != n) return false;
+  OdometryMetrics m;
+  m.poses = static_cast<int>(n);
+  std::vector<Mat4> est(n), gt(n);
+  const Mat4 e0 = inverse_rigid(est_in[0]), g0 = inverse_rigid(gt_in[0]);
+  for (std::size_t i = 0; i < n; ++i) {
+    est[i] = multiply4(e0, est_in[i]);
+    gt[i] = multiply4(g0, gt_in[i]);
+  }
+  std::vector<Vec3> ps(n), pg(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    ps[i] = position(est[i]);
+    pg[i] = position(gt[i]);
+  }
+  Sim3 a;
+  if (!umeyama(ps, pg, true, &a)) return false;
+  m.alignment = a;
+  m.scale = a.s;
+
+  // ATE
+  std::vector<double> err(n);
+  double se = 0, sum = 0;
+  m.est_aligned.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 q = a.apply(ps[i]);
+    const double dx = q[0] - pg[i][0], dy = q[1] - pg[i][1], dz = q[2] - pg[i][2];
+    err[i] = std::sqrt(dx * dx + dy * dy + dz * dz);
+    se += err[i] * err[i];
+    sum += err[i];
+    Mat4 al = identity4();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) {
+        double v = 0;
+        for (int l = 0; l < 3; ++l) v += a.R[3 * r + l] * est[i][4 * l + c];
+        al[4 * r + c] = v;
+      }
+      al[4 * r + 3] = q[r];
+    }
+    m.est_aligned[i] = al;
+  }
+  m.ate_rmse = std::sqrt(se / n);
+  m.ate_mean = sum / n;
+  {
+    std::vector<double> v = err;
+    const std::size_t h = n / 2;
+    std::nth_element(v.begin(), v.begin() + h, v.end());
+    const double hi = v[h];
+    m.ate_median = n % 2 ? hi : (*std::max_element(v.begin(), v.begin() + h) + hi) / 2.0;
+  }
+
+  // RPE, delta 1, on the scale-corrected estimate
+  double tse = 0, tsum = 0, rse = 0, rsum = 0;
+  for (std::size_t i = 0; i + 1 < n; ++i) {
+    Mat4 de = multiply4(inverse_rigid(est[i]), est[i + 1]);
+    for (int r = 0; r < 3; ++r) de[4 * r + 3] *= a.s;
+    const Mat4 dg = multiply4(inverse_rigid(gt[i]), gt[i + 1]);
+    const Mat4 e = multiply4(inverse_rigid(dg), de);
+    const double t = std::sqrt(e[3] * e[3] + e[7] * e[7] + e[11] * e[11]);
+    const double r = rotation_angle(e) * kRadToDeg;
+    tse += t * t;
+    tsum += t;
+    rse += r * r;
+    rsum += r;
+  }
+  m.pairs = static_cast<int>(n - 1);
+  m.rpe_trans_rmse = std::sqrt(tse / m.pairs);
+  m.rpe_trans_mean = tsum / m.pairs;
+  m.rpe_rot_rmse_deg = std::sqrt(rse / m.pairs);
+  m.rpe_rot_mean_deg = rsum / m.pairs;
+
+  // Ground plane (x-z of the first camera): both trajectories start at the identity, so they share
+  // the first camera's frame; only the estimate's scale is fitted (least squares, no rotation).
+  double num = 0, den = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    for (int r = 0; r < 3; ++r) {
+      num += pg[i][r] * ps[i][r];
+      den += ps[i][r] * ps[i][r];
+    }
+  m.ground_scale = den > 0 ? num / den : 0.0;
+  double gt_sum = 0, gr_sum = 0;
+  m.est_ground = est;
+  for (std::size_t i = 0; i < n; ++i) {
+    Mat4& e = m.est_ground[i];
+    for (int r = 0; r < 3; ++r) e[4 * r + 3] *= m.ground_scale;
+    const double dx = e[3] - gt[i][3], dz = e[11] - gt[i][11];
+    gt_sum += std::sqrt(dx * dx + dz * dz);
+    const double d = wrap_deg((yaw(e[2], e[10]) - yaw(gt[i][2], gt[i][10])) * kRadToDeg);
+    gr_sum += std::fabs(d);
+  }
+  m.ground_trans_mean = gt_sum / n;
+  m.ground_rot_mean_deg = gr_sum / n;
+  m.gt_anchored = gt;
+  *out = m;
+  return true;
+}
+
+}  // namespace dvo::tools
