@@ -66,3 +66,5 @@ target_link_libraries(test_self_check PRIVATE dvo dvo_kernels GTest::gtest_main)
 target_compile_definitions(test_self_check PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
 gtest_discover_tests(test_self_check DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
 
+# Deployment: platform probe, firmware-style example, installed-package consumer (docs/DEPLOYMENT.md).
+include(${DVO_ROOT}/tests/firmware_tests.cmake)

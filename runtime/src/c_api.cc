@@ -24,8 +24,18 @@ void copy_string(char* dst, std::size_t cap, const std::string& src) {
   dst[n] = '\0';
 }
 
+// DVO_CORE_NO_EXCEPTIONS builds (-fno-exceptions -fno-rtti, docs/DEPLOYMENT.md) have no try/catch:
+// a failed allocation at open/create then ends in std::terminate (abort) instead of
+// DVO_ERROR_OUT_OF_MEMORY. The frame path allocates nothing, so it behaves the same either way.
+#if defined(__cpp_exceptions) || defined(__EXCEPTIONS)
+#define DVO_HAS_EXCEPTIONS 1
+#else
+#define DVO_HAS_EXCEPTIONS 0
+#endif
+
 template <typename F>
 dvo_status guarded(F&& f) {
+#if DVO_HAS_EXCEPTIONS
   try {
     return f();
   } catch (const std::bad_alloc&) {
@@ -33,6 +43,9 @@ dvo_status guarded(F&& f) {
   } catch (...) {
     return dvo::fail(DVO_ERROR_INTERNAL, "unexpected internal error");
   }
+#else
+  return f();
+#endif
 }
 
 
@@ -156,6 +169,8 @@ dvo_session_options dvo_session_default_options(void) {
   std::memset(&o, 0, sizeof(o));
   o.num_threads = 2;
   o.pixel_format = DVO_PIXEL_RGB8;
+  o.self_check = 0;
+  o.fx = o.fy = o.cx = o.cy = 0.0f;
   return o;
 }
 

@@ -1,0 +1,130 @@
+#!/usr/bin/env bash
+# Arm CI (docs/DEPLOYMENT.md): cross-builds the runtime, kernels and C++ test suite for aarch64 with
+# Debian's cross compiler and :arm64 multiarch libraries, then runs the suite under qemu-aarch64
+# twice:
+#   -cpu neoverse-n1  Armv8.2 with dotprod and fp16 arithmetic: AUTO picks arm_dotprod
+#   -cpu cortex-a53   plain Armv8.0 (NEON only):                 AUTO picks arm_neon
+# Each run first prints what the dispatcher sees (deploy.platform_probe: CPU features, families
+# in this build, the family picked) and checks it against the CPU model. The suite includes the
+# firmware example and the installed-package consumer (find_package + pkg-config), cross-built and
+# run under qemu too. The core is built with DVO_CORE_NO_EXCEPTIONS=ON here (the firmware
+# configuration); the native suite (scripts/test.sh) covers the default build.
+#
+# Installs its own packages (the cross toolchain is not part of scripts/setup.sh, which stays lean
+# for the demo and the native tests). Idempotent; builds into build/aarch64 (DVO_ARM_BUILD_DIR).
+# The soak test (10,000 frames) is left out under emulation.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+t_start=$(date +%s)
+build=${DVO_ARM_BUILD_DIR:-$root/build/aarch64}
+jobs=${DVO_JOBS:-2}
+cpus=${DVO_ARM_CPUS:-"neoverse-n1 cortex-a53"}
+SUDO=""
+[ "$(id -u)" -eq 0 ] || SUDO="sudo"
+export DEBIAN_FRONTEND=noninteractive
+
+elapsed() { echo "$(( $(date +%s) - t_start ))s"; }
+say() { echo "ci_arm [$(elapsed)]: $*"; }
+
+# ---- packages ----------------------------------------------------------------------------------
+# Host: cross compiler, qemu, flatc (amd64, generates the schema header), the arch-independent
+# headers of flatbuffers and cpuinfo. Target: :arm64 libraries. libcpuinfo-dev:arm64 cannot be
+# co-installed with libcpuinfo-dev:amd64 on Debian 12 (both ship a differing
+# /usr/lib/cmake/cpuinfo file): its runtime package libcpuinfo0:arm64 is enough, the toolchain file
+# links libcpuinfo.so.0 directly. libgtest-dev:arm64 ships prebuilt libgtest.a / libgtest_main.a
+# and their CMake config under /usr/lib/aarch64-linux-gnu.
+host_pkgs=(cmake ninja-build pkg-config flatbuffers-compiler libflatbuffers-dev libcpuinfo-dev
+           g++-aarch64-linux-gnu qemu-user)
+arm_pkgs=(libflatbuffers-dev:arm64 libcpuinfo0:arm64 libgtest-dev:arm64)
+installed() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
+missing=()
+for p in "${host_pkgs[@]}" "${arm_pkgs[@]}"; do installed "$p" || missing+=("$p"); done
+if [ ${#missing[@]} -gt 0 ]; then
+  say "installing ${missing[*]}"
+  if ! dpkg --print-foreign-architectures | grep -qx arm64; then
+    $SUDO dpkg --add-architecture arm64
+  fi
+  $SUDO apt-get update -qq
+  # Multi-Arch: same libraries must have one version on both architectures. Ask for the host's
+  # versions first, so that adding :arm64 does not upgrade the host's libc or libstdc++; if the
+  # mirror no longer has them, let apt pick (it then upgrades both architectures together).
+  pins=()
+  for p in libc6 libgcc-s1 libstdc++6 gcc-12-base; do
+    v=$(dpkg-query -W -f='${Version}' "$p:amd64" 2>/dev/null || true)
+    [ -n "$v" ] && ! installed "$p:arm64" && pins+=("$p:arm64=$v")
+  done
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" "${pins[@]}" > /tmp/ci_arm_apt.log 2>&1 ||
+    $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" > /tmp/ci_arm_apt.log 2>&1 || {
+      cat /tmp/ci_arm_apt.log; exit 1; }
+fi
+say "packages present; $(aarch64-linux-gnu-g++ --version | head -1); $(qemu-aarch64 --version | head -1)"
+
+# ---- cross build -------------------------------------------------------------------------------
+cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
+  -DCMAKE_TOOLCHAIN_FILE="$root/toolchains/aarch64-linux-gnu.cmake" \
+  -DDVO_BUILD_TOOLS=OFF -DDVO_CORE_NO_EXCEPTIONS=ON > "$build.configure.log" 2>&1 || {
+  cat "$build.configure.log"; exit 1; }
+nice cmake --build "$build" -j "$jobs"
+say "aarch64 build done"
+
+# ---- the suite under each CPU model ------------------------------------------------------------
+status=0
+summary=()
+for cpu in $cpus; do
+  say "=== qemu-aarch64 -cpu $cpu"
+  # The probe through ctest, so that it runs under exactly the emulator the suite uses.
+  probe=$(QEMU_CPU=$cpu ctest --test-dir "$build" -R '^deploy[.]platform_probe$' -V 2>&1 |
+          sed -n 's/^[0-9]*: \(platform: .*\)$/\1/p' || true)
+  [ -n "$probe" ] || { echo "ci_arm: FAIL: deploy.platform_probe printed nothing under -cpu $cpu"; status=1; }
+  echo "$probe" | sed "s|^|  [$cpu] |"
+  feat() { echo "$probe" | grep -o " $1=[01]" | cut -d= -f2; }
+  family=$(echo "$probe" | sed -n 's/^platform: best_family=//p')
+  families=$(echo "$probe" | sed -n 's/^platform: families that run here://p')
+  case "$cpu" in
+    cortex-a53|cortex-a57|cortex-a72) want_dot=0; want_family=arm_neon ;;
+    *) want_dot=1; want_family=arm_dotprod ;;
+  esac
+  if [ "$(feat neon)" != 1 ] || [ "$(feat dotprod)" != "$want_dot" ] || [ "$(feat fp16_arith)" != "$want_dot" ]; then
+    echo "ci_arm: FAIL: -cpu $cpu: the dispatcher sees neon=$(feat neon) dotprod=$(feat dotprod)" \
+         "fp16_arith=$(feat fp16_arith), expected neon=1 dotprod=$want_dot fp16_arith=$want_dot"
+    status=1
+  fi
+  if [[ " $families " == *" $want_family "* ]]; then
+    [ "$family" = "$want_family" ] || {
+      echo "ci_arm: FAIL: -cpu $cpu picked $family, expected $want_family"; status=1; }
+  else
+    # The family's kernels are not in this build (placeholder tables): the reference runs.
+    echo "ci_arm: NOTE: -cpu $cpu: $want_family kernels are not in this build, the suite runs on $family"
+  fi
+  [ "$want_dot" = 1 ] || [[ " $families " != *" arm_dotprod "* ]] || {
+    echo "ci_arm: FAIL: -cpu $cpu lists arm_dotprod without dotprod"; status=1; }
+
+  log=$build/ctest_$cpu.log
+  t_run=$(date +%s)
+  if QEMU_CPU=$cpu ctest --test-dir "$build" -j "$jobs" -LE soak --timeout 600 --output-on-failure > "$log" 2>&1; then
+    result=passed
+  else
+    result=FAILED
+    status=1
+    grep -A40 -E "\*\*\*Failed|\*\*\*Timeout|Exception" "$log" | head -200 || true
+  fi
+  line=$(grep -E "tests passed|tests failed" "$log" | tail -1)
+  say "-cpu $cpu, kernels $family: $line ($(( $(date +%s) - t_run ))s)"
+  summary+=("-cpu $cpu: kernels $family: $line")
+done
+
+# ---- what ships --------------------------------------------------------------------------------
+so=$(readlink -f "$build/runtime/dist/libdvo.so")
+aarch64-linux-gnu-strip --strip-unneeded -o "$build/libdvo.so.stripped" "$so"
+aarch64-linux-gnu-strip --strip-debug -o "$build/libdvo.a.stripped" "$build/runtime/dist/libdvo.a"
+say "aarch64 libdvo.so stripped: $(stat -c %s "$build/libdvo.so.stripped") bytes;" \
+    "libdvo.a (debug stripped): $(stat -c %s "$build/libdvo.a.stripped") bytes;" \
+    "NEEDED: $(aarch64-linux-gnu-readelf -d "$so" | sed -n 's/.*Shared library: \[\(.*\)\]/\1/p' | tr '\n' ' ')"
+
+for s in "${summary[@]}"; do echo "ci_arm: $s"; done
+if [ "$status" -ne 0 ]; then
+  echo "ci_arm: FAILED ($(elapsed))"
+  exit 1
+fi
+echo "ci_arm: all aarch64 tests passed under qemu ($(elapsed))"
