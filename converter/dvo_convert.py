@@ -12,9 +12,10 @@ Precisions (docs/QUANTIZATION.md): fp32 writes format 1.0 files, byte for byte a
 stores Linear and convolution weights as IEEE half (biases, norms, positional tables and the two
 transposed convolutions stay fp32). int8 stores Linear weights (with the patch embedding and the
 DPT 1x1 convolutions, which the runtime runs as Linear layers) as symmetric per-output-channel
-int8; 3x3 convolutions, which have no int8 kernels, as --int8-convs (default fp16). Per stage
-(patch_embed, encoder, decoder (with decoder_embed), linear_head, dpt, pose) and per layer
-(module name) overrides refine --precision. Activations of int8 layers are quantised per token at
+int8; 3x3 convolutions, which have no int8 kernels, as --int8-convs (default fp16). --precision
+int8 makes the encoder and decoder int8 but for their attention output projections, and the
+other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS). Per stage (patch_embed, encoder, decoder (with
+decoder_embed), linear_head, dpt, pose) and per layer (module name) overrides refine --precision. Activations of int8 layers are quantised per token at
 run time, or with static scales calibrated on frames (--calibrate); the calibration prints a
 per-layer error report (and --report writes it as JSON). --pack writes the int8/fp16 Linear
 weights in a kernel family's layout so the runtime uses them in place.
@@ -64,6 +65,14 @@ DEFAULT_INT8_CONVS = "fp16"
 # int8 error budget for a small share of the multiply-adds). --stage-precision overrides.
 INT8_RECIPE = {"patch_embed": "fp16", "encoder": "int8", "decoder": "int8", "linear_head": "fp16",
                "dpt": "fp16", "pose": "fp16"}
+# Inside the recipe's int8 stages the attention output projections (attn.proj, cross_attn.proj;
+# 1/12 of an encoder block's and 2/16 of a decoder block's Linear multiply-adds) stay fp16. On the
+# bundled model their input is >99.9% the same vector for every token (near-uniform attention), so
+# a per-token int8 scale fixed by that common part leaves little resolution for the token-varying
+# part that carries the depth; with them int8 the runtime misses the depth and translation
+# budgets (docs/QUANTIZATION.md, "Choosing the recipe"). Matched on the last two name components.
+# Only the recipe applies this: --stage-precision STAGE=int8 makes every Linear of the stage int8.
+INT8_FP16_LAYERS = (("attn", "proj"), ("cross_attn", "proj"))
 
 
 class ConvertError(ValueError):
@@ -475,6 +484,15 @@ def module_kinds(model) -> Dict[str, str]:
     return out
 
 
+def recipe_precision(name: str, stage: str) -> str:
+    """What --precision int8 gives a weight module without overrides: INT8_RECIPE per stage, and
+    fp16 for the INT8_FP16_LAYERS of its int8 stages."""
+    prec = INT8_RECIPE[stage]
+    if prec == "int8" and tuple(name.split(".")[-2:]) in INT8_FP16_LAYERS:
+        return "fp16"
+    return prec
+
+
 def _stored_dtype(kind: str, precision: str, int8_convs: str) -> str:
     if precision == "fp32" or kind == "convT":   # transposed convs: tiny, always fp32
         return "F32"
@@ -491,7 +509,7 @@ def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=No
 
     Order of precedence: --layer-precision (a module name, or a prefix of whole name components:
     'enc_blocks.0' covers that block), then --stage-precision, then --precision (int8: INT8_RECIPE
-    per stage).
+    per stage, with INT8_FP16_LAYERS fp16, recipe_precision).
     """
     if precision not in PRECISIONS:
         raise ConvertError(f"--precision {precision}: expected one of {', '.join(PRECISIONS)}")
@@ -503,7 +521,7 @@ def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=No
     plan = {}
     for name, kind in kinds.items():
         stage = stage_of(name)
-        prec = stages.get(stage, INT8_RECIPE[stage] if precision == "int8" else precision)
+        prec = stages.get(stage, recipe_precision(name, stage) if precision == "int8" else precision)
         best = None
         for key in layers:
             if name == key or name.startswith(key + "."):
@@ -525,8 +543,8 @@ def _summary(plan: Mapping[str, Tuple[str, str, str, str]]) -> str:
     req = {p[2] for p in plan.values()}
     if len(req) == 1:
         return req.pop()
-    if all(p[2] == INT8_RECIPE[p[1]] for p in plan.values()):
-        return "int8 (encoder, decoder; fp16 elsewhere)"
+    if all(p[2] == recipe_precision(m, p[1]) for m, p in plan.items()):
+        return "int8 (encoder, decoder except attention output projections; fp16 elsewhere)"
     parts = []
     for st in STAGES:
         ps = sorted({p[2] for p in plan.values() if p[1] == st})

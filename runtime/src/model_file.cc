@@ -264,7 +264,12 @@ dvo_status ModelFile::parse() {
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has unknown dtype %d", t->name()->c_str(),
                   static_cast<int>(t->dtype()));
     r.dtype = static_cast<int>(t->dtype());
-    if (t->data_size() != elements * esize)
+    // A pre-packed Linear weight (format 1.1) is laid out for one kernel family, padded to its
+    // blocks: here it only has to be at least as long as its elements; the weight binder checks
+    // that it is a Linear weight and the exact packed length of the family that reads it in place.
+    const bool packed = t->packing() != fb::Packing::Reference;
+    if (packed ? t->data_size() < elements * esize || t->data_size() % esize != 0
+               : t->data_size() != elements * esize)
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': %llu data bytes for %llu elements of %zu bytes",
                   t->name()->c_str(), static_cast<unsigned long long>(t->data_size()),
                   static_cast<unsigned long long>(elements), esize);
@@ -276,7 +281,8 @@ dvo_status ModelFile::parse() {
     r.bytes = static_cast<std::size_t>(t->data_size());
     if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
     if (is_float(t->dtype())) {
-      const int64_t bad = first_bad_weight(r.data, elements, esize);
+      // Packed float data holds values only (weights and zero padding): scan all of them.
+      const int64_t bad = first_bad_weight(r.data, packed ? t->data_size() / esize : elements, esize);
       if (bad >= 0) {
         if (esize == 2)
           return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",

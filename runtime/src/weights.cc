@@ -216,6 +216,12 @@ class Binder {
       l.packed.bias = b;
       l.packed.scales = scales;
     } else if (file_family == family_) {
+      const std::size_t want = kernels::packed_linear_bytes(family_, type, out, in);
+      if (t->bytes != want) {
+        fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is packed for %s in %zu bytes; %dx%d needs %zu",
+                       prefix.c_str(), kernels::family_name(family_), t->bytes, out, in, want));
+        return l;
+      }
       if (!kernels::view_packed_linear(family_, type, t->data, b, out, in, &l.packed)) {
         fail_once(fail(DVO_ERROR_UNSUPPORTED, "tensor '%s.weight' is packed for %s, which cannot read it in place",
                        prefix.c_str(), kernels::family_name(family_)));

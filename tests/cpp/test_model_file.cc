@@ -248,6 +248,16 @@ TEST(ModelFile, PackedForAnotherFamilyIsRefusedWithTheFix) {
   EXPECT_NE(std::strstr(dvo_last_error(), "--pack"), nullptr) << dvo_last_error();
 }
 
+TEST(ModelFile, PackedTensorShorterThanItsElementsIsRefused) {
+  // Packed layouts may pad, never shrink: fewer bytes than elements is a corrupt file.
+  expect_refused(edited([](dvo::fb::ModelT* m) {
+                   auto* t = tensor_named(m, "enc_blocks.0.mlp.fc1.weight");
+                   t->packing = dvo::fb::Packing::X86Vnni;
+                   t->data_size -= 64;
+                 }),
+                 DVO_ERROR_INVALID_MODEL, "'enc_blocks.0.mlp.fc1.weight'");
+}
+
 TEST(ModelFile, KernelFamilyChoice) {
   const std::string path = rich_case().model_path;
   dvo_model_options o = dvo_model_default_options();

@@ -1,0 +1,539 @@
+"""int8 / fp16 models (docs/QUANTIZATION.md): packed layouts, the runtime's accuracy budget, the
+calibration CLI.
+
+a. Packed layouts. converter/dvo_packing.py mirrors in numpy the bytes pack_linear writes for
+   every kernel family and int8 / fp16 weights. On random weights of odd shapes, its bytes must
+   equal what build/converter/dvo_pack (a CLI over the C++ pack_linear) writes, for every family
+   this build has kernels for (x86_avx2 and x86_vnni on x86-64, arm_neon and arm_dotprod on
+   aarch64). A family of the other architecture is not compiled here: dvo_pack must refuse it
+   (exit 3) rather than write another layout, and dvo_packing is checked against the element
+   index formulas of that family's C++ pack loop, transliterated below one element at a time.
+
+b. Accuracy budget. One checkpoint per entry of MODELS is converted to fp32, fp16 and int8 (the
+   default recipe, dynamic activations) and the three files run through the real runtime
+   (build/runtime/dist/libdvo.so, via dvo_ctypes.py) on the 24 frames of data/sample_stream, on
+   the family the runtime picks here and on the reference family. Per frame, against the same
+   family's fp32 run:
+     int8  depth AbsRel mean|d - d32| / d32 <= 0.01; per frame pair (t-1, t) the relative pose's
+           rotation difference angle(R^T R32) <= 0.05 deg and translation-direction difference
+           angle(t, t32) <= 1 deg;
+     fp16  depth AbsRel <= 1e-3 and pose6 relative L2 |p - p32| / |p32| <= 1e-3 (6 numbers,
+           rx ry rz tx ty tz). (Not angles: a 1e-3 relative change of the translation turns its
+           direction by up to 0.057 deg, so a 1e-3 deg budget would ask for 2e-5 relative.)
+   The worst cases are printed (pytest -s) and recorded in docs/QUANTIZATION.md.
+
+c. The CLI: dvo_convert --precision int8 --calibrate data/sample_stream/rgb --report R.json
+   writes a per-layer report; its structure and its agreement with the file are checked, and the
+   file (static activation scales) must meet the int8 budget of b in the runtime. The
+   calibration frames are the evaluation frames here (in-sample).
+
+Also: a model pre-packed with --pack for the runtime's family gives the same bits as the
+reference-layout model packed at load, and one packed for another family is refused.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+from typing import Callable, Dict, List, NamedTuple, Optional, Union
+
+import numpy as np
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+for _p in (HERE, os.path.join(ROOT, "models"), os.path.join(ROOT, "converter")):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+import dvo_ctypes  # noqa: E402
+import dvo_format  # noqa: E402
+import dvo_packing  # noqa: E402
+
+BUILD = dvo_ctypes.BUILD
+DVO_PACK = os.path.join(BUILD, "converter", "dvo_pack")
+CLI = os.path.join(ROOT, "converter", "dvo_convert")
+SAMPLE = os.path.join(ROOT, "data", "sample_stream")
+BUNDLED_RANDOM = os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo")
+# The bundled trained model's checkpoint, once the training work ships it next to its .dvo.
+# To measure it, add to MODELS:  ModelCase("crocodvo-small-trained", TRAINED_CHECKPOINT, TRAINED_DVO)
+TRAINED_CHECKPOINT = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.pth")
+TRAINED_DVO = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
+
+# The budgets (docs/QUANTIZATION.md, "Accuracy budget").
+INT8_DEPTH_ABSREL = 0.01
+INT8_ROTATION_DEG = 0.05
+INT8_TRANSLATION_DIR_DEG = 1.0
+FP16_DEPTH_ABSREL = 1e-3
+FP16_POSE6_REL_L2 = 1e-3
+
+
+# ---- a. packed layouts ---------------------------------------------------------------------
+
+SIMD_FAMILIES = dvo_packing.FAMILIES[1:]
+_MACHINE = platform.machine().lower()
+BUILT_FAMILIES = (("x86_avx2", "x86_vnni") if _MACHINE in ("x86_64", "amd64") else
+                  ("arm_neon", "arm_dotprod") if _MACHINE in ("aarch64", "arm64") else ())
+# 64 x 128 is a whole number of every family's blocks (16 or 4 columns, 4 or 16 k); the others
+# leave partial panels and k-groups, and 1 x 1 is the smallest layer.
+PACK_SHAPES = [(1, 1), (7, 13), (33, 70), (65, 129), (64, 128)]
+
+
+def _random_weights(dtype: str, n: int, k: int, seed: int):
+    """Random weights as the converter produces them: (int8 q, f32 scales) or (float16, None)."""
+    import dvo_quant
+    rng = np.random.default_rng(seed)
+    w = rng.standard_normal((n, k)).astype(np.float32) / np.float32(math.sqrt(k))
+    if dtype == "I8":
+        return dvo_quant.quantize_weight_rows(w)
+    h = w.astype(np.float16)
+    # Signed zero and a subnormal: arm_dotprod's max |w| compares half bit patterns.
+    h.flat[0] = np.float16(-0.0)
+    if h.size > 1:
+        h.flat[h.size // 2] = np.float16(-3e-6)
+    return h, None
+
+
+def _dvo_pack(tmp_path, family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]):
+    from conftest import require_file
+    require_file(DVO_PACK, "converter/dvo_pack")
+    n, k = w.shape
+    wf, of, sf = tmp_path / "w.bin", tmp_path / "out.bin", tmp_path / "s.bin"
+    wf.write_bytes(np.ascontiguousarray(w).tobytes())
+    args = [DVO_PACK, family, "s8" if dtype == "I8" else "f16", str(n), str(k), str(wf), str(of)]
+    if scales is not None:
+        sf.write_bytes(np.asarray(scales, dtype="<f4").tobytes())
+        args.append(str(sf))
+    r = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    return r, (of.read_bytes() if r.returncode == 0 else None)
+
+
+def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]) -> bytes:
+    """The packed bytes built one element at a time from the index expressions of the C++ pack
+    loops (kernels/x86/avx2_s8.cc x86_s8_pack_panels, vnni_s8.cc s8_pack, avx2_f16.cc f16_pack,
+    kernels/arm/neon_s8.cc s8_pack, dotprod_s8.cc s8_pack, neon_f16.cc arm_f16_pack_panels,
+    dotprod_f16.cc f16_pack) and their byte counts."""
+    def a64(x):
+        return (x + 63) // 64 * 64
+    n, k = w.shape
+    if dtype == "F16":
+        p = (n + 15) // 16
+        body = a64(p * k * 16 * 2)
+        out = bytearray(body + (64 if family == "arm_dotprod" else 0))
+        bits = np.ascontiguousarray(w, dtype="<f2").view("<u2")
+        for j in range(n):
+            pj, c = divmod(j, 16)
+            for i in range(k):
+                e = (pj * k + i) * 16 + c
+                out[2 * e:2 * e + 2] = int(bits[j, i]).to_bytes(2, "little")
+        if family == "arm_dotprod":
+            wmax = max(int(b) & 0x7FFF for b in bits.reshape(-1))
+            out[body:body + 2] = wmax.to_bytes(2, "little")
+        return bytes(out)
+    q = np.asarray(w, dtype=np.int8)
+    if family == "arm_neon":
+        cols = 4
+        p, blocks = (n + 3) // 4, (k + 15) // 16
+        wbytes = p * blocks * 64
+
+        def index(pj, c, i):
+            return ((pj * blocks + i // 16) * 4 + c) * 16 + i % 16
+    else:
+        cols = 16
+        p = (n + 15) // 16
+        groups = (k + 3) // 4 if family in ("x86_avx2", "x86_vnni") else (k + 15) // 16 * 4
+        wbytes = p * groups * 64
+
+        def index(pj, c, i):
+            return (pj * groups + i // 4) * 64 + c * 4 + i % 4
+    side = a64(p * cols * 4)
+    out = bytearray(a64(wbytes) + side * (2 if family == "x86_vnni" else 1))
+    for j in range(n):
+        pj, c = divmod(j, cols)
+        for i in range(k):
+            out[index(pj, c, i)] = int(q[j, i]) & 0xFF
+    off = a64(wbytes)
+    if family == "x86_vnni":   # column sums sum_k q, then the scales
+        for j in range(n):
+            out[off + 4 * j:off + 4 * j + 4] = int(q[j].astype(np.int64).sum()).to_bytes(4, "little", signed=True)
+        off += side
+    for j in range(n):
+        out[off + 4 * j:off + 4 * j + 4] = np.float32(scales[j]).tobytes()
+    return bytes(out)
+
+
+@pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
+@pytest.mark.parametrize("dtype", ["I8", "F16"])
+@pytest.mark.parametrize("family", BUILT_FAMILIES)
+def test_python_packing_equals_cpp_pack_linear(tmp_path, family, dtype, shape):
+    n, k = shape
+    w, scales = _random_weights(dtype, n, k, seed=n * 1000 + k)
+    r, cpp = _dvo_pack(tmp_path, family, dtype, w, scales)
+    assert r.returncode == 0, f"dvo_pack {family} {dtype} {n}x{k}: exit {r.returncode}: {r.stderr}"
+    py = dvo_packing.pack(family, w, scales).tobytes()
+    assert len(py) == len(cpp) == dvo_packing.packed_bytes(family, dtype, n, k)
+    if py != cpp:
+        diff = np.flatnonzero(np.frombuffer(py, np.uint8) != np.frombuffer(cpp, np.uint8))
+        pytest.fail(f"{family} {dtype} {n}x{k}: {diff.size} bytes differ, first at offset {diff[0]}")
+
+
+def test_every_family_is_checked_somewhere():
+    # The byte comparison covers the families built here; the formula test covers all four. If a
+    # family were added to dvo_packing without either, this fails.
+    assert BUILT_FAMILIES, f"no kernel family is built for {platform.machine()}: the packers cannot be compared"
+    assert set(SIMD_FAMILIES) == {"x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod"}
+
+
+@pytest.mark.parametrize("family", [f for f in SIMD_FAMILIES if f not in BUILT_FAMILIES])
+def test_dvo_pack_refuses_families_not_in_this_build(tmp_path, family):
+    w, scales = _random_weights("I8", 7, 13, seed=1)
+    r, _ = _dvo_pack(tmp_path, family, "I8", w, scales)
+    assert r.returncode == 3 and "no s8 kernels in this build" in r.stderr, (r.returncode, r.stderr)
+
+
+@pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
+@pytest.mark.parametrize("dtype", ["I8", "F16"])
+@pytest.mark.parametrize("family", SIMD_FAMILIES)
+def test_python_packing_equals_cpp_index_formulas(family, dtype, shape):
+    n, k = shape
+    w, scales = _random_weights(dtype, n, k, seed=7 * n + k)
+    py = dvo_packing.pack(family, w, scales).tobytes()
+    assert py == _formula_pack(family, dtype, w, scales)
+    back, s = dvo_packing.unpack(family, dtype, np.frombuffer(py, np.uint8), n, k)
+    assert np.array_equal(back.view(np.uint8), np.ascontiguousarray(w).view(np.uint8))
+    if dtype == "I8":
+        assert np.array_equal(s, scales)
+
+
+# ---- b. the accuracy budget in the runtime -----------------------------------------------------
+
+def random_zoo_checkpoint(folder: str) -> str:
+    """The checkpoint scripts/make_zoo.sh converts into models/zoo/crocodvo-small-dpt-ad.dvo
+    (same name, so the fp32 file is byte-identical to the bundled one)."""
+    import importlib.util
+    # Loaded from its file: scripts/ on sys.path would let its train.py / pretrain.py shadow modules.
+    spec = importlib.util.spec_from_file_location("make_random_checkpoint",
+                                                  os.path.join(ROOT, "scripts", "make_random_checkpoint.py"))
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    path = os.path.join(folder, "crocodvo-small-dpt-ad.pth")
+    script.make_random_checkpoint(path, "crocodvo-small", "dvo+dpt+ad", None, 1)
+    return path
+
+
+class ModelCase(NamedTuple):
+    name: str
+    checkpoint: Union[str, Callable[[str], str]]  # a path, or a function writing one into a folder
+    bundled: Optional[str] = None                 # the bundled .dvo its fp32 conversion must equal
+
+
+MODELS: List[ModelCase] = [
+    ModelCase("crocodvo-small-dpt-ad", random_zoo_checkpoint, BUNDLED_RANDOM),
+]
+
+RUN_FAMILIES = ("auto", "reference")
+
+
+def sample_frames() -> List[np.ndarray]:
+    from crocodvo import pngio
+    rows = [l.split() for l in open(os.path.join(SAMPLE, "rgb.txt")) if l.strip() and not l.startswith("#")]
+    frames = []
+    for _, name in rows:
+        img = np.asarray(pngio.read_png(os.path.join(SAMPLE, name)))
+        assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] >= 3, (name, img.shape, img.dtype)
+        frames.append(np.ascontiguousarray(img[:, :, :3]))
+    return frames
+
+
+def run_stream(lib, path: str, family: str, frames) -> Dict[str, object]:
+    with dvo_ctypes.Model(lib, path, None if family == "auto" else family) as m, dvo_ctypes.Session(m, 2) as s:
+        results = [s.push(f) for f in frames]
+        info = {"kernels": m.info.kernels.decode(), "width": m.info.width, "height": m.info.height,
+                "min_depth": m.info.min_depth, "max_depth": m.info.max_depth,
+                "packed_at_load": m.info.layers_packed_at_load}
+    return {"info": info, "results": results}
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    # atan2 of (sin, cos) of the angle: acos of the trace alone loses small angles to rounding.
+    s = 0.5 * math.sqrt((R[2, 1] - R[1, 2]) ** 2 + (R[0, 2] - R[2, 0]) ** 2 + (R[1, 0] - R[0, 1]) ** 2)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    return math.degrees(math.atan2(s, c))
+
+
+def vector_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.atan2(np.linalg.norm(np.cross(a, b)), float(np.dot(a, b))))
+
+
+def rodrigues(r: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(r))
+    K = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]], dtype=np.float64)
+    if th == 0:
+        return np.eye(3)
+    return np.eye(3) + math.sin(th) / th * K + (1 - math.cos(th)) / th ** 2 * (K @ K)
+
+
+def differences(q, ref) -> Dict[str, np.ndarray]:
+    """Per frame (depth) and per frame pair (pose, frames 1..) differences of stream q against ref."""
+    d = {"absrel": [], "depth_rel_l2": [], "rotation_deg": [], "translation_dir_deg": [], "pose6_rel_l2": []}
+    for t, (a, b) in enumerate(zip(q, ref)):
+        da, db = a.depth.astype(np.float64), b.depth.astype(np.float64)
+        d["absrel"].append(float(np.mean(np.abs(da - db) / db)))
+        d["depth_rel_l2"].append(float(np.linalg.norm(da - db) / np.linalg.norm(db)))
+        if t == 0:
+            continue
+        d["rotation_deg"].append(rotation_angle_deg(a.pose[:3, :3].T @ b.pose[:3, :3]))
+        d["translation_dir_deg"].append(vector_angle_deg(a.pose[:3, 3], b.pose[:3, 3]))
+        d["pose6_rel_l2"].append(float(np.linalg.norm(a.pose6 - b.pose6) / np.linalg.norm(b.pose6)))
+    return {k: np.asarray(v) for k, v in d.items()}
+
+
+def describe(tag: str, d: Dict[str, np.ndarray]) -> str:
+    return (f"{tag}: depth AbsRel max {d['absrel'].max():.3g} (frame {int(d['absrel'].argmax())}) mean "
+            f"{d['absrel'].mean():.3g}, depth rel L2 max {d['depth_rel_l2'].max():.3g}; rotation max "
+            f"{d['rotation_deg'].max():.3g} deg, translation direction max {d['translation_dir_deg'].max():.3g} deg, "
+            f"pose6 rel L2 max {d['pose6_rel_l2'].max():.3g}")
+
+
+def measure(checkpoint: str, folder: str, families=RUN_FAMILIES, frames=None,
+            int8_options: Optional[Dict[str, object]] = None) -> Dict[str, object]:
+    """Converts the checkpoint to fp32 / fp16 / int8 in `folder` and runs each on every family.
+    int8_options replace the "int8" file's convert() options (default: precision int8)."""
+    from dvo_convert import convert
+    frames = sample_frames() if frames is None else frames
+    lib = dvo_ctypes.load()
+    paths = {}
+    for prec in ("fp32", "fp16", "int8"):
+        paths[prec] = os.path.join(folder, f"{prec}.dvo")
+        options = dict(int8_options or {"precision": "int8"}) if prec == "int8" else {"precision": prec}
+        convert(checkpoint, paths[prec], **options)
+    runs = {(prec, fam): run_stream(lib, paths[prec], fam, frames) for prec in paths for fam in families}
+    return {"checkpoint": checkpoint, "paths": paths, "runs": runs, "frames": frames, "lib": lib}
+
+
+@pytest.fixture(scope="module", params=MODELS, ids=[m.name for m in MODELS])
+def model(request, tmp_path_factory):
+    from conftest import require_file
+    require_file(dvo_ctypes.LIBRARY, "the shared runtime library")
+    case: ModelCase = request.param
+    folder = str(tmp_path_factory.mktemp(case.name))
+    if callable(case.checkpoint):
+        ckpt = case.checkpoint(folder)
+    else:
+        require_file(case.checkpoint, f"the checkpoint of {case.name}")
+        ckpt = case.checkpoint
+    m = measure(ckpt, folder)
+    m["case"] = case
+    m["folder"] = folder
+    return m
+
+
+@pytest.mark.parametrize("case", [m for m in MODELS if m.bundled], ids=lambda m: m.name)
+def test_fp32_conversion_is_the_bundled_model(case, tmp_path):
+    """The budget is measured on the bundled model itself: its checkpoint converts to it."""
+    from conftest import require_file
+    from dvo_convert import convert
+    require_file(case.bundled, f"the bundled {case.name}")
+    ckpt = case.checkpoint(str(tmp_path)) if callable(case.checkpoint) else case.checkpoint
+    require_file(ckpt, f"the checkpoint of {case.name}")
+    convert(ckpt, str(tmp_path / "fp32.dvo"))
+    with open(tmp_path / "fp32.dvo", "rb") as a, open(case.bundled, "rb") as b:
+        assert a.read() == b.read(), f"{ckpt} does not convert to {case.bundled}"
+
+
+def test_files_hold_the_precisions(model):
+    # What the budget compares must really be quantised: int8 tensors in the int8 file, fp16 in
+    # the fp16 file, none in the fp32 file.
+    counts = {}
+    for prec, path in model["paths"].items():
+        table = dvo_format.read_dvo(path).meta["table"]
+        counts[prec] = {dt: sum(t["dtype"] == dt for t in table) for dt in ("F32", "F16", "I8")}
+    assert counts["fp32"]["F16"] == counts["fp32"]["I8"] == 0
+    assert counts["fp16"]["I8"] == 0 and counts["fp16"]["F16"] > 0
+    assert counts["int8"]["I8"] > 0
+
+
+@pytest.mark.parametrize("family", RUN_FAMILIES)
+def test_runtime_results_are_consistent(model, family):
+    """The binding reads dvo_frame_result right: sizes, first-frame identity, frame indices,
+    self-check off, pose6 the axis-angle of the 4x4 pose, depth inside the model's range."""
+    for prec in ("fp32", "fp16", "int8"):
+        run = model["runs"][(prec, family)]
+        info, res = run["info"], run["results"]
+        assert len(res) == len(model["frames"]) == 24
+        if family != "auto":
+            assert info["kernels"] == family
+        for t, r in enumerate(res):
+            assert r.depth.shape == (info["height"], info["width"])
+            assert np.all(np.isfinite(r.depth))
+            assert r.depth.min() >= info["min_depth"] and r.depth.max() <= info["max_depth"]
+            assert r.frame_index == t and r.is_first_frame == (t == 0)
+            assert r.quality == -1.0
+            np.testing.assert_allclose(rodrigues(r.pose6[:3]), r.pose[:3, :3], rtol=0, atol=1e-5)
+            np.testing.assert_array_equal(r.pose6[3:], r.pose[:3, 3])
+            np.testing.assert_array_equal(r.pose[3], [0, 0, 0, 1])
+            if t == 0:
+                np.testing.assert_array_equal(r.pose, np.eye(4))
+            else:
+                assert np.linalg.norm(r.pose6) > 0
+        # The frames move: consecutive depth maps differ.
+        assert all(np.abs(a.depth - b.depth).max() > 0 for a, b in zip(res, res[1:]))
+
+
+@pytest.mark.parametrize("family", RUN_FAMILIES)
+def test_int8_within_budget(model, family):
+    ref = model["runs"][("fp32", family)]["results"]
+    d = differences(model["runs"][("int8", family)]["results"], ref)
+    tag = f"int8 vs fp32, {model['case'].name}, {model['runs'][('int8', family)]['info']['kernels']}"
+    print("\n" + describe(tag, d))
+    assert d["absrel"].max() > 0   # the int8 model computes something else than the fp32 one
+    bad = np.flatnonzero(d["absrel"] > INT8_DEPTH_ABSREL)
+    assert bad.size == 0, f"{tag}: depth AbsRel over {INT8_DEPTH_ABSREL} at frames {bad.tolist()}: {d['absrel'][bad]}"
+    bad = np.flatnonzero(d["rotation_deg"] > INT8_ROTATION_DEG)
+    assert bad.size == 0, f"{tag}: rotation over {INT8_ROTATION_DEG} deg at pairs {(bad + 1).tolist()}"
+    bad = np.flatnonzero(d["translation_dir_deg"] > INT8_TRANSLATION_DIR_DEG)
+    assert bad.size == 0, (f"{tag}: translation direction over {INT8_TRANSLATION_DIR_DEG} deg at pairs "
+                           f"{(bad + 1).tolist()}: {d['translation_dir_deg'][bad]}")
+
+
+@pytest.mark.parametrize("family", RUN_FAMILIES)
+def test_fp16_within_budget(model, family):
+    ref = model["runs"][("fp32", family)]["results"]
+    d = differences(model["runs"][("fp16", family)]["results"], ref)
+    tag = f"fp16 vs fp32, {model['case'].name}, {model['runs'][('fp16', family)]['info']['kernels']}"
+    print("\n" + describe(tag, d))
+    assert d["absrel"].max() > 0
+    bad = np.flatnonzero(d["absrel"] > FP16_DEPTH_ABSREL)
+    assert bad.size == 0, f"{tag}: depth AbsRel over {FP16_DEPTH_ABSREL} at frames {bad.tolist()}: {d['absrel'][bad]}"
+    bad = np.flatnonzero(d["pose6_rel_l2"] > FP16_POSE6_REL_L2)
+    assert bad.size == 0, f"{tag}: pose6 relative L2 over {FP16_POSE6_REL_L2} at pairs {(bad + 1).tolist()}"
+
+
+def _runtime_family(model) -> str:
+    fam = model["runs"][("int8", "auto")]["info"]["kernels"]
+    if fam == "reference":
+        pytest.fail("the runtime picks the reference family on this machine: nothing to pre-pack for")
+    return fam
+
+
+def test_prepacked_model_equals_packed_at_load(model):
+    """--pack FAMILY stores the int8/fp16 Linear weights in the runtime's layout: the runtime uses
+    them in place (fewer layers packed at open) and computes the same bits."""
+    from dvo_convert import convert
+    auto = model["runs"][("int8", "auto")]
+    fam = _runtime_family(model)
+    path = os.path.join(model["folder"], f"int8-{fam}.dvo")
+    convert(model["checkpoint"], path, precision="int8", pack=fam)
+    run = run_stream(model["lib"], path, fam, model["frames"])
+    assert run["info"]["packed_at_load"] < auto["info"]["packed_at_load"]
+    for a, b in zip(run["results"], auto["results"]):
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_array_equal(a.pose6, b.pose6)
+
+
+def test_model_packed_for_another_family_is_refused(model):
+    """The runtime does not repack a pre-packed tensor: it refuses the file, naming the --pack to use."""
+    from dvo_convert import convert
+    fam = _runtime_family(model)
+    other = next(f for f in SIMD_FAMILIES if f != fam)   # the converter packs for any family
+    wrong = os.path.join(model["folder"], f"int8-{other}.dvo")
+    convert(model["checkpoint"], wrong, precision="int8", pack=other)
+    with pytest.raises(dvo_ctypes.DvoError) as e:
+        dvo_ctypes.Model(model["lib"], wrong, fam)
+    assert e.value.status == 4 and f"--pack {fam}" in str(e.value), str(e.value)
+
+
+# ---- c. the calibration CLI and static activations ---------------------------------------------
+
+REPORT_LAYER_KEYS = {"name", "stage", "kind", "precision", "input_scale", "input_absmax", "clip_fraction", "rel_error"}
+END_TO_END_KEYS = {"frames", "depth_absrel_mean", "depth_absrel_max", "rotation_deg_max", "rotation_deg_mean",
+                   "translation_dir_deg_max", "translation_dir_deg_mean"}
+
+
+def test_calibrate_report_and_static_activations(model):
+    out = os.path.join(model["folder"], "int8-static.dvo")
+    rep_path = os.path.join(model["folder"], "report.json")
+    r = subprocess.run([CLI, model["checkpoint"], "-o", out, "--precision", "int8", "--calibrate",
+                        os.path.join(SAMPLE, "rgb"), "--report", rep_path], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert "quantisation report (static activations" in r.stderr and "static activation scales" in r.stdout
+    with open(rep_path) as f:
+        rep = json.load(f)
+    assert rep["activations"] == "static" and rep["percentile"] == 99.99 and rep["frames"] == 24
+    assert set(rep["end_to_end"]) == END_TO_END_KEYS and rep["end_to_end"]["frames"] == 24
+
+    # The report's layers are exactly the file's quantised weights, with the same precisions and,
+    # for int8, the input scale the file carries.
+    f = dvo_format.read_dvo(out)
+    stored = {t["name"][:-len(".weight")]: t for t in f.meta["table"]
+              if t["name"].endswith(".weight") and t["dtype"] in ("I8", "F16")}
+    layers = {row["name"]: row for row in rep["layers"]}
+    assert len(layers) == len(rep["layers"])
+    assert set(layers) == set(stored)
+    int8 = [n for n, t in stored.items() if t["dtype"] == "I8"]
+    assert int8 and set(rep["input_scales"]) == set(int8)
+    for name, row in layers.items():
+        assert set(row) == REPORT_LAYER_KEYS, name
+        t = stored[name]
+        assert row["precision"] == ("int8" if t["dtype"] == "I8" else "fp16"), name
+        assert math.isfinite(row["rel_error"]) and row["rel_error"] > 0, name
+        if t["dtype"] == "I8":
+            s = row["input_scale"]
+            assert s > 0 and np.float32(s) == np.float32(t["quant"]["input_scale"]) == np.float32(rep["input_scales"][name])
+            # The 99.99th percentile of |x| cannot exceed the maximum, and clips at most 0.01% of
+            # the values (those above 127.5 * scale).
+            assert s * 127 <= row["input_absmax"] * (1 + 1e-6), name
+            assert 0 <= row["clip_fraction"] <= 1e-4, name
+        else:
+            assert row["input_scale"] == 0 and row["input_absmax"] is None and t["quant"] is None, name
+
+    # The static file in the runtime, against the same fp32 runs as b.
+    for family in RUN_FAMILIES:
+        run = run_stream(model["lib"], out, family, model["frames"])
+        d = differences(run["results"], model["runs"][("fp32", family)]["results"])
+        tag = f"int8 static vs fp32, {model['case'].name}, {run['info']['kernels']}"
+        print("\n" + describe(tag, d))
+        assert d["absrel"].max() <= INT8_DEPTH_ABSREL, tag
+        assert d["rotation_deg"].max() <= INT8_ROTATION_DEG, tag
+        assert d["translation_dir_deg"].max() <= INT8_TRANSLATION_DIR_DEG, tag
+
+
+# ---- measuring other checkpoints ---------------------------------------------------------------
+
+def main(argv=None) -> int:
+    """/usr/bin/python3 tests/python/test_quantize.py CKPT.pth [...] [--precision P]
+    [--stage-precision S] [--layer-precision L]: the figures of b for any checkpoints (no
+    assertions), e.g. before adding one to MODELS. The options change the quantised file (default
+    --precision int8), e.g. --precision fp32 --stage-precision encoder=int8 for one stage alone."""
+    import argparse
+    import tempfile
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("checkpoints", nargs="+")
+    p.add_argument("--precision", default="int8")
+    p.add_argument("--stage-precision")
+    p.add_argument("--layer-precision")
+    args = p.parse_args(argv)
+    options = {"precision": args.precision, "stage_precision": args.stage_precision,
+               "layer_precision": args.layer_precision}
+    label = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items() if v is not None)
+    import torch
+    torch.set_num_threads(2)
+    frames = sample_frames()
+    for ck in args.checkpoints:
+        with tempfile.TemporaryDirectory() as tmp:
+            m = measure(ck, tmp, frames=frames, int8_options=options)
+            for fam in RUN_FAMILIES:
+                ref = m["runs"][("fp32", fam)]["results"]
+                for prec in ("int8", "fp16"):
+                    run = m["runs"][(prec, fam)]
+                    what = f"({label})" if prec == "int8" else "fp16"
+                    print(describe(f"{os.path.basename(ck)} {what} vs fp32, {run['info']['kernels']}",
+                                   differences(run["results"], ref)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
