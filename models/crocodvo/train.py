@@ -226,12 +226,20 @@ class _SkipSampler(torch.utils.data.Sampler):
 
 
 # ---- model set-up -----------------------------------------------------------------------------
+# DVOConfig fields of the CroCo-DVO heads (not in a CroCo checkpoint).
+HEAD_FIELDS = ("dpt_layer_dims", "dpt_feature_dim", "dpt_last_dim", "adapter_dim", "pose_hidden_dim")
+
+
 def build_model_config(tcfg: TrainConfig, croco_ckpt: Optional[dict] = None) -> DVOConfig:
     fields = dict(img_height=tcfg.img_height, img_width=tcfg.img_width, min_depth=tcfg.min_depth,
                   max_depth=tcfg.max_depth, **tcfg.model_overrides)
     if croco_ckpt is not None:
+        # The backbone comes from the checkpoint; the heads' sizes from the named config (a CroCo
+        # file knows nothing of them), so crocodvo-small from a small CroCo stays crocodvo-small.
+        named = get_config(tcfg.model_config, tcfg.variant)
+        heads = {k: getattr(named, k) for k in HEAD_FIELDS}
         return config_from_croco(parse_croco_kwargs(croco_ckpt), variant=tcfg.variant,
-                                 name=fields.pop("name", f"{tcfg.model_config}-from-croco"), **fields)
+                                 name=fields.pop("name", f"{tcfg.model_config}-from-croco"), **{**heads, **fields})
     return get_config(tcfg.model_config, tcfg.variant, **fields)
 
 

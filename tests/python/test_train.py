@@ -152,6 +152,10 @@ def test_init_from_croco_checkpoint(tmp_path, tiny_data):
     tr = Trainer(tcfg, quiet=True)
     assert torch.equal(tr.model.dec_blocks[2].cross_attn.projk.weight, net.dec_blocks[2].cross_attn.projk.weight)
     assert tr.cfg.enc_mlp_dim == 48 and tr.cfg.adapter_dim == 5
+    # The heads keep the named config's sizes: a CroCo file carries only the backbone.
+    tiny = get_config("crocodvo-tiny", "dvo+dpt")
+    assert (tr.cfg.dpt_layer_dims, tr.cfg.dpt_feature_dim, tr.cfg.dpt_last_dim, tr.cfg.pose_hidden_dim) == \
+        (tiny.dpt_layer_dims, tiny.dpt_feature_dim, tiny.dpt_last_dim, tiny.pose_hidden_dim)
 
 
 def _train_cli():
