@@ -25,7 +25,9 @@ from crocodvo import synthetic  # noqa: E402
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="data/sample_stream", help="output folder")
-    ap.add_argument("--frames", type=int, default=24, help="number of frames (30 Hz)")
+    ap.add_argument("--frames", type=int, default=24, help="number of frames")
+    ap.add_argument("--fps", type=float, default=synthetic.FPS,
+                    help="frame rate: the camera path is fixed in time, so a higher rate means less motion per frame")
     ap.add_argument("--width", type=int, default=160)
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--seed", type=int, default=7)
@@ -46,7 +48,7 @@ def main(argv=None) -> int:
     info = synthetic.generate_sequence(
         args.out, args.frames, args.width, args.height, args.seed, fov_deg=args.fov,
         moving_object=args.moving_object, brightness_change=args.brightness,
-        supersample=args.supersample)
+        supersample=args.supersample, fps=args.fps)
     fx, fy, cx, cy = info["intrinsics"]
     total = 0
     for root, _, files in os.walk(args.out):

@@ -666,7 +666,7 @@ def timestamps(num_frames: int, fps: float = FPS) -> np.ndarray:
 
 def generate_sequence(out_dir: str, num_frames: int, width: int, height: int, seed: int,
                       fov_deg: float = 70.0, moving_object: bool = False,
-                      brightness_change: float = 0.0, supersample: int = 2) -> dict:
+                      brightness_change: float = 0.0, supersample: int = 2, fps: float = FPS) -> dict:
     """Render a sequence into out_dir (TUM RGB-D layout, see the module docstring).
 
     Returns a dict with 'scene', 'intrinsics' (fx, fy, cx, cy), 'timestamps' (N,) and
@@ -675,7 +675,7 @@ def generate_sequence(out_dir: str, num_frames: int, width: int, height: int, se
     intr = intrinsics_from_fov(width, height, fov_deg)
     os.makedirs(os.path.join(out_dir, "rgb"), exist_ok=True)
     os.makedirs(os.path.join(out_dir, "depth"), exist_ok=True)
-    ts = timestamps(num_frames)
+    ts = timestamps(num_frames, fps)
     desc = (f"synthetic room, seed {seed}, {width}x{height}, fov {fov_deg:g} deg, "
             f"moving_object {bool(moving_object)}")
     rgb_lines = ["# color images", f"# {desc}", "# timestamp filename"]

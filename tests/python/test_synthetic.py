@@ -426,3 +426,14 @@ def test_sample_stream_matches_generator():
     _, drows = parse_listing(os.path.join(seq, "depth.txt"))
     d_disk = pngio.read_png(os.path.join(seq, drows[0][1])).astype(np.float64) / 5000.0
     assert np.abs(d_disk - depth).max() < 2e-4
+
+
+def test_frame_rate_samples_the_same_camera_path(tmp_path):
+    # A higher --fps renders the same path in time with less motion per frame.
+    a = synthetic.generate_sequence(str(tmp_path / "30"), 3, 32, 24, seed=5, supersample=1)
+    b = synthetic.generate_sequence(str(tmp_path / "90"), 7, 32, 24, seed=5, supersample=1, fps=90.0)
+    assert np.allclose(np.diff(b["timestamps"]), 1.0 / 90.0)
+    assert np.allclose(b["poses"][::3], a["poses"], atol=1e-12)  # 90 Hz frames 0, 3, 6 = 30 Hz 0, 1, 2
+    step30 = np.linalg.norm(a["poses"][1][:3, 3] - a["poses"][0][:3, 3])
+    step90 = np.linalg.norm(b["poses"][1][:3, 3] - b["poses"][0][:3, 3])
+    assert 0 < step90 < 0.5 * step30
