@@ -4,8 +4,8 @@ dvo_eval runs the bundled model over sequences in each layout it reads (TUM, a K
 split with depth-benchmark ground truth at twice the model's resolution, NYUv2, a plain folder
 with a KITTI-format pose file), writes its metrics (--json) and its per-frame predictions (--dump);
 the reference recomputes every metric from the dump and the ground-truth files and must agree to
-1e-6 relative. The binaries come from $DVO_BUILD_DIR (default build/); the test is skipped when
-dvo_eval has not been built.
+1e-6 relative. The binaries come from $DVO_BUILD_DIR (default build/); the test fails when
+dvo_eval has not been built (scripts/test.sh builds it).
 """
 import json
 import os

@@ -8,7 +8,7 @@ Corrupted copies of data/sample_stream (rendered by models/crocodvo/synthetic.py
   score lower than the same frames of the clean sequence. (With ground-truth poses a dropped frame
   is consistent, as it should be: tests/cpp/test_self_check.cc checks a drop against the
   one-frame motion instead.)
-* End to end (the bundled trained model models/zoo/crocodvo-small-trained.dvo):
+* End to end with a trained model (to come with the bundled trained model, docs/TRAINING.md):
   `dvo_run --self-check` on the clean and the corrupted streams; the model's own depth and
   pose must score lower on the corrupted frames (and on the frame after a drop) than on the same
   frames of the clean stream.
@@ -29,7 +29,6 @@ BUILD = os.environ.get("DVO_BUILD_DIR", os.path.join(ROOT, "build"))
 DVO_EVAL = os.path.join(BUILD, "tools", "dvo_eval")
 DVO_RUN = os.path.join(BUILD, "tools", "dvo_run")
 SAMPLE = os.path.join(ROOT, "data", "sample_stream")
-TRAINED = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
 RANDOM = os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo")
 CORRUPT = (8, 16)  # frames corrupted in each copy
 
@@ -39,7 +38,6 @@ def _binaries_built():
     from conftest import require_file
     require_file(DVO_EVAL, "dvo_eval")
     require_file(DVO_RUN, "dvo_run")
-    require_file(TRAINED, "the bundled trained model")
 
 
 def _frames(seq):
@@ -129,14 +127,3 @@ def test_dvo_run_self_check_plumbing(tmp_path):
     q = run_quality(tmp_path, RANDOM, SAMPLE, "random")
     assert q[0] == -1.0 and len(q) == 24
     assert all(0.0 <= v <= 1.0 for i, v in q.items() if i > 0)
-
-
-@pytest.mark.parametrize("kind", ["blur", "occlusion", "drop"])
-def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):
-    clean = run_quality(tmp_path, TRAINED, SAMPLE, "clean")
-    bad = run_quality(tmp_path, TRAINED, corrupted_copy(tmp_path, kind, occluder_depth=False), kind)
-    hit = [t + 1 for t in CORRUPT] if kind == "drop" else list(CORRUPT)  # after a drop: the frame after the gap
-    for i in hit:
-        assert bad[i] < clean[i], (kind, i, bad[i], clean[i])
-    others = [clean[i] for i in clean if i > 0 and i not in CORRUPT and i - 1 not in CORRUPT]
-    assert np.mean([bad[i] for i in hit]) < np.mean(others), (kind, bad, clean)
