@@ -10,9 +10,35 @@
 # run under qemu too. The core is built with DVO_CORE_NO_EXCEPTIONS=ON here (the firmware
 # configuration); the native suite (scripts/test.sh) covers the default build.
 #
+# What runs under emulation (the whole suite under both models took 30.6 min on the 2-core build
+# machine, this selection 13 min including the build; docs/DEPLOYMENT.md has the figures):
+#   - Never: the soak (label soak, a 300-frame stream in ctest; its 10,000-frame run is
+#     scripts/ci_sanitizers.sh) and dvo_bench's smoke tests (label bench): timings under emulation
+#     mean nothing, and tests/bench_tests.cmake starts dvo_bench through `cmake -P` without the
+#     emulator, so they cannot run in a cross build. dvo_bench itself is still cross-built.
+#   - Each piece of code once, under the weakest CPU model that runs it. qemu executes an
+#     instruction the same way whatever -cpu says; the model only changes the feature bits the
+#     dispatcher reads and which instructions are legal (a newer one traps: SIGILL). A test that
+#     runs the same code under both models gives the same bits twice. So:
+#       neoverse-n1: the whole suite except the arm_neon family tests (families.*/arm_neon*, run
+#         under cortex-a53, where they also show Armv8.0 is enough) and the large-shape sweeps
+#         (LinearF32.ModelShapes, LinearF32.RowRangesBitIdentical, Conv.DptShapes) of the
+#         reference and arm_dotprod families: arm_dotprod's fp32 Linear and convolution tables are
+#         arm_neon's (kernels/arm/registry.cc), swept under cortex-a53, and every arm_neon sweep
+#         computes the reference family on the same shapes and checks each element against it.
+#         arm_dotprod's own int8 / fp16 kernels (quant.*) run here.
+#       cortex-a53: what depends on the CPU model: the probe, the runtime suite end to end with
+#         AUTO = arm_neon (test_runtime: golden parity, token reuse, arena, threads), firmware.demo,
+#         deploy.consumer, the reference kernels (kernels.*), the int8 / fp16 kernels (quant.*)
+#         and every arm_neon family test, sweeps included. Not the reliability tests (label
+#         reliability) or the self-check's (SelfCheck*), nor the reference / arm_dotprod family
+#         tests: they run code the neoverse-n1 run ran (the golden models are fp32, whose tables
+#         arm_dotprod and arm_neon share).
+#     The split applies when DVO_ARM_CPUS holds a CPU of each kind (the default); a single model,
+#     or DVO_ARM_FULL=1, runs the whole suite (still without soak and bench) under each.
+#
 # Installs its own packages (the cross toolchain is not part of scripts/setup.sh, which stays lean
 # for the demo and the native tests). Idempotent; builds into build/aarch64 (DVO_ARM_BUILD_DIR).
-# The soak test (10,000 frames) is left out under emulation.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -65,10 +91,31 @@ cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_TOOLCHAIN_FILE="$root/toolchains/aarch64-linux-gnu.cmake" \
   -DDVO_BUILD_TOOLS=OFF -DDVO_CORE_NO_EXCEPTIONS=ON > "$build.configure.log" 2>&1 || {
   cat "$build.configure.log"; exit 1; }
+t_build=$(date +%s)
 nice cmake --build "$build" -j "$jobs"
-say "aarch64 build done"
+say "aarch64 build done ($(( $(date +%s) - t_build ))s)"
 
 # ---- the suite under each CPU model ------------------------------------------------------------
+# Which family AUTO must pick on a CPU model: the Armv8.0 cores qemu models lack dotprod and fp16.
+kind_of() { case "$1" in cortex-a53|cortex-a57|cortex-a72) echo neon ;; *) echo dotprod ;; esac; }
+have_neon=0 have_dot=0
+for cpu in $cpus; do
+  if [ "$(kind_of "$cpu")" = neon ]; then have_neon=1; else have_dot=1; fi
+done
+split=0
+[ "${DVO_ARM_FULL:-0}" = 1 ] || [ "$have_neon$have_dot" != 11 ] || split=1
+# The selection of the header, as ctest arguments in the array `sel` (the patterns match
+# gtest_discover_tests' full names, which go on with "  # GetParam() = ...").
+sweeps='(LinearF32[.](ModelShapes|RowRangesBitIdentical)|Conv[.]DptShapes)'
+select_tests() {  # select_tests KIND
+  if [ "$split" = 1 ] && [ "$1" = dotprod ]; then
+    sel=(-LE 'soak|bench' -E "^families[.]Families/[^ ]*/arm_neon|^families[.]Families/$sweeps/(reference|arm_dotprod)")
+  elif [ "$split" = 1 ]; then
+    sel=(-LE 'soak|bench|reliability' -E '^SelfCheck|^families[.]Families/[^ ]*/(reference|arm_dotprod)')
+  else
+    sel=(-LE 'soak|bench')
+  fi
+}
 status=0
 summary=()
 for cpu in $cpus; do
@@ -81,10 +128,8 @@ for cpu in $cpus; do
   feat() { echo "$probe" | grep -o " $1=[01]" | cut -d= -f2; }
   family=$(echo "$probe" | sed -n 's/^platform: best_family=//p')
   families=$(echo "$probe" | sed -n 's/^platform: families that run here://p')
-  case "$cpu" in
-    cortex-a53|cortex-a57|cortex-a72) want_dot=0; want_family=arm_neon ;;
-    *) want_dot=1; want_family=arm_dotprod ;;
-  esac
+  kind=$(kind_of "$cpu")
+  if [ "$kind" = neon ]; then want_dot=0; want_family=arm_neon; else want_dot=1; want_family=arm_dotprod; fi
   if [ "$(feat neon)" != 1 ] || [ "$(feat dotprod)" != "$want_dot" ] || [ "$(feat fp16_arith)" != "$want_dot" ]; then
     echo "ci_arm: FAIL: -cpu $cpu: the dispatcher sees neon=$(feat neon) dotprod=$(feat dotprod)" \
          "fp16_arith=$(feat fp16_arith), expected neon=1 dotprod=$want_dot fp16_arith=$want_dot"
@@ -102,24 +147,28 @@ for cpu in $cpus; do
 
   log=$build/ctest_$cpu.log
   t_run=$(date +%s)
-  if QEMU_CPU=$cpu ctest --test-dir "$build" -j "$jobs" -LE soak --timeout 600 --output-on-failure > "$log" 2>&1; then
-    result=passed
-  else
-    result=FAILED
+  select_tests "$kind"
+  n_sel=$(ctest --test-dir "$build" -N "${sel[@]}" | sed -n 's/^Total Tests: //p')
+  say "-cpu $cpu: $n_sel tests: ctest ${sel[*]}"
+  if ! QEMU_CPU=$cpu ctest --test-dir "$build" -j "$jobs" "${sel[@]}" --timeout 600 --output-on-failure > "$log" 2>&1; then
     status=1
-    grep -A40 -E "\*\*\*Failed|\*\*\*Timeout|Exception" "$log" | head -200 || true
+    grep -a -A40 -E "\*\*\*Failed|\*\*\*Timeout|Exception" "$log" | head -200 || true
   fi
-  line=$(grep -E "tests passed|tests failed" "$log" | tail -1)
-  say "-cpu $cpu, kernels $family: $line ($(( $(date +%s) - t_run ))s)"
-  summary+=("-cpu $cpu: kernels $family: $line")
+  line=$(grep -aE "tests passed|tests failed" "$log" | tail -1)
+  # gtest's skips (a family this CPU cannot run) are not passes: count them apart.
+  skipped=$(grep -ac "(Skipped)\$" "$log" || true)
+  t_cpu=$(( $(date +%s) - t_run ))
+  say "-cpu $cpu, kernels $family: $line, $skipped skipped (${t_cpu}s)"
+  summary+=("-cpu $cpu: kernels $family: $line, $skipped skipped; ${t_cpu}s")
 done
 
 # ---- what ships --------------------------------------------------------------------------------
 so=$(readlink -f "$build/runtime/dist/libdvo.so")
 aarch64-linux-gnu-strip --strip-unneeded -o "$build/libdvo.so.stripped" "$so"
-aarch64-linux-gnu-strip --strip-debug -o "$build/libdvo.a.stripped" "$build/runtime/dist/libdvo.a"
+# --strip-unneeded keeps every symbol a relocation or a link needs: the archive stays linkable.
+aarch64-linux-gnu-strip --strip-unneeded -o "$build/libdvo.a.stripped" "$build/runtime/dist/libdvo.a"
 say "aarch64 libdvo.so stripped: $(stat -c %s "$build/libdvo.so.stripped") bytes;" \
-    "libdvo.a (debug stripped): $(stat -c %s "$build/libdvo.a.stripped") bytes;" \
+    "libdvo.a stripped: $(stat -c %s "$build/libdvo.a.stripped") bytes;" \
     "NEEDED: $(aarch64-linux-gnu-readelf -d "$so" | sed -n 's/.*Shared library: \[\(.*\)\]/\1/p' | tr '\n' ' ')"
 
 for s in "${summary[@]}"; do echo "ci_arm: $s"; done

@@ -48,6 +48,11 @@ if(CMAKE_CROSSCOMPILING)
   endif()
   list(JOIN CMAKE_CROSSCOMPILING_EMULATOR " " _consumer_emulator)
   list(APPEND _consumer_args --toolchain ${CMAKE_TOOLCHAIN_FILE} --emulator "${_consumer_emulator}")
+  # A vendor sysroot (toolchains/aarch64-linux-gnu.cmake: DVO_SYSROOT): the consumers need it too,
+  # or their toolchain falls back to the multiarch mode and finds another root's libraries.
+  if(CMAKE_SYSROOT)
+    list(APPEND _consumer_args --sysroot ${CMAKE_SYSROOT})
+  endif()
 endif()
 add_test(NAME deploy.consumer COMMAND bash ${DVO_ROOT}/tests/consumer/run_consumer_test.sh ${_consumer_args})
 set_tests_properties(deploy.consumer PROPERTIES PASS_REGULAR_EXPRESSION "deploy.consumer: PASS"

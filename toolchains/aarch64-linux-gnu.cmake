@@ -10,6 +10,10 @@
 #     ... -DDVO_SYSROOT=/opt/l4t/rootfs              (or the environment variable DVO_SYSROOT,
 #                                                     or CMAKE_SYSROOT directly)
 #     ... -DDVO_CROSS_PREFIX=aarch64-poky-linux-      (compiler prefix; default aarch64-linux-gnu-)
+#   Debian's aarch64-linux-gnu-g++ searches its own glibc 2.36 / GCC 12 libstdc++ before any
+#   sysroot's, so its output asks for their symbol versions (libdvo.so: up to GLIBC_2.33 and
+#   GLIBCXX_3.4.30); an older root wants the vendor's compiler (DVO_CROSS_PREFIX or
+#   CMAKE_CXX_COMPILER).
 #
 # The host's flatc generates the schema header (programs are always searched on the host). Test
 # binaries run under qemu-aarch64 (CMAKE_CROSSCOMPILING_EMULATOR), so ctest and

@@ -9,11 +9,14 @@
 #   5. every binary run on a golden model (through the emulator in a cross build).
 # Cross builds (scripts/ci_arm.sh) pass their toolchain file and emulator; nothing else differs.
 #
+# A cross build against a vendor sysroot (DVO_SYSROOT) also passes --sysroot: the outside projects
+# then use the same root (toolchain mode, libraries, the compiler's --sysroot) as the runtime did.
+#
 # usage: run_consumer_test.sh --build DIR --work DIR --root REPO --cc CC --nm NM --generator GEN
-#                             [--toolchain FILE] [--emulator "qemu-aarch64 -L ..."]
+#                             [--toolchain FILE] [--emulator "qemu-aarch64 -L ..."] [--sysroot DIR]
 set -euo pipefail
 
-toolchain="" emulator="" generator=""
+toolchain="" emulator="" generator="" sysroot=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --build) build=$2 ;;
@@ -24,6 +27,7 @@ while [ $# -gt 0 ]; do
     --generator) generator=$2 ;;
     --toolchain) toolchain=$2 ;;
     --emulator) emulator=$2 ;;
+    --sysroot) sysroot=$2 ;;
     *) echo "run_consumer_test.sh: unknown argument $1" >&2; exit 2 ;;
   esac
   shift 2
@@ -74,6 +78,14 @@ run() {  # run NAME BINARY ARGS...: the binary must print "PASS"
 cmake_args=(-DCMAKE_BUILD_TYPE=Release "-DCMAKE_PREFIX_PATH=$prefix")
 [ -n "$generator" ] && cmake_args+=(-G "$generator")
 [ -n "$toolchain" ] && cmake_args+=("-DCMAKE_TOOLCHAIN_FILE=$toolchain")
+cc_args=()
+if [ -n "$sysroot" ]; then
+  # In sysroot mode the toolchain file confines package and library searches to the root
+  # (CMAKE_FIND_ROOT_PATH_MODE_* ONLY); the scratch prefix lies outside it, so it becomes a root
+  # of its own. A product would rather install into the sysroot.
+  cmake_args+=("-DDVO_SYSROOT=$sysroot" "-DCMAKE_FIND_ROOT_PATH=$prefix")
+  cc_args+=("--sysroot=$sysroot")
+fi
 
 # ---- 2. find_package(dvo) ------------------------------------------------------------------------
 cmake -S "$root/tests/consumer" -B "$work/cmake" "${cmake_args[@]}" > "$work/cmake.log" 2>&1 || {
@@ -86,10 +98,10 @@ run find_package/dvo::dvo_static "$work/cmake/consumer_static" "${run_args[@]}"
 export PKG_CONFIG_LIBDIR=$libdir/pkgconfig PKG_CONFIG_PATH=""
 pc_libdir=$(pkg-config --variable=libdir dvo)
 # shellcheck disable=SC2046
-"$cc" -std=c99 -O2 -Wall "$root/tests/consumer/consumer.c" -o "$work/consumer_pc_shared" \
+"$cc" "${cc_args[@]}" -std=c99 -O2 -Wall "$root/tests/consumer/consumer.c" -o "$work/consumer_pc_shared" \
   $(pkg-config --cflags --libs dvo) -Wl,-rpath,"$pc_libdir" -lm || fail "building with pkg-config dvo"
 # shellcheck disable=SC2046
-"$cc" -std=c99 -O2 -Wall "$root/tests/consumer/consumer.c" -o "$work/consumer_pc_static" \
+"$cc" "${cc_args[@]}" -std=c99 -O2 -Wall "$root/tests/consumer/consumer.c" -o "$work/consumer_pc_static" \
   $(pkg-config --cflags --libs dvo-static) -lm || fail "building with pkg-config dvo-static"
 run pkg-config/dvo "$work/consumer_pc_shared" "${run_args[@]}"
 run pkg-config/dvo-static "$work/consumer_pc_static" "${run_args[@]}"
