@@ -59,7 +59,13 @@ if(DVO_INSTALL)
   # symbols (and libstdc++'s inline instantiations) local as well.
   set(_dvo_map ${CMAKE_CURRENT_BINARY_DIR}/dvo.map)
   file(WRITE ${_dvo_map} "{\n  global: dvo_*;\n  local: *;\n};\n")
-  target_link_options(dvo_shared PRIVATE -Wl,--version-script=${_dvo_map} -Wl,--no-undefined)
+  target_link_options(dvo_shared PRIVATE -Wl,--version-script=${_dvo_map})
+  # --no-undefined catches a missing dependency at link time. Not in instrumented builds: clang
+  # links the sanitizer and libFuzzer runtimes into executables only, and a shared library's
+  # __asan_* / __tsan_* / __sanitizer_cov_* references resolve against the executable at load.
+  if(NOT DVO_SANITIZE AND NOT DVO_FUZZ)
+    target_link_options(dvo_shared PRIVATE -Wl,--no-undefined)
+  endif()
   set_target_properties(dvo_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${DVO_SOVERSION}
                         LINK_DEPENDS ${_dvo_map})
 

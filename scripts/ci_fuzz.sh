@@ -6,10 +6,11 @@
 #   bash scripts/ci_fuzz.sh --long 900      # longer run; the golden models join the seeds
 #   bash scripts/ci_fuzz.sh --merge         # minimise corpus + last run's findings into the corpus
 #
-# New inputs go to build/fuzz/work/NAME (the committed corpus is only read). A crash, leak,
-# timeout (> 30 s for one input) or out-of-memory stops the run: the input is written to
-# build/fuzz/artifacts/ and the script fails. Each harness's last status line (executions,
-# cov, ft, corpus) is printed at the end.
+# New inputs go to build/fuzz/work/NAME (the committed corpus is only read). Inputs named
+# regress-* in the corpus reproduce crashes fuzzing found (each has a unit test too); --merge
+# keeps them by name. A crash, leak, timeout (> 30 s for one input) or out-of-memory stops the
+# run: the input is written to build/fuzz/artifacts/ and the script fails. Each harness's last
+# status line (executions, cov, ft, corpus) is printed at the end.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -40,19 +41,44 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 if [ "$mode" = merge ]; then
   # Fresh seeds (micro models, truncated and bit-flipped copies, frame inputs) join the merge.
   /usr/bin/python3 tests/fuzz/make_seeds.py "$dir/seeds"
+  # The committed corpus stays well under 1 MB (a full merge of a long run's model_open findings
+  # is about 6 MB: most inputs are whole models of 15-60 KB that differ in a few bytes).
+  #   kept by name: regress-* (what fuzzing once crashed on) and, for model_open, the micro models
+  #     (*.dvo): they go in first, whatever their coverage.
+  #   model_open: then inputs cut to 8 KiB (preamble, metadata and the first tensors, which the
+  #     harness's size fix-ups still open) that reach an edge nothing before reached
+  #     (-use_counters=0: edges, not hit counts). On the first long run this kept 94% of the edges
+  #     of the full merge (2120 of 2264) in 0.55 MB; the rest needs whole models, 1.7 MB more.
+  #   push_frame: inputs are a header and a few hundred pixel bytes; merged on every feature.
   for h in "${harnesses[@]}"; do
     corpus="tests/fuzz/corpus/$h"
     fresh="$dir/merged/$h"
     rm -rf "$fresh" && mkdir -p "$fresh" "$corpus" "$dir/work/$h"
     extra=()
     [ -d "$dir/seeds/$h" ] && extra+=("$dir/seeds/$h")
-    # Inputs up to 64 KiB only: the committed corpus stays well under 1 MB.
-    "$dir/tests/fuzz_$h" -merge=1 -timeout=30 -max_len=65536 "$fresh" "$corpus" "$dir/work/$h" "${extra[@]}" \
+    keep=(-name 'regress-*')
+    merge_args=(-max_len=65536)
+    if [ "$h" = model_open ]; then
+      keep+=(-o -name '*.dvo')
+      merge_args=(-max_len=8192 -use_counters=0)
+    fi
+    for d in "$corpus" "${extra[@]}"; do
+      find "$d" -maxdepth 1 -type f \( "${keep[@]}" \) -exec cp {} "$fresh"/ \;
+    done
+    "$dir/tests/fuzz_$h" -merge=1 -timeout=30 "${merge_args[@]}" "$fresh" "$corpus" "$dir/work/$h" "${extra[@]}" \
       > "$dir/merge-$h.log" 2>&1 || { tail -20 "$dir/merge-$h.log"; exit 1; }
     grep -E "MERGE-OUTER: [0-9]+ new files" "$dir/merge-$h.log" || true
     rm -rf "$corpus" && mkdir -p "$corpus" && cp "$fresh"/* "$corpus"/
-    echo "ci_fuzz: $h corpus: $(ls "$corpus" | wc -l) inputs, $(du -sk "$corpus" | cut -f1) KiB"
+    echo "ci_fuzz: $h corpus: $(ls "$corpus" | wc -l) inputs, $(cat "$corpus"/* | wc -c) bytes"
   done
+  total=$(cat tests/fuzz/corpus/*/* | wc -c)
+  if [ "$total" -gt 900000 ]; then
+    # The budget is a decision for whoever commits: say so rather than commit a bigger corpus.
+    echo "ci_fuzz: the merged corpus is $total bytes, over its 900,000-byte budget (docs/RELIABILITY.md):"
+    echo "ci_fuzz: lower model_open's -max_len above, or restore the committed corpus (git checkout)"
+    exit 1
+  fi
+  echo "ci_fuzz: corpus $total bytes in all"
   exit 0
 fi
 
@@ -84,7 +110,8 @@ for i in "${!pids[@]}"; do
 done
 for h in "${harnesses[@]}"; do
   done_line=$(grep -E '^#[0-9]+[[:space:]]+DONE' "$dir/$h.log" | tail -1 || true)
-  execs=$(grep -E '^stat::number_of_executed_units' "$dir/$h.log" | awk '{print $2}' || true)
+  # tail -1: a crashing run prints its final stats twice (sanitizer death callback, crash handler).
+  execs=$(grep -E '^stat::number_of_executed_units' "$dir/$h.log" | tail -1 | awk '{print $2}' || true)
   echo "ci_fuzz: fuzz_$h ${seconds} s: ${execs:-?} executions; ${done_line:-no DONE line}"
 done
 echo "ci_fuzz: done in $(($(date +%s) - t0)) s"

@@ -22,7 +22,7 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1}
 
 # TSan of LLVM 14 cannot map its shadow with the kernel's high-entropy ASLR (vm.mmap_rnd_bits
-# 32 on recent kernels): run its tests without address randomisation when setarch allows.
+# 32 on recent kernels): run the tests without address randomisation when setarch allows.
 no_aslr=()
 if setarch "$(uname -m)" -R true 2>/dev/null; then no_aslr=(setarch "$(uname -m)" -R); fi
 
@@ -35,25 +35,50 @@ configure_and_test() {  # name, sanitizers, soak frames, extra ctest args...
   CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DDVO_BUILD_TOOLS=OFF -DDVO_SANITIZE="$sanitize" -DDVO_ALLOC_COUNTER=OFF \
     -DDVO_SOAK_FRAMES="$soak_frames" > "$dir.configure.log" 2>&1 || { cat "$dir.configure.log"; exit 1; }
-  nice cmake --build "$dir" -j "$jobs"
-  local t1
+  # Explicit checks: the caller's `||` turns off set -e inside this function.
+  nice cmake --build "$dir" -j "$jobs" || { echo "ci_sanitizers: $name build FAILED"; return 1; }
+  local t1 rc=0
   t1=$(date +%s)
-  (cd "$dir" && "${no_aslr[@]}" ctest --output-on-failure -j "$jobs" --timeout 1200 "$@")
-  echo "ci_sanitizers: $name ($sanitize) built in $((t1 - t0)) s, tests ran in $(($(date +%s) - t1)) s"
+  if [ "$name" = asan ]; then
+    # The soak checks VmRSS, and ASan's detect_stack_use_after_return grows it with no allocation
+    # at all: instrumented frames live on per-thread fake stacks whose slots are handed out
+    # round-robin, so their pages are touched a few at a time (+216 KiB over the 2,000 frames here,
+    # against the soak's 256 KiB limit). The soak runs without it; every other test keeps it,
+    # and they run the same frame code.
+    (cd "$dir" && "${no_aslr[@]}" ctest --output-on-failure -j "$jobs" --timeout 1200 -LE soak "$@") || rc=$?
+    (cd "$dir" && ASAN_OPTIONS="$ASAN_OPTIONS:detect_stack_use_after_return=0" \
+       "${no_aslr[@]}" ctest --output-on-failure --timeout 1200 -L soak "$@") || rc=$?
+  else
+    (cd "$dir" && "${no_aslr[@]}" ctest --output-on-failure -j "$jobs" --timeout 1200 "$@") || rc=$?
+  fi
+  # The times are printed for a failing part too: CI logs then show where the minutes went.
+  echo "ci_sanitizers: $name ($sanitize) built in $((t1 - t0)) s, tests ran in $(($(date +%s) - t1)) s$([ $rc -eq 0 ] || echo ": FAILED")"
+  return $rc
 }
 
+release_soak() {
+  local t0 rc=0
+  t0=$(date +%s)
+  [ -x build/tests/test_soak ] || bash scripts/build.sh || return 1
+  nice cmake --build build -j "$jobs" --target test_soak || return 1
+  DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES:-10000} build/tests/test_soak || rc=$?
+  echo "ci_sanitizers: soak ran in $(($(date +%s) - t0)) s$([ $rc -eq 0 ] || echo ": FAILED")"
+  return $rc
+}
+
+# Soak frames under the sanitizers (the ctest run of test_soak; the Release soak is 10,000): the
+# memory check samples every 100 frames from frame 100 on, and resets come at frame 500, 1500, ...
+# ASan (7-26 ms a frame on 2 cores, by load): 2,000 frames, 20 samples and two resets. TSan
+# (77-200 ms a frame): 200 frames, the least that still compares two samples.
+# Every part runs even when an earlier one failed, so one CI log shows all failures.
+failed=""
 for w in $which; do
   case "$w" in
-    asan) configure_and_test asan address,undefined 2000 ;;
-    tsan) configure_and_test tsan thread 200 ;;
-    soak)
-      t0=$(date +%s)
-      [ -x build/tests/test_soak ] || bash scripts/build.sh
-      cmake --build build -j "$jobs" --target test_soak
-      DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES:-10000} build/tests/test_soak
-      echo "ci_sanitizers: soak ran in $(($(date +%s) - t0)) s"
-      ;;
+    asan) configure_and_test asan address,undefined 2000 || failed="$failed asan" ;;
+    tsan) configure_and_test tsan thread 200 || failed="$failed tsan" ;;
+    soak) release_soak || failed="$failed soak" ;;
     *) echo "ci_sanitizers: unknown part '$w' (asan, tsan, soak)"; exit 2 ;;
   esac
 done
-echo "ci_sanitizers: done in $(($(date +%s) - start_all)) s"
+echo "ci_sanitizers: done in $(($(date +%s) - start_all)) s${failed:+; FAILED:$failed}"
+[ -z "$failed" ]

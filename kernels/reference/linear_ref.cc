@@ -14,10 +14,16 @@ constexpr int kF16Block = 64;  // output channels widened at a time
 
 std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
 
+// memcpy from a null pointer is undefined even for 0 bytes, and a k = 0 (bias only) layer may pass
+// null weights: copy only when there is something to copy.
+void copy_bytes(void* out, const void* in, std::size_t bytes) {
+  if (bytes) std::memcpy(out, in, bytes);
+}
+
 // ---- fp32 ----------------------------------------------------------------------------------------
 std::size_t f32_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(float)); }
 void f32_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  std::memcpy(out, w, std::size_t(n) * k * sizeof(float));
+  copy_bytes(out, w, std::size_t(n) * k * sizeof(float));
   r->weights = out;
   r->bias = bias;
 }
@@ -42,7 +48,7 @@ void f32_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 // ---- fp16 ----------------------------------------------------------------------------------------
 std::size_t f16_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(uint16_t)); }
 void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  std::memcpy(out, w, std::size_t(n) * k * sizeof(uint16_t));
+  copy_bytes(out, w, std::size_t(n) * k * sizeof(uint16_t));
   r->weights = out;
   r->bias = bias;
 }
@@ -75,7 +81,7 @@ void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 std::size_t s8_bytes(int n, int k) { return align64(std::size_t(n) * k) + align64(std::size_t(n) * sizeof(float)); }
 void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
   uint8_t* base = static_cast<uint8_t*>(out);
-  std::memcpy(base, w, std::size_t(n) * k);
+  copy_bytes(base, w, std::size_t(n) * k);
   float* s = reinterpret_cast<float*>(base + align64(std::size_t(n) * k));
   std::memcpy(s, scales, std::size_t(n) * sizeof(float));
   r->weights = base;

@@ -54,7 +54,8 @@ dvo_status guarded(F&& f) {
 extern "C" {
 
 const char* dvo_status_name(dvo_status status) {
-  switch (status) {
+  // Any int may arrive from C; switching on the enum itself would be undefined for an unknown one.
+  switch (dvo::raw_enum_value(status)) {
     case DVO_OK: return "DVO_OK";
     case DVO_ERROR_INVALID_ARGUMENT: return "DVO_ERROR_INVALID_ARGUMENT";
     case DVO_ERROR_IO: return "DVO_ERROR_IO";

@@ -2,6 +2,9 @@
 // the last failure lives in a fixed thread-local buffer (read through dvo_last_error()).
 #pragma once
 
+#include <cstring>
+#include <type_traits>
+
 #include "dvo/dvo.h"
 
 namespace dvo {
@@ -15,6 +18,16 @@ dvo_status add_context(dvo_status status, const char* context);
 
 const char* last_error();
 void clear_error();
+
+// The integer a caller stored in an enum field of an options struct. C callers may store any int
+// there, and in C++ loading an enum object whose value is outside the enumeration's range is
+// undefined: validate through this copy of the object's bytes, never by reading the enum itself.
+template <typename E>
+int raw_enum_value(const E& e) {
+  std::underlying_type_t<E> v;
+  std::memcpy(&v, &e, sizeof(v));
+  return static_cast<int>(v);
+}
 
 }  // namespace dvo
 

@@ -36,8 +36,9 @@ dvo_status Model::open_memory(const void* data, std::size_t size, const dvo_mode
 // Explicit option first, then DVO_KERNELS, then the fastest family this CPU runs.
 dvo_status Model::choose_family(const dvo_model_options& options) {
   using kernels::Family;
-  if (options.kernels < DVO_KERNELS_AUTO || options.kernels > DVO_KERNELS_ARM_DOTPROD)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown kernels option %d", static_cast<int>(options.kernels));
+  const int requested = raw_enum_value(options.kernels);
+  if (requested < DVO_KERNELS_AUTO || requested > DVO_KERNELS_ARM_DOTPROD)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown kernels option %d", requested);
   if (options.kernels != DVO_KERNELS_AUTO) {
     family_ = static_cast<Family>(options.kernels - DVO_KERNELS_REFERENCE);
   } else if (const char* env = std::getenv("DVO_KERNELS"); env && *env && std::strcmp(env, "auto") != 0) {

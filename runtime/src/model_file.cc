@@ -248,6 +248,13 @@ dvo_status ModelFile::parse() {
     const fb::Tensor* t = list->Get(i);
     TensorRecord r;
     r.name = std::string_view(t->name()->c_str(), t->name()->size());
+    // The flatbuffers verifier checks a vector's length field for 4-byte alignment, not its
+    // elements for theirs: a hostile offset can put the int64 shape at 4 mod 8, and reading it
+    // would be a misaligned load (undefined behaviour; found by fuzz_model_open). A flatbuffers
+    // builder always aligns it, so a misaligned one is corruption.
+    if (reinterpret_cast<uintptr_t>(t->shape()->Data()) % alignof(int64_t) != 0)
+      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': its shape vector is misaligned in the metadata",
+                  t->name()->c_str());
     if (t->shape()->size() > kMaxRank)
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has rank %u (max %d)", t->name()->c_str(),
                   t->shape()->size(), kMaxRank);

@@ -61,8 +61,9 @@ dvo_status Session::check_options(const Model& model, const dvo_session_options&
   if (o.input_width < 0 || o.input_height < 0 || o.input_width > kMaxInputSide || o.input_height > kMaxInputSide)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "input size %dx%d is outside [1, %d]", o.input_width, o.input_height,
                 kMaxInputSide);
-  if (o.pixel_format != DVO_PIXEL_RGB8 && o.pixel_format != DVO_PIXEL_BGR8)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown pixel_format %d", static_cast<int>(o.pixel_format));
+  const int pixel_format = raw_enum_value(o.pixel_format);
+  if (pixel_format != DVO_PIXEL_RGB8 && pixel_format != DVO_PIXEL_BGR8)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown pixel_format %d", pixel_format);
   if (o.arena && reinterpret_cast<uintptr_t>(o.arena) % DVO_ALIGNMENT != 0)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "arena must be %d-byte aligned", DVO_ALIGNMENT);
   (void)model;

@@ -2,6 +2,9 @@
 // synthetic hostile images, file surgery on golden models.
 #pragma once
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
 #include <cstdint>
@@ -26,16 +29,22 @@ struct FrameOutput {
   uint64_t index = 0;
 };
 
+// Into `o`, reusing its depth buffer: no allocation once it has the size (the soak's loop must
+// allocate nothing, or ASan's quarantine of the freed copies grows the resident set).
+inline void capture_into(const dvo_frame_result& r, FrameOutput* o) {
+  o->depth.resize(std::size_t(r.depth_width) * r.depth_height);
+  for (int y = 0; y < r.depth_height; ++y)
+    std::memcpy(o->depth.data() + std::size_t(y) * r.depth_width, r.depth + std::size_t(y) * r.depth_stride,
+                sizeof(float) * std::size_t(r.depth_width));
+  std::memcpy(o->pose6, r.pose6, sizeof(o->pose6));
+  std::memcpy(o->pose, r.pose, sizeof(o->pose));
+  o->first = r.is_first_frame;
+  o->index = r.frame_index;
+}
+
 inline FrameOutput capture_output(const dvo_frame_result& r) {
   FrameOutput o;
-  o.depth.resize(std::size_t(r.depth_width) * r.depth_height);
-  for (int y = 0; y < r.depth_height; ++y)
-    std::memcpy(o.depth.data() + std::size_t(y) * r.depth_width, r.depth + std::size_t(y) * r.depth_stride,
-                sizeof(float) * std::size_t(r.depth_width));
-  std::memcpy(o.pose6, r.pose6, sizeof(o.pose6));
-  std::memcpy(o.pose, r.pose, sizeof(o.pose));
-  o.first = r.is_first_frame;
-  o.index = r.frame_index;
+  capture_into(r, &o);
   return o;
 }
 
@@ -84,16 +93,19 @@ inline const GoldenCase& golden_case(const std::string& name) {
   return golden().cases[0];
 }
 
-// VmRSS of this process in KiB (0 when /proc is unavailable).
+// VmRSS of this process in KiB (0 when /proc is unavailable). Read with open/read into a stack
+// buffer, not stdio: fopen allocates, and the soak samples this inside its allocation-free loop.
 inline long resident_kib() {
-  FILE* f = std::fopen("/proc/self/status", "r");
-  if (!f) return 0;
-  char line[256];
-  long kib = 0;
-  while (std::fgets(line, sizeof(line), f))
-    if (std::strncmp(line, "VmRSS:", 6) == 0) kib = std::strtol(line + 6, nullptr, 10);
-  std::fclose(f);
-  return kib;
+  const int fd = ::open("/proc/self/status", O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return 0;
+  char buf[8192];
+  std::size_t used = 0;
+  for (ssize_t n; used < sizeof(buf) - 1 && (n = ::read(fd, buf + used, sizeof(buf) - 1 - used)) > 0;)
+    used += std::size_t(n);
+  ::close(fd);
+  buf[used] = '\0';
+  const char* line = std::strstr(buf, "\nVmRSS:");
+  return line ? std::strtol(line + 7, nullptr, 10) : 0;
 }
 
 }  // namespace dvo_test

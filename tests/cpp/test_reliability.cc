@@ -140,6 +140,36 @@ TEST(ModelHardening, NonFiniteOrHugeWeightsAreRefusedByName) {
   EXPECT_GT(flips, 50);
 }
 
+// fuzz_model_open found this: the verifier checks only 4-byte alignment of a vector's length,
+// so an offset moved by 4 puts a tensor's int64 shape at 4 mod 8, and reading it was a misaligned
+// load (UBSan: "load of misaligned address ... for type 'const long'"). The file must be refused
+// before the shape is read. (Regression input: tests/fuzz/corpus/model_open/regress-misaligned-shape.)
+TEST(ModelHardening, MisalignedShapeVectorIsRefused) {
+  std::vector<uint8_t> f = model_bytes("dvo-cosine");
+  const uint64_t fb_offset = get_u64(f.data() + 16);
+  const dvo::fb::Model* m = dvo::fb::GetModel(f.data() + fb_offset);
+  const dvo::fb::Tensor* t = nullptr;
+  for (const dvo::fb::Tensor* x : *m->tensors())
+    if (x->name()->str() == "pose_head.fc2.weight") t = x;
+  ASSERT_NE(t, nullptr);
+  ASSERT_EQ(t->shape()->size(), 2u);
+  ASSERT_EQ(t->shape()->Get(0), 6);  // becomes the moved vector's length: 6 elements, in bounds
+  ASSERT_EQ(reinterpret_cast<uintptr_t>(t->shape()->Data()) % 8, 0u) << "the builder aligns it";
+  // The table starts with an int32 back to its vtable, which holds each field's offset in the
+  // table (u16); the shape field is a uoffset from itself to the vector: point it 4 bytes on.
+  const std::size_t table = std::size_t(reinterpret_cast<const uint8_t*>(t) - f.data());
+  int32_t to_vtable;
+  std::memcpy(&to_vtable, f.data() + table, 4);
+  uint16_t field;
+  std::memcpy(&field, f.data() + table - to_vtable + dvo::fb::Tensor::VT_SHAPE, 2);
+  ASSERT_NE(field, 0);
+  uint32_t off;
+  std::memcpy(&off, f.data() + table + field, 4);
+  put_le<uint32_t>(f.data() + table + field, off + 4);
+  fix_preamble_crc(f.data());
+  EXPECT_REFUSED(f, DVO_ERROR_INVALID_MODEL, "'pose_head.fc2.weight': its shape vector is misaligned");
+}
+
 // An int8 copy of pose_head.fc2.weight ([6, 12]) with quantisation parameters `q`.
 std::vector<uint8_t> with_quant(const std::function<void(dvo::fb::QuantizationT*)>& q,
                                 dvo::fb::DType dtype = dvo::fb::DType::I8) {
@@ -309,9 +339,16 @@ TEST_P(EveryGoldenCase, FiniteOutputsForHostileImages) {
   const GoldenCase& c = golden().cases[GetParam()];
   const int w = golden().width, h = golden().height;
   Stream s(c);
-  // Every transition between the patterns, and each pattern after itself.
-  const Pattern seq[] = {Pattern::kZero, Pattern::kZero,  Pattern::kFull,    Pattern::kNoise, Pattern::kChecker,
-                         Pattern::kFull, Pattern::kZero,  Pattern::kChecker, Pattern::kNoise, Pattern::kNoise};
+  // Every transition between the patterns, each pattern after itself included: a de Bruijn
+  // sequence B(4, 2), the 16 ordered pairs in 17 frames (checked below, so it stays true).
+  const Pattern Z = Pattern::kZero, F = Pattern::kFull, N = Pattern::kNoise, C = Pattern::kChecker;
+  const Pattern seq[] = {Z, Z, F, Z, N, Z, C, F, F, N, F, C, N, N, C, C, Z};
+  bool pair_seen[4][4] = {};
+  for (std::size_t i = 1; i < sizeof(seq) / sizeof(seq[0]); ++i)
+    pair_seen[static_cast<int>(seq[i - 1])][static_cast<int>(seq[i])] = true;
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b)
+      ASSERT_TRUE(pair_seen[a][b]) << pattern_name(Pattern(a)) << " -> " << pattern_name(Pattern(b));
   uint32_t seed = 7;
   for (Pattern p : seq) {
     const std::vector<uint8_t> img = make_image(p, w, h, seed++);

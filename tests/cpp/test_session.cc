@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <thread>
 
 #include "alloc_counter.h"
 #include "test_util.h"
@@ -203,6 +204,9 @@ int count_threads() {
 
 TEST(Session, OneThreadCreatesNoThreadTwoCreateOne) {
   Fixture fx(golden().cases[0]);
+  // ThreadSanitizer starts a helper thread of its own at the process's first pthread_create:
+  // start and join one thread first, so `before` counts it and only the session's threads differ.
+  std::thread([] {}).join();
   const int before = count_threads();
   ASSERT_GT(before, 0);
   dvo_session_options o = dvo_session_default_options();
@@ -220,10 +224,13 @@ TEST(Session, OneThreadCreatesNoThreadTwoCreateOne) {
 
 TEST(Session, AllocationCounterSeesAllocations) {
   // The zero-allocation tests are only meaningful if the counter counts.
+  // The pointer escapes through a volatile: clang may elide a new/delete pair it can see whole
+  // (it does at -O2 in the TSan build), and then there would be nothing to count.
+  static std::vector<int>* volatile escaped;
   start_counting_allocations();
-  auto* p = new std::vector<int>(100);
+  escaped = new std::vector<int>(100);
   const uint64_t n = stop_counting_allocations();
-  delete p;
+  delete escaped;
   EXPECT_GE(n, 1u);
 }
 

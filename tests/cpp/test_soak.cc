@@ -7,8 +7,23 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <string>
 
 #include "reliability_util.h"
+
+// Sanitizer builds also check the allocator's own count of live heap bytes, which is exact where
+// VmRSS has 256 KiB of slack: a leak of a few bytes per frame shows there.
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
+#define DVO_SOAK_UNDER_SANITIZER 1
+#endif
+#endif
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define DVO_SOAK_UNDER_SANITIZER 1
+#endif
+#ifdef DVO_SOAK_UNDER_SANITIZER
+#include <sanitizer/allocator_interface.h>
+#endif
 
 namespace dvo_test {
 namespace {
@@ -36,8 +51,13 @@ void soak(const char* case_name, int threads) {
   bool have_ref[3] = {false, false, false};
   int prev = -1;  // -1: no previous frame, 0: A, 1: B
   long rss_warm = 0, rss_max = 0;
+  long long heap_warm = 0, heap_max = 0;  // live heap bytes (sanitizer builds)
   int mismatches = 0, resets = 0;
   dvo_frame_result r;
+  // The loop allocates nothing once the three references exist: each frame is captured into
+  // `out`'s buffer. (A fresh copy per frame, freed again, would sit in ASan's quarantine, 256 MB
+  // by default, and grow the resident set by the depth map's size every frame.)
+  FrameOutput out;
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < frames; ++i) {
     if (i > 0 && i % 1000 == 500) {  // a reset now and then, mid-way through the pair
@@ -48,9 +68,9 @@ void soak(const char* case_name, int threads) {
     const int cur = prev == 0 ? 1 : 0;
     ASSERT_EQ(dvo_session_push_frame(s.s, cur == 0 ? &a : &b, &r), DVO_OK) << "frame " << i << ": " << dvo_last_error();
     const int key = prev < 0 ? 0 : (cur == 1 ? 1 : 2);
-    FrameOutput out = capture_output(r);
+    capture_into(r, &out);
     if (!have_ref[key]) {
-      ref[key] = std::move(out);
+      ref[key] = out;
       have_ref[key] = true;
     } else {
       out.index = ref[key].index;  // the stream position differs, the outputs must not
@@ -59,6 +79,11 @@ void soak(const char* case_name, int threads) {
     prev = cur;
     if (i == 99) rss_warm = resident_kib();
     if (i >= 99 && i % 100 == 99) rss_max = std::max(rss_max, resident_kib());
+#ifdef DVO_SOAK_UNDER_SANITIZER
+    const long long heap = static_cast<long long>(__sanitizer_get_current_allocated_bytes());
+    if (i == 99) heap_warm = heap;
+    if (i >= 99 && i % 100 == 99) heap_max = std::max(heap_max, heap);
+#endif
   }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const long rss_end = resident_kib();
@@ -78,6 +103,15 @@ void soak(const char* case_name, int threads) {
   // the C library's and the test framework's own bookkeeping).
   EXPECT_LE(rss_max - rss_warm, 256) << "resident memory grew during the stream";
   EXPECT_LE(rss_end - rss_warm, 256);
+#ifdef DVO_SOAK_UNDER_SANITIZER
+  // Not one byte more is live at any sample than at frame 100.
+  std::printf("soak: live heap after 100 frames %lld bytes, highest sample %lld bytes (%+lld)\n", heap_warm,
+              heap_max, heap_max - heap_warm);
+  ::testing::Test::RecordProperty("heap_warm_bytes", std::to_string(heap_warm));
+  ::testing::Test::RecordProperty("heap_max_bytes", std::to_string(heap_max));
+  EXPECT_GT(heap_warm, 0) << "the allocator reports no live heap: the measure is broken";
+  EXPECT_EQ(heap_max, heap_warm) << "live heap grew during the stream";
+#endif
 }
 
 // DVO_SOAK_CASE / DVO_SOAK_THREADS pick another golden case or thread count.

@@ -4,8 +4,9 @@
 // checks: as it is; with the preamble checksum recomputed; with file_size and data_size set to
 // the input's length and the checksum recomputed. A model that opens is then used: info, the
 // arena plan, and (when small) a session on 1 thread that runs two frames.
-// Oracle: the sanitizers (ASan, UBSan), a status other than OK/INVALID_MODEL/UNSUPPORTED/IO/
-// OUT_OF_MEMORY, an empty error message, or a handle that disagrees with the status.
+// Oracle: the sanitizers (ASan, UBSan), a status other than OK/INVALID_MODEL/UNSUPPORTED/
+// OUT_OF_MEMORY (opening memory does no I/O), an empty error message, or a handle that disagrees
+// with the status.
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>

@@ -4,13 +4,13 @@
     /usr/bin/python3 tests/fuzz/make_seeds.py OUT_DIR
 
 Writes OUT_DIR/model_open/ and OUT_DIR/push_frame/, and the micro models to tests/fuzz/models/
-(committed: fuzz_push_frame runs its frames on them and on two golden models):
+(committed: fuzz_push_frame runs its frames on them and on one golden model):
 
-* model_open: micro CroCo-DVO models (a few KB to 40 KB, random weights, converted by
-  dvo_convert) for the linear / DPT / DPT(E) heads, cosine / RoPE, with and without adapters,
-  plus truncated and bit-flipped copies of each, and the golden models' preambles. The golden
-  models themselves (300-390 KB) are seeds of the long runs (scripts/ci_fuzz.sh --long), not of
-  the committed corpus.
+* model_open: micro CroCo-DVO models (14-60 KB, random weights, converted by dvo_convert) for
+  the linear / DPT / DPT(E) heads, cosine / RoPE, with and without adapters, plus truncated and
+  bit-flipped copies of each, a golden model's first 4 KB, and the regression inputs of crashes
+  fuzzing found (regress-*). The golden models themselves (300-390 KB) are seeds of the long runs
+  (scripts/ci_fuzz.sh --long), not of the committed corpus.
 * push_frame: inputs in fuzz_push_frame.cc's layout (header, then pixel bytes) for model-size,
   resized, padded and refused frames.
 
@@ -24,6 +24,7 @@ import random
 import struct
 import sys
 import tempfile
+import zlib
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -68,6 +69,52 @@ def micro_models(tmp: str):
     return out
 
 
+def _u32(b, at):
+    return struct.unpack_from("<I", b, at)[0]
+
+
+def _table_fields(fb, table: int):
+    """Field offsets (0 = absent) of the flatbuffers table at `table`, in schema order."""
+    vtable = table - struct.unpack_from("<i", fb, table)[0]
+    vt_bytes = struct.unpack_from("<H", fb, vtable)[0]
+    return [struct.unpack_from("<H", fb, vtable + 4 + 2 * i)[0] for i in range((vt_bytes - 4) // 2)]
+
+
+def misaligned_shape(data: bytes) -> bytes:
+    """Regression input of the misaligned shape read fuzz_model_open found. A tensor's shape
+    offset moved 4 bytes on puts the int64 elements it names at 4 mod 8 (the flatbuffers verifier
+    checks only the 4-byte length's alignment; the length read there is the low half of the first
+    dimension). That tensor is swapped to the front of the list and the data section cut to
+    nothing: the old runtime read the first tensor's shape before any tensor data. Preamble
+    checksum recomputed."""
+    fb_offset, fb_size = struct.unpack_from("<QQ", data, 16)
+    fb = bytearray(data[fb_offset:fb_offset + fb_size])
+    root = _u32(fb, 0)
+    tensors_field = root + _table_fields(fb, root)[5]  # Model.tensors
+    tensors = tensors_field + _u32(fb, tensors_field)
+    entry = [tensors + 4 + 4 * i for i in range(_u32(fb, tensors))]
+    table = [e + _u32(fb, e) for e in entry]
+    for k, t in enumerate(table):  # the first tensor whose moved shape stays inside the metadata
+        field = t + _table_fields(fb, t)[1]  # Tensor.shape
+        shape = field + _u32(fb, field)
+        assert (fb_offset + shape + 4) % 8 == 0, "the builder aligns int64 elements"
+        moved_len = struct.unpack_from("<q", fb, shape + 4)[0] & 0xFFFFFFFF
+        if shape + 8 + 8 * moved_len <= len(fb):
+            break
+    else:
+        raise ValueError("no shape vector to misalign")
+    struct.pack_into("<I", fb, field, _u32(fb, field) + 4)
+    # Tables lie after the vector that lists them: both offsets still point forward.
+    struct.pack_into("<I", fb, entry[0], table[k] - entry[0])
+    struct.pack_into("<I", fb, entry[k], table[0] - entry[k])
+    data_offset = (fb_offset + fb_size + 63) // 64 * 64
+    out = bytearray(data[:fb_offset]) + fb
+    out += bytes(data_offset - len(out))
+    struct.pack_into("<QQQ", out, 32, data_offset, 0, data_offset)  # data offset, data size, file size
+    struct.pack_into("<I", out, 60, zlib.crc32(bytes(out[:60])))
+    return bytes(out)
+
+
 def push_frame_input(model: int, width: int, height: int, bgr: bool, pad: int, frames: int, flags: int,
                      pixels: bytes) -> bytes:
     # fuzz_push_frame.cc: u8 model, u16 width, u16 height, u8 format|pad, u8 frames, u8 flags, pixels
@@ -105,6 +152,9 @@ def main(argv) -> int:
                 b[i] ^= 1 << rng.randrange(8)
             with open(os.path.join(model_dir, f"{name}.flip{k}"), "wb") as f:
                 f.write(bytes(b))
+    # Regression inputs keep their names through --merge (scripts/ci_fuzz.sh).
+    with open(os.path.join(model_dir, "regress-misaligned-shape"), "wb") as f:
+        f.write(misaligned_shape(dict(models)["linear-cosine"]))
     # Golden preambles and metadata only (the first 4 KB): exercise the size checks.
     golden = os.path.join(ROOT, "tests", "golden", "dvo_dpt_ad-rope", "model.dvo")
     with open(golden, "rb") as f:
