@@ -3,6 +3,7 @@
 
 #include <dirent.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <thread>
@@ -202,24 +203,37 @@ int count_threads() {
   return n;
 }
 
+// The thread count once it stops changing: a joined thread's /proc entry may outlive the join for
+// a moment (qemu-user reaps its threads asynchronously), so read until two reads 20 ms apart agree.
+int settled_thread_count() {
+  int last = count_threads();
+  for (int i = 0; i < 100; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const int now = count_threads();
+    if (now == last) return now;
+    last = now;
+  }
+  return last;
+}
+
 TEST(Session, OneThreadCreatesNoThreadTwoCreateOne) {
   Fixture fx(golden().cases[0]);
   // ThreadSanitizer starts a helper thread of its own at the process's first pthread_create:
   // start and join one thread first, so `before` counts it and only the session's threads differ.
   std::thread([] {}).join();
-  const int before = count_threads();
+  const int before = settled_thread_count();
   ASSERT_GT(before, 0);
   dvo_session_options o = dvo_session_default_options();
   o.num_threads = 1;
   {
     SessionHandle s;
     ASSERT_EQ(dvo_session_create(fx.model.m, &o, &s.s), DVO_OK);
-    EXPECT_EQ(count_threads(), before);
+    EXPECT_EQ(settled_thread_count(), before);
   }
   o.num_threads = 2;
   SessionHandle s;
   ASSERT_EQ(dvo_session_create(fx.model.m, &o, &s.s), DVO_OK);
-  EXPECT_EQ(count_threads(), before + 1);
+  EXPECT_EQ(settled_thread_count(), before + 1);
 }
 
 TEST(Session, AllocationCounterSeesAllocations) {
