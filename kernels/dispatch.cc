@@ -5,6 +5,7 @@
 #include <initializer_list>
 
 #include "dvo/kernels/cpu.h"
+#include "dvo/kernels/float_ops.h"
 #include "dvo/kernels/linear.h"
 #include "internal/impl.h"
 
@@ -88,7 +89,25 @@ const detail::ConvImpl* conv_or_reference(Family f, WeightType t) {
   return impl ? impl : detail::reference_conv(t);
 }
 
+// The reference needs one row of scores per call.
+std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
+
+const FloatOps kReferenceFloatOps = {"reference", ref::attention_f32, reference_attention_scratch_floats,
+                                     ref::layer_norm_f32, ref::gelu_f32};
+
 }  // namespace
+
+const FloatOps& float_ops(Family f) {
+  const FloatOps* table = nullptr;
+  switch (f) {
+    case Family::kReference: break;
+    case Family::kX86Avx2:
+    case Family::kX86Vnni: table = cpu_can_run(Family::kX86Avx2) ? detail::x86_avx2_float_ops() : nullptr; break;
+    case Family::kArmNeon:
+    case Family::kArmDotprod: table = cpu_can_run(Family::kArmNeon) ? detail::arm_neon_float_ops() : nullptr; break;
+  }
+  return table ? *table : kReferenceFloatOps;
+}
 
 const CpuFeatures& cpu_features() {
   static const CpuFeatures f = detect();

@@ -8,6 +8,7 @@ namespace dvo::kernels::detail {
 extern const LinearImpl kArmNeonLinearF32, kArmNeonLinearF16, kArmNeonLinearS8;
 extern const LinearImpl kArmDotprodLinearF16, kArmDotprodLinearS8;
 extern const ConvImpl kArmNeonConvF32, kArmNeonConvF16;
+extern const FloatOps kArmNeonFloatOps;
 
 namespace {
 template <typename T>
@@ -34,11 +35,13 @@ const LinearImpl* arm_dotprod_linear(WeightType t) {
   return nullptr;
 }
 const ConvImpl* arm_dotprod_conv(WeightType t) { return arm_neon_conv(t); }
+const FloatOps* arm_neon_float_ops() { return &kArmNeonFloatOps; }
 #else
 const LinearImpl* arm_neon_linear(WeightType) { return nullptr; }
 const ConvImpl* arm_neon_conv(WeightType) { return nullptr; }
 const LinearImpl* arm_dotprod_linear(WeightType) { return nullptr; }
 const ConvImpl* arm_dotprod_conv(WeightType) { return nullptr; }
+const FloatOps* arm_neon_float_ops() { return nullptr; }
 #endif
 
 }  // namespace dvo::kernels::detail

@@ -3,6 +3,7 @@
 // table and return it from the registration function below; nullptr means "not in this build".
 #pragma once
 
+#include "dvo/kernels/float_ops.h"
 #include "dvo/kernels/linear.h"
 
 namespace dvo::kernels::detail {
@@ -38,6 +39,9 @@ const LinearImpl* arm_neon_linear(WeightType t);    // kernels/arm/
 const ConvImpl* arm_neon_conv(WeightType t);
 const LinearImpl* arm_dotprod_linear(WeightType t);
 const ConvImpl* arm_dotprod_conv(WeightType t);
+// Float ops (float_ops.h): one table per ISA, shared by its families.
+const FloatOps* x86_avx2_float_ops();               // kernels/x86/avx2_float_ops.cc (AVX2 + FMA)
+const FloatOps* arm_neon_float_ops();               // kernels/arm/neon_float_ops.cc
 
 // Dynamic per-row int8 quantisation shared by every family, so all int8 kernels see the same
 // integers (and agree bit for bit with the reference):

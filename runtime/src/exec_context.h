@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <initializer_list>
 
+#include "dvo/kernels/float_ops.h"
 #include "memory_plan.h"
 #include "thread_pool.h"
 
@@ -61,6 +62,11 @@ class ExecContext {
     return arena_ + const_plan_->offset(kernel_scratch_) + std::size_t(thread) * kernel_scratch_bytes_;
   }
 
+  // The float ops (attention, LayerNorm, GELU) of the model's kernel family; the reference
+  // table until the session sets it. Planning needs it too: it sizes the attention scratch.
+  void set_float_ops(const kernels::FloatOps* ops) { float_ops_ = ops; }
+  const kernels::FloatOps& float_ops() const { return *float_ops_; }
+
   // Running mode: true when the frame declared exactly the planned buffers.
   bool consistent() const { return planning() || next_id_ == const_plan_->num_buffers(); }
 
@@ -73,6 +79,7 @@ class ExecContext {
   int next_id_ = 0;
   Buffer kernel_scratch_;
   std::size_t kernel_scratch_bytes_ = 0;
+  const kernels::FloatOps* float_ops_ = &kernels::float_ops(kernels::Family::kReference);
 };
 
 }  // namespace dvo

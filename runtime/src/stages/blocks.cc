@@ -2,14 +2,15 @@
 
 namespace dvo::stages {
 
-BlockScratch make_block_scratch(ExecContext& ctx, int n, int dim, int mlp_dim, int adapter_dim) {
+BlockScratch make_block_scratch(ExecContext& ctx, int n, int dim, int heads, int mlp_dim, int adapter_dim) {
   BlockScratch s;
   s.ln = ops::new_mat(ctx, n, dim, "block.ln");
   s.qkv = ops::new_mat(ctx, n, 3 * dim, "block.qkv");
   s.attn = ops::new_mat(ctx, n, dim, "block.attn");
   s.mlp = ops::new_mat(ctx, n, mlp_dim, "block.mlp");
   if (adapter_dim > 0) s.adapter = ops::new_mat(ctx, n, adapter_dim, "block.adapter");
-  s.scores = ctx.scratch(std::size_t(ctx.num_threads()) * n, "attention.scores");
+  s.scores = ctx.scratch(std::size_t(ctx.num_threads()) * ops::attention_scratch_floats(ctx, n, dim / heads),
+                         "attention.scores");
   return s;
 }
 

@@ -10,7 +10,8 @@ struct BlockScratch {
   ops::Mat ln, qkv, attn, mlp, adapter;
   Buffer scores;
 };
-BlockScratch make_block_scratch(ExecContext& ctx, int n, int dim, int mlp_dim, int adapter_dim);
+// Keys and queries both have n rows (the decoder's cross-attention reads the other frame's n tokens).
+BlockScratch make_block_scratch(ExecContext& ctx, int n, int dim, int heads, int mlp_dim, int adapter_dim);
 
 // x += proj(attn(norm(x))), RoPE on q and k when `rope` is given.
 void self_attention(ExecContext& ctx, const NormW& norm, const LinearW& qkv, const LinearW& proj, float eps,

@@ -12,7 +12,7 @@ void decoder(ExecContext& ctx, const Model& m, const ops::RopeTables* rope, cons
   const HParams& hp = m.hparams();
   const ModelWeights& w = m.weights();
   const int d = hp.dec_dim;
-  const BlockScratch s = make_block_scratch(ctx, x.rows, d, hp.dec_mlp_dim, hp.adapter_dim);
+  const BlockScratch s = make_block_scratch(ctx, x.rows, d, hp.dec_heads, hp.dec_mlp_dim, hp.adapter_dim);
   const ops::Mat memory = ops::new_mat(ctx, y.rows, d, "dec.memory_norm");
   for (int i = 0; i < hp.dec_depth; ++i) {
     const DecoderBlockW& b = w.dec[i];

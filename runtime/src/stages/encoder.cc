@@ -9,7 +9,7 @@ void encoder(ExecContext& ctx, const Model& m, const ops::RopeTables* rope, cons
   ops::linear(ctx, w.patch_embed, patches, x);
   if (w.enc_pos) ops::add_table(ctx, w.enc_pos, x);
 
-  const BlockScratch s = make_block_scratch(ctx, x.rows, hp.enc_dim, hp.enc_mlp_dim, hp.adapter_dim);
+  const BlockScratch s = make_block_scratch(ctx, x.rows, hp.enc_dim, hp.enc_heads, hp.enc_mlp_dim, hp.adapter_dim);
   for (int i = 0; i < hp.enc_depth; ++i) {
     const EncoderBlockW& b = w.enc[i];
     self_attention(ctx, b.norm1, b.qkv, b.proj, hp.norm_eps, hp.enc_heads, rope, x, s);

@@ -68,7 +68,7 @@ inline void layer_norm(ExecContext& ctx, const NormW& n, float eps, const Mat& i
     const float* x = ptr(ctx, in);
     float* y = ptr(ctx, out);
     ctx.pool().parallel_for(in.rows, row_grain(n.dim), [&](int b, int e, int) {
-      k::layer_norm_f32(x, in.ld, n.gamma, n.beta, eps, y, out.ld, n.dim, b, e);
+      ctx.float_ops().layer_norm(x, in.ld, n.gamma, n.beta, eps, y, out.ld, n.dim, b, e);
     });
   });
 }
@@ -85,7 +85,8 @@ inline void rows_inplace(ExecContext& ctx, const Mat& m, F fn) {
 }
 
 inline void gelu(ExecContext& ctx, const Mat& m) {
-  rows_inplace(ctx, m, [](float* row, int n) { k::gelu_f32(row, std::size_t(n)); });
+  const auto fn = ctx.float_ops().gelu;
+  rows_inplace(ctx, m, [fn](float* row, int n) { fn(row, std::size_t(n)); });
 }
 inline void relu(ExecContext& ctx, const Mat& m) {
   rows_inplace(ctx, m, [](float* row, int n) { k::relu_f32(row, std::size_t(n)); });
@@ -144,7 +145,16 @@ inline void rope(ExecContext& ctx, const RopeTables& t, int heads, const Mat& x)
   });
 }
 
-// Multi-head softmax attention; `scores` holds num_threads rows of k.rows floats.
+// Scratch floats per thread that ops::attention needs for n_keys keys of head_dim channels.
+inline std::size_t attention_scratch_floats(const ExecContext& ctx, int n_keys, int head_dim) {
+  return ctx.float_ops().attention_scratch_floats(n_keys, head_dim);
+}
+
+// Multi-head softmax attention; `scores` holds num_threads slices of attention_scratch_floats.
+// Work items are (head, query range): whole heads when there are enough of them to keep every
+// thread busy (heads >= 2 x threads: a family's per-item setup, such as transposing the head's
+// keys, is then paid once per head), else each head split into ceil(4 x threads / heads) ranges. Every family computes a
+// row from its own query only, so the split never changes the bits.
 inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat& v, const Mat& out,
                       int heads, Buffer scores) {
   ctx.op({q.buf, kmat.buf, v.buf, out.buf, scores}, [&] {
@@ -161,14 +171,16 @@ inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat
     a.n_keys = kmat.rows;
     a.head_dim = head_dim;
     a.scale = 1.0f / std::sqrt(static_cast<float>(head_dim));
-    constexpr int kQueryBlock = 16;
-    const int blocks = (q.rows + kQueryBlock - 1) / kQueryBlock;
+    const int threads = ctx.pool().size();
+    const int ranges = heads >= 2 * threads ? 1 : std::max(1, std::min(q.rows, (4 * threads + heads - 1) / heads));
+    const int rows_per_range = (q.rows + ranges - 1) / ranges;
+    const std::size_t stride = attention_scratch_floats(ctx, a.n_keys, head_dim);
+    const auto run = ctx.float_ops().attention;
     float* scratch = ctx.f32(scores);
-    ctx.pool().parallel_for(heads * blocks, 1, [&](int b, int e, int thread) {
+    ctx.pool().parallel_for(heads * ranges, 1, [&](int b, int e, int thread) {
       for (int item = b; item < e; ++item) {
-        const int head = item / blocks, q0 = (item % blocks) * kQueryBlock;
-        k::attention_f32(a, head, q0, std::min(q.rows, q0 + kQueryBlock),
-                         scratch + std::size_t(thread) * a.n_keys);
+        const int head = item / ranges, q0 = (item % ranges) * rows_per_range;
+        if (q0 < q.rows) run(a, head, q0, std::min(q.rows, q0 + rows_per_range), scratch + std::size_t(thread) * stride);
       }
     });
   });

@@ -14,11 +14,6 @@ struct Hooks {
   bool set[4] = {false, false, false, false};
 };
 
-// Scratch shared by the transformer stages' attention: num_threads rows of N scores.
-struct AttentionScratch {
-  Buffer scores;
-};
-
 // 8-bit image -> patch matrix [N][patch*patch*3] (resized and normalised).
 struct ImageInput {
   const uint8_t* data = nullptr;

@@ -1,0 +1,37 @@
+// The float ops around the GEMMs that a kernel family may speed up: attention (with its softmax),
+// LayerNorm and GELU. One table per family; the runtime takes the table of the family its model
+// was opened with (Model::family()), so pinning a family (DVO_KERNELS) pins these ops as well.
+//
+// Contracts: the reference functions in reference.h. Differences a family may have against them
+// (docs/KERNELS.md, "Float ops"):
+//   layer_norm  bit-identical to the reference (the same double-precision lane order)
+//   attention   float scores and softmax in another summation order, exp by a polynomial
+//               (<= 2 ulp): |out - ref| <= 2e-5 * max |v| for unit-scale q and k
+//   gelu        erf by Abramowitz-Stegun 7.1.26 (|error| <= 1.5e-7): |y - ref| <= 1e-6 * max(1, |x|)
+// Every family's result for a row depends only on that row's inputs, never on the row range or
+// the thread, so 1 and N threads give identical bits.
+#pragma once
+
+#include <cstddef>
+
+#include "dvo/kernels/linear.h"
+#include "dvo/kernels/reference.h"
+
+namespace dvo::kernels {
+
+struct FloatOps {
+  const char* name;
+  // Attention of query rows [q_begin, q_end) of one head (ref::attention_f32's arguments); scratch
+  // holds attention_scratch_floats(n_keys, head_dim) floats.
+  void (*attention)(const ref::AttentionArgs& args, int head, int q_begin, int q_end, float* scratch);
+  std::size_t (*attention_scratch_floats)(int n_keys, int head_dim);
+  // As ref::layer_norm_f32 and ref::gelu_f32.
+  void (*layer_norm)(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y, int ldy,
+                     int dim, int row_begin, int row_end);
+  void (*gelu)(float* x, std::size_t n);
+};
+
+// The family's table; the reference table for a family without its own (or not in this build).
+const FloatOps& float_ops(Family f);
+
+}  // namespace dvo::kernels

@@ -1,0 +1,275 @@
+// AVX2 + FMA float ops (float_ops.h) for both x86 families: attention, LayerNorm, GELU.
+//
+// Attention, per (head, query range): the head's keys are transposed once into scratch
+// (kt[d][t], keys padded to a multiple of 16 with zeros) so that scores are a register-tiled
+// broadcast-FMA product (4 query rows x 16 keys per tile), like a GEMM microkernel; softmax keeps
+// the unnormalised exponentials and scales the output row by 1 / sum at the end; the weighted sum
+// of values is tiled 4 rows x 16 channels. A row's bits depend only on its own query, so any
+// split of the rows across threads gives identical results.
+#include <immintrin.h>
+
+#include <cmath>
+#include <cstdint>
+
+#include "dvo/kernels/float_ops.h"
+
+namespace dvo::kernels::detail {
+namespace {
+
+using ref::AttentionArgs;
+
+constexpr int kRows = 4;     // query rows per tile
+constexpr int kKeyTile = 16; // keys per score tile (two ymm)
+
+int padded_keys(int n_keys) { return (n_keys + kKeyTile - 1) / kKeyTile * kKeyTile; }
+
+std::size_t attention_scratch_floats(int n_keys, int head_dim) {
+  return std::size_t(padded_keys(n_keys)) * std::size_t(head_dim + kRows);
+}
+
+// exp(x) for x <= 0 (softmax arguments after the row maximum is subtracted; GELU's -x^2).
+// x = n ln2 + r with |r| <= ln2 / 2 (ln2 split in two so n ln2 is exact), exp(r) by its degree-7
+// Taylor polynomial (truncation 5e-9 relative), times 2^n built in the exponent bits. Arguments
+// below -87 give exp(-87) ~ 1.6e-38 instead of a smaller number or a denormal: against the row
+// maximum's exp(0) = 1 the difference is invisible.
+inline __m256 exp_nonpositive(__m256 x) {
+  x = _mm256_max_ps(x, _mm256_set1_ps(-87.0f));
+  const __m256 n = _mm256_round_ps(_mm256_mul_ps(x, _mm256_set1_ps(1.44269504088896341f)),
+                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  __m256 r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693145751953125f), x);
+  r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428606765330187045e-06f), r);
+  __m256 p = _mm256_set1_ps(1.0f / 5040.0f);
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 720.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 120.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 24.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 6.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(0.5f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
+  const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
+  return _mm256_mul_ps(p, _mm256_castsi256_ps(e));
+}
+
+inline float hsum(__m256 v) {
+  __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+  s = _mm_add_ss(s, _mm_movehdup_ps(s));
+  return _mm_cvtss_f32(s);
+}
+
+inline float hmax(__m256 v) {
+  __m128 s = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  s = _mm_max_ps(s, _mm_movehl_ps(s, s));
+  s = _mm_max_ss(s, _mm_movehdup_ps(s));
+  return _mm_cvtss_f32(s);
+}
+
+// Lane mask for the first `count` (0..8) lanes.
+inline __m256i lane_mask(int count) {
+  const __m256i idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(count), idx);
+}
+
+// kt[d * nkp + t] = k[t][col + d]; keys n_keys .. nkp-1 are zero.
+void transpose_keys(const AttentionArgs& g, std::ptrdiff_t col, int nkp, float* kt) {
+  const int hd = g.head_dim;
+  for (int t = 0; t < g.n_keys; ++t) {
+    const float* kr = g.k + std::ptrdiff_t(t) * g.ldk + col;
+    for (int d = 0; d < hd; ++d) kt[std::ptrdiff_t(d) * nkp + t] = kr[d];
+  }
+  for (int d = 0; d < hd; ++d)
+    for (int t = g.n_keys; t < nkp; ++t) kt[std::ptrdiff_t(d) * nkp + t] = 0.0f;
+}
+
+// s[r][t] = scale * <q_r, k_t> for R rows and all nkp (padded) keys.
+template <int R>
+void score_rows(const float* const* q, const float* kt, int nkp, int hd, float scale, float* s) {
+  const __m256 sc = _mm256_set1_ps(scale);
+  for (int t = 0; t < nkp; t += kKeyTile) {
+    __m256 acc[R][2];
+    for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_ps();
+    const float* kp = kt + t;
+    for (int d = 0; d < hd; ++d, kp += nkp) {
+      const __m256 k0 = _mm256_loadu_ps(kp), k1 = _mm256_loadu_ps(kp + 8);
+#pragma GCC unroll 4
+      for (int r = 0; r < R; ++r) {
+        const __m256 qv = _mm256_broadcast_ss(q[r] + d);
+        acc[r][0] = _mm256_fmadd_ps(qv, k0, acc[r][0]);
+        acc[r][1] = _mm256_fmadd_ps(qv, k1, acc[r][1]);
+      }
+    }
+    for (int r = 0; r < R; ++r) {
+      _mm256_storeu_ps(s + std::ptrdiff_t(r) * nkp + t, _mm256_mul_ps(acc[r][0], sc));
+      _mm256_storeu_ps(s + std::ptrdiff_t(r) * nkp + t + 8, _mm256_mul_ps(acc[r][1], sc));
+    }
+  }
+}
+
+// Row r of s (n valid scores) becomes exp(s - max); returns 1 / sum.
+float softmax_unnormalised(float* s, int n) {
+  __m256 mx = _mm256_set1_ps(s[0]);
+  int t = 0;
+  for (; t + 8 <= n; t += 8) mx = _mm256_max_ps(mx, _mm256_loadu_ps(s + t));
+  float m = hmax(mx);
+  for (; t < n; ++t) m = s[t] > m ? s[t] : m;
+  const __m256 mv = _mm256_set1_ps(m);
+  __m256 sum = _mm256_setzero_ps();
+  t = 0;
+  for (; t + 8 <= n; t += 8) {
+    const __m256 e = exp_nonpositive(_mm256_sub_ps(_mm256_loadu_ps(s + t), mv));
+    _mm256_storeu_ps(s + t, e);
+    sum = _mm256_add_ps(sum, e);
+  }
+  if (t < n) {
+    const __m256i mask = lane_mask(n - t);
+    const __m256 e = exp_nonpositive(_mm256_sub_ps(_mm256_maskload_ps(s + t, mask), mv));
+    _mm256_maskstore_ps(s + t, mask, e);
+    sum = _mm256_add_ps(sum, _mm256_and_ps(e, _mm256_castsi256_ps(mask)));
+  }
+  return 1.0f / hsum(sum);
+}
+
+// out_r[j] = inv_r * sum_t p[r][t] v[t][j] for channels [j0, j0 + W * 8) (W vectors) or, with a
+// mask, the last partial vector.
+template <int R, int W>
+void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, int j0, const float* inv,
+                     float* const* out, __m256i tail_mask, bool masked) {
+  __m256 acc[R][W];
+  for (int r = 0; r < R; ++r)
+    for (int w = 0; w < W; ++w) acc[r][w] = _mm256_setzero_ps();
+  const float* vr = v + j0;
+  for (int t = 0; t < n; ++t, vr += ldv) {
+    __m256 vv[W];
+    for (int w = 0; w < W; ++w) vv[w] = masked ? _mm256_maskload_ps(vr + 8 * w, tail_mask) : _mm256_loadu_ps(vr + 8 * w);
+#pragma GCC unroll 4
+    for (int r = 0; r < R; ++r) {
+      const __m256 pb = _mm256_broadcast_ss(p + std::ptrdiff_t(r) * nkp + t);
+      for (int w = 0; w < W; ++w) acc[r][w] = _mm256_fmadd_ps(pb, vv[w], acc[r][w]);
+    }
+  }
+  for (int r = 0; r < R; ++r) {
+    const __m256 s = _mm256_set1_ps(inv[r]);
+    for (int w = 0; w < W; ++w) {
+      const __m256 o = _mm256_mul_ps(acc[r][w], s);
+      if (masked) _mm256_maskstore_ps(out[r] + j0 + 8 * w, tail_mask, o);
+      else _mm256_storeu_ps(out[r] + j0 + 8 * w, o);
+    }
+  }
+}
+
+template <int R>
+void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const float* kt, int nkp, float* s) {
+  const int hd = g.head_dim, n = g.n_keys;
+  const float* q[R];
+  float* out[R];
+  for (int r = 0; r < R; ++r) {
+    q[r] = g.q + std::ptrdiff_t(q0 + r) * g.ldq + col;
+    out[r] = g.out + std::ptrdiff_t(q0 + r) * g.ldo + col;
+  }
+  score_rows<R>(q, kt, nkp, hd, g.scale, s);  // reads q rows before out (which may alias q) is written
+  float inv[R];
+  for (int r = 0; r < R; ++r) inv[r] = softmax_unnormalised(s + std::ptrdiff_t(r) * nkp, n);
+  const float* vbase = g.v + col;
+  const __m256i none = _mm256_setzero_si256();
+  int j = 0;
+  for (; j + 16 <= hd; j += 16) weighted_values<R, 2>(s, nkp, vbase, g.ldv, n, j, inv, out, none, false);
+  for (; j + 8 <= hd; j += 8) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, none, false);
+  if (j < hd) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, lane_mask(hd - j), true);
+}
+
+void attention(const AttentionArgs& g, int head, int q_begin, int q_end, float* scratch) {
+  if (g.head_dim <= 0 || g.n_keys <= 0 || q_begin >= q_end) return;
+  const std::ptrdiff_t col = std::ptrdiff_t(head) * g.head_dim;
+  const int nkp = padded_keys(g.n_keys);
+  float* kt = scratch;
+  float* s = scratch + std::size_t(nkp) * g.head_dim;
+  transpose_keys(g, col, nkp, kt);
+  int q = q_begin;
+  for (; q + kRows <= q_end; q += kRows) attention_rows<kRows>(g, col, q, kt, nkp, s);
+  switch (q_end - q) {
+    case 3: attention_rows<3>(g, col, q, kt, nkp, s); break;
+    case 2: attention_rows<2>(g, col, q, kt, nkp, s); break;
+    case 1: attention_rows<1>(g, col, q, kt, nkp, s); break;
+    default: break;
+  }
+}
+
+// The reference's arithmetic exactly (4 double partial sums, lane l taking elements i = l mod 4,
+// the tail into lane 0; the normalisation in double), four lanes per __m256d: bit-identical.
+void layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y, int ldy,
+                int dim, int row_begin, int row_end) {
+  if (dim <= 0) return;
+  const int d4 = dim & ~3;
+  for (int r = row_begin; r < row_end; ++r) {
+    const float* xr = x + std::ptrdiff_t(r) * ldx;
+    float* yr = y + std::ptrdiff_t(r) * ldy;
+    __m256d s = _mm256_setzero_pd();
+    for (int i = 0; i < d4; i += 4) s = _mm256_add_pd(s, _mm256_cvtps_pd(_mm_loadu_ps(xr + i)));
+    alignas(32) double sl[4];
+    _mm256_store_pd(sl, s);
+    for (int i = d4; i < dim; ++i) sl[0] += xr[i];
+    const double mean = ((sl[0] + sl[1]) + (sl[2] + sl[3])) / dim;
+    const __m256d mv = _mm256_set1_pd(mean);
+    __m256d q = _mm256_setzero_pd();
+    for (int i = 0; i < d4; i += 4) {
+      const __m256d dv = _mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(xr + i)), mv);
+      q = _mm256_add_pd(q, _mm256_mul_pd(dv, dv));
+    }
+    alignas(32) double ql[4];
+    _mm256_store_pd(ql, q);
+    for (int i = d4; i < dim; ++i) {
+      const double dd = xr[i] - mean;
+      ql[0] += dd * dd;
+    }
+    const double var = ((ql[0] + ql[1]) + (ql[2] + ql[3])) / dim;
+    const double rstd = 1.0 / std::sqrt(var + static_cast<double>(eps));
+    const __m256d rv = _mm256_set1_pd(rstd);
+    int j = 0;
+    for (; j < d4; j += 4) {
+      __m256d v = _mm256_mul_pd(_mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(xr + j)), mv), rv);
+      if (gamma) v = _mm256_mul_pd(v, _mm256_cvtps_pd(_mm_loadu_ps(gamma + j)));
+      if (beta) v = _mm256_add_pd(v, _mm256_cvtps_pd(_mm_loadu_ps(beta + j)));
+      _mm_storeu_ps(yr + j, _mm256_cvtpd_ps(v));
+    }
+    for (; j < dim; ++j) {
+      double v = (xr[j] - mean) * rstd;
+      if (gamma) v *= gamma[j];
+      if (beta) v += beta[j];
+      yr[j] = static_cast<float>(v);
+    }
+  }
+}
+
+// gelu(x) = x/2 (1 + erf(x / sqrt 2)); erf(a) = 1 - t P(t) exp(-a^2), t = 1 / (1 + p a) for a >= 0
+// (Abramowitz & Stegun 7.1.26, |error| <= 1.5e-7), odd symmetry for a < 0.
+inline __m256 gelu8(__m256 x) {
+  const __m256 sign_bit = _mm256_set1_ps(-0.0f);
+  const __m256 a = _mm256_mul_ps(x, _mm256_set1_ps(0.70710678118654752f));
+  const __m256 abs_a = _mm256_andnot_ps(sign_bit, a);
+  const __m256 t = _mm256_div_ps(_mm256_set1_ps(1.0f), _mm256_fmadd_ps(_mm256_set1_ps(0.3275911f), abs_a, _mm256_set1_ps(1.0f)));
+  __m256 p = _mm256_set1_ps(1.061405429f);
+  p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(-1.453152027f));
+  p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(1.421413741f));
+  p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(-0.284496736f));
+  p = _mm256_fmadd_ps(p, t, _mm256_set1_ps(0.254829592f));
+  p = _mm256_mul_ps(p, t);
+  const __m256 e = exp_nonpositive(_mm256_mul_ps(_mm256_xor_ps(abs_a, sign_bit), abs_a));
+  const __m256 erf_abs = _mm256_fnmadd_ps(p, e, _mm256_set1_ps(1.0f));
+  const __m256 erf = _mm256_or_ps(erf_abs, _mm256_and_ps(a, sign_bit));
+  return _mm256_mul_ps(_mm256_mul_ps(x, _mm256_set1_ps(0.5f)), _mm256_add_ps(_mm256_set1_ps(1.0f), erf));
+}
+
+void gelu(float* x, std::size_t n) {
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) _mm256_storeu_ps(x + i, gelu8(_mm256_loadu_ps(x + i)));
+  if (i < n) {
+    const __m256i mask = lane_mask(static_cast<int>(n - i));
+    _mm256_maskstore_ps(x + i, mask, gelu8(_mm256_maskload_ps(x + i, mask)));
+  }
+}
+
+}  // namespace
+
+extern const FloatOps kX86Avx2FloatOps = {"x86_avx2", attention, attention_scratch_floats, layer_norm, gelu};
+
+}  // namespace dvo::kernels::detail

@@ -1,0 +1,249 @@
+// Tests of the families' float ops (kernels/include/dvo/kernels/float_ops.h) against the reference
+// kernels (kernels/reference/): attention, LayerNorm, GELU, on random non-zero data with odd sizes.
+//
+// Bounds (float_ops.h, docs/KERNELS.md "Float ops"):
+//   LayerNorm  bit-identical to the reference.
+//   Attention  |out - ref| <= 2e-5 * max|v| of the head: the scores are float dot products in
+//              another order (error ~ head_dim * 2^-24 * |q||k| * scale, about 1e-6 for the unit-
+//              scale data here, which exp turns into the same relative error of p), exp by a
+//              polynomial (<= 2 ulp), the normaliser summed in float; a wrong, missing or doubled
+//              key moves the output by about max|v| / n_keys (>= 1e-3 here), far outside.
+//   GELU       |y - ref| <= 1e-6 * max(1, |x|): erf by A&S 7.1.26 (|error| <= 1.5e-7) plus float
+//              rounding of x/2 (1 + erf).
+// Each family also computes a row from its own query only: any split of the query rows gives
+// identical bits, and out may alias q.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "dvo/kernels/float_ops.h"
+#include "dvo/kernels/reference.h"
+
+namespace dk = dvo::kernels;
+using dk::Family;
+
+namespace {
+
+std::vector<Family> families_of_this_arch() {
+#if defined(__x86_64__)
+  return {Family::kX86Avx2, Family::kX86Vnni};
+#elif defined(__aarch64__)
+  return {Family::kArmNeon, Family::kArmDotprod};
+#else
+  return {};
+#endif
+}
+
+// The families of this architecture that run here and have their own float ops.
+std::vector<Family> tested_families() {
+  std::vector<Family> v;
+  for (Family f : families_of_this_arch())
+    if (dk::family_runs_here(f)) v.push_back(f);
+  return v;
+}
+
+std::vector<float> random_vec(std::size_t n, std::mt19937& rng, float lo = -1.0f, float hi = 1.0f) {
+  std::uniform_real_distribution<float> u(lo, hi);
+  std::vector<float> v(n);
+  for (float& x : v) {
+    x = u(rng);
+    if (x == 0.0f) x = 0.5f * hi;  // non-zero data
+  }
+  return v;
+}
+
+struct AttnCase {
+  int n_q, n_keys, heads, head_dim, pad;  // pad: extra floats per row (ld > heads * head_dim)
+};
+
+struct AttnData {
+  AttnCase c;
+  std::vector<float> q, k, v;
+  int ld() const { return c.heads * c.head_dim + c.pad; }
+};
+
+AttnData make_attention(const AttnCase& c, unsigned seed) {
+  std::mt19937 rng(seed);
+  AttnData d;
+  d.c = c;
+  d.q = random_vec(std::size_t(c.n_q) * d.ld(), rng);
+  d.k = random_vec(std::size_t(c.n_keys) * d.ld(), rng);
+  d.v = random_vec(std::size_t(c.n_keys) * d.ld(), rng);
+  return d;
+}
+
+// Runs `ops` over every head on query ranges of `block` rows; returns out (ld columns, NaN where
+// nothing is written, so stray writes outside the head's columns show up).
+std::vector<float> run_attention(const dk::FloatOps& ops, const AttnData& d, int block, bool alias_q = false) {
+  const AttnCase& c = d.c;
+  std::vector<float> out(std::size_t(c.n_q) * d.ld(), std::nanf(""));
+  std::vector<float> qcopy = d.q;
+  if (alias_q) out = qcopy;
+  dk::ref::AttentionArgs a;
+  a.q = alias_q ? out.data() : qcopy.data();
+  a.ldq = a.ldk = a.ldv = a.ldo = d.ld();
+  a.k = d.k.data();
+  a.v = d.v.data();
+  a.out = out.data();
+  a.n_keys = c.n_keys;
+  a.head_dim = c.head_dim;
+  a.scale = 1.0f / std::sqrt(float(c.head_dim));
+  std::vector<float> scratch(ops.attention_scratch_floats(c.n_keys, c.head_dim) + 1, std::nanf(""));
+  for (int h = 0; h < c.heads; ++h)
+    for (int q0 = 0; q0 < c.n_q; q0 += block) ops.attention(a, h, q0, std::min(c.n_q, q0 + block), scratch.data());
+  EXPECT_TRUE(std::isnan(scratch.back())) << "scratch overrun";
+  return out;
+}
+
+const AttnCase kAttnCases[] = {
+    {1, 1, 1, 1, 0},    {3, 5, 1, 3, 1},     {7, 17, 2, 8, 0},   {17, 33, 3, 12, 5},   {80, 80, 2, 24, 0},
+    {5, 80, 2, 24, 3},  {33, 47, 1, 67, 2},  {64, 63, 4, 16, 0}, {320, 320, 2, 64, 0}, {96, 320, 3, 32, 7},
+    {21, 130, 2, 40, 0}, {2, 961, 1, 64, 1},
+};
+
+std::string case_label(const AttnCase& c) {
+  char b[96];
+  std::snprintf(b, sizeof b, "n_q %d n_keys %d heads %d head_dim %d pad %d", c.n_q, c.n_keys, c.heads, c.head_dim,
+                c.pad);
+  return b;
+}
+
+class FloatOpsTest : public ::testing::TestWithParam<Family> {
+ protected:
+  const dk::FloatOps& ops() const { return dk::float_ops(GetParam()); }
+};
+
+std::string param_name(const ::testing::TestParamInfo<Family>& info) { return dk::family_name(info.param); }
+
+TEST_P(FloatOpsTest, HasItsOwnTable) {
+  // A family that runs here must not silently fall back to the reference float ops.
+  EXPECT_STRNE(ops().name, "reference") << dk::family_name(GetParam());
+  EXPECT_STREQ(dk::float_ops(Family::kReference).name, "reference");
+}
+
+TEST_P(FloatOpsTest, AttentionMatchesReference) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  unsigned seed = 1;
+  for (const AttnCase& c : kAttnCases) {
+    const AttnData d = make_attention(c, seed++);
+    const std::vector<float> want = run_attention(ref, d, c.n_q);
+    const std::vector<float> got = run_attention(ops(), d, c.n_q);
+    double worst = 0.0;
+    for (int h = 0; h < c.heads; ++h) {
+      float vmax = 0.0f;
+      for (int t = 0; t < c.n_keys; ++t)
+        for (int j = 0; j < c.head_dim; ++j) vmax = std::max(vmax, std::fabs(d.v[std::size_t(t) * d.ld() + h * c.head_dim + j]));
+      for (int r = 0; r < c.n_q; ++r)
+        for (int j = 0; j < c.head_dim; ++j) {
+          const std::size_t i = std::size_t(r) * d.ld() + h * c.head_dim + j;
+          ASSERT_FALSE(std::isnan(got[i])) << case_label(c) << " row " << r << " col " << j << " not written";
+          const double err = std::fabs(double(got[i]) - want[i]) / vmax;
+          worst = std::max(worst, err);
+          ASSERT_LE(err, 2e-5) << case_label(c) << " head " << h << " row " << r << " col " << j << ": " << got[i]
+                               << " vs " << want[i];
+        }
+    }
+    for (int r = 0; r < c.n_q; ++r)  // the padding columns stay untouched
+      for (int j = c.heads * c.head_dim; j < d.ld(); ++j) ASSERT_TRUE(std::isnan(got[std::size_t(r) * d.ld() + j]));
+    std::printf("[ attention ] %s: max |out - ref| / max|v| = %.2e\n", case_label(c).c_str(), worst);
+  }
+}
+
+TEST_P(FloatOpsTest, AttentionRowSplitsAndAliasingBitIdentical) {
+  for (const AttnCase& c : kAttnCases) {
+    const AttnData d = make_attention(c, 100 + c.n_q);
+    const std::vector<float> whole = run_attention(ops(), d, c.n_q);
+    for (int block : {1, 3, 4, 5, 16}) {
+      const std::vector<float> split = run_attention(ops(), d, block);
+      ASSERT_EQ(0, std::memcmp(whole.data(), split.data(), whole.size() * sizeof(float)))
+          << case_label(c) << " block " << block;
+    }
+    // out == q (the runtime never does this today, but the contract allows it).
+    const std::vector<float> aliased = run_attention(ops(), d, 5, /*alias_q=*/true);
+    for (std::size_t i = 0; i < whole.size(); ++i) {
+      if (std::isnan(whole[i])) continue;  // columns outside the heads keep q there
+      ASSERT_EQ(whole[i], aliased[i]) << case_label(c) << " element " << i;
+    }
+  }
+}
+
+TEST_P(FloatOpsTest, AttentionPeakedAndFlatScores) {
+  // Large score ranges (one key dominates; exp underflows for the rest) and all-equal scores.
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  for (float qscale : {30.0f, 1e-3f}) {
+    AttnData d = make_attention({9, 50, 1, 16, 0}, 7);
+    for (float& x : d.q) x *= qscale;
+    const std::vector<float> want = run_attention(ref, d, 9);
+    const std::vector<float> got = run_attention(ops(), d, 9);
+    for (std::size_t i = 0; i < want.size(); ++i) ASSERT_NEAR(got[i], want[i], 2e-5) << "q scale " << qscale << " element " << i;
+  }
+}
+
+TEST_P(FloatOpsTest, LayerNormBitIdentical) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  std::mt19937 rng(5);
+  for (int dim : {1, 2, 3, 4, 5, 7, 24, 48, 67, 512, 768, 769}) {
+    const int rows = 9, ld = dim + 3;
+    std::vector<float> x = random_vec(std::size_t(rows) * ld, rng, -2.0f, 3.0f);
+    for (int j = 0; j < dim; ++j) x[std::size_t(rows - 1) * ld + j] += 1000.0f;  // large offset, small spread
+    const std::vector<float> gamma = random_vec(dim, rng, 0.5f, 1.5f), beta = random_vec(dim, rng);
+    for (int variant = 0; variant < 4; ++variant) {
+      const float* g = variant & 1 ? gamma.data() : nullptr;
+      const float* b = variant & 2 ? beta.data() : nullptr;
+      std::vector<float> want(x.size(), -7.0f), got(x.size(), -7.0f);
+      ref.layer_norm(x.data(), ld, g, b, 1e-6f, want.data(), ld, dim, 0, rows);
+      ops().layer_norm(x.data(), ld, g, b, 1e-6f, got.data(), ld, dim, 2, rows);
+      ops().layer_norm(x.data(), ld, g, b, 1e-6f, got.data(), ld, dim, 0, 2);
+      ASSERT_EQ(0, std::memcmp(want.data(), got.data(), want.size() * sizeof(float))) << "dim " << dim << " variant "
+                                                                                      << variant;
+      // In place (y == x).
+      std::vector<float> inplace = x;
+      ops().layer_norm(inplace.data(), ld, g, b, 1e-6f, inplace.data(), ld, dim, 0, rows);
+      for (int r = 0; r < rows; ++r)
+        for (int j = 0; j < dim; ++j) ASSERT_EQ(inplace[std::size_t(r) * ld + j], want[std::size_t(r) * ld + j]);
+    }
+  }
+}
+
+TEST_P(FloatOpsTest, GeluMatchesReference) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  std::mt19937 rng(9);
+  std::vector<float> x;
+  for (int i = -40000; i <= 40000; ++i) x.push_back(i * 2.5e-4f);  // dense sweep of [-10, 10]
+  for (float v : random_vec(1001, rng, -30.0f, 30.0f)) x.push_back(v);
+  for (float v : {-1e30f, -88.0f, -9.5f, 1e-30f, -1e-30f, 5.0f, 88.0f, 1e30f}) x.push_back(v);
+  for (std::size_t n : {x.size(), std::size_t(1), std::size_t(7), std::size_t(13)}) {
+    std::vector<float> want(x.begin(), x.begin() + n), got = want;
+    ref.gelu(want.data(), n);
+    ops().gelu(got.data(), n);
+    double worst = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double tol = 1e-6 * std::max(1.0, double(std::fabs(x[i])));
+      const double err = std::fabs(double(got[i]) - want[i]);
+      worst = std::max(worst, err / tol);
+      ASSERT_LE(err, tol) << "x = " << x[i] << ": " << got[i] << " vs " << want[i];
+    }
+    if (n == x.size()) std::printf("[ gelu ] worst error / bound = %.3f over %zu inputs\n", worst, n);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Families, FloatOpsTest, ::testing::ValuesIn(tested_families()), param_name);
+GTEST_ALLOW_UNINSTANTIATED_PARAMETERIZED_TEST(FloatOpsTest);
+
+TEST(FloatOps, FamiliesTestedHere) {
+  // Fails on an x86-64 / aarch64 machine where no SIMD family runs: the tests above would be empty.
+  std::string ran;
+  for (Family f : tested_families()) ran += std::string(" ") + dk::family_name(f);
+  std::printf("[ float ops ] families tested here:%s\n", ran.c_str());
+#if defined(__x86_64__) || defined(__aarch64__)
+  EXPECT_FALSE(tested_families().empty());
+#endif
+}
+
+}  // namespace
