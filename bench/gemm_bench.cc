@@ -2,7 +2,8 @@
 // one shape at a time, in one process, interleaved.
 //
 //   dvo_gemm_bench [--threads 2] [--reps 40] [--warmup 5] [--shapes vit|decoder|all|MxKxN,...]
-//                  [--families x86_avx2,x86_vnni,...] [--chunk 0] [--reference] [--json out.json]
+//                  [--families x86_avx2,x86_vnni,...] [--chunk 0] [--split static|dynamic]
+//                  [--reference] [--json out.json]
 //
 // Threads: one pthreadpool of --threads threads (the calling thread is one of them) runs
 // everything. XNNPACK gets it in xnn_setup_fully_connected_nc_f32 and splits the work its own way
@@ -10,7 +11,9 @@
 // pthreadpool_parallelize_1d with one item per thread, item t computing the contiguous row range
 // [t*M/T, (t+1)*M/T) with linear_run — the way the runtime splits rows. --chunk R feeds each range
 // to linear_run R rows at a time (the runtime uses R = 64, runtime/src/weights.h kRowBlock); 0 (the
-// default) gives each thread its whole range in one call.
+// default) gives each thread its whole range in one call. --split dynamic runs our families the
+// way the runtime's ThreadPool schedules a Linear instead: chunks of ceil(M / 4T) rows taken by
+// whichever thread is free (pthreadpool_parallelize_1d_tile_1d; CPU time is then the process's).
 //
 // Timing: per repetition every implementation runs once, in an order rotated by one each
 // repetition; --warmup repetitions are discarded. Reported per shape and implementation: the median
@@ -58,6 +61,7 @@ struct Options {
   int reps = 40;
   int warmup = 5;
   int chunk = 0;
+  bool dynamic_split = false;  // --split dynamic: our families on the runtime's dynamic row chunks
   bool reference = false;
   std::vector<Shape> shapes;
   std::vector<Family> families;
@@ -253,6 +257,30 @@ std::vector<Row> run_fp32_section(const Options& o, pthreadpool_t pool) {
       std::vector<Buffer>* scr = &scratch[f];
       const float* ap = a.data();
       const int chunk = o.chunk;
+      if (o.dynamic_split) {
+        // The runtime's schedule (ThreadPool::parallel_for): chunks of ceil(M / 4T) rows taken by
+        // whichever thread is free. fp32 kernels need no scratch (checked), so no thread id is needed.
+        if (sb != 0) {
+          std::fprintf(stderr, "--split dynamic: %s fp32 needs kernel scratch\n", dvo::kernels::family_name(fams[f]));
+          std::exit(1);
+        }
+        const int tile = (s.m + 4 * T - 1) / (4 * T);
+        struct Ctx { const dvo::kernels::PackedLinear* lin; const float* a; float* out; Shape s; };
+        auto ctx = std::make_shared<Ctx>(Ctx{lin, ap, out, s});
+        impls.push_back({std::string(dvo::kernels::family_name(fams[f])) + "-dyn", nullptr,
+                         [ctx, tile, pool] {
+                           pthreadpool_parallelize_1d_tile_1d(
+                               pool,
+                               [](void* c, size_t b, size_t n) {
+                                 const Ctx& x = *static_cast<const Ctx*>(c);
+                                 dvo::kernels::linear_run(*x.lin, x.a, x.s.k, x.out, x.s.n, 1.0f, false, int(b),
+                                                          int(b + n), nullptr);
+                               },
+                               ctx.get(), size_t(ctx->s.m), size_t(tile), 0);
+                         },
+                         out, {}, {}});
+        continue;
+      }
       impls.push_back({dvo::kernels::family_name(fams[f]),
                        [lin, scr, ap, out, s, T, chunk](int t) {
                          const int b = split_begin(s.m, t, T), e = split_begin(s.m, t + 1, T);
@@ -427,7 +455,8 @@ std::vector<std::string> split(const std::string& s, char sep) {
 [[noreturn]] void usage(const char* msg) {
   std::fprintf(stderr,
                "%s\nusage: dvo_gemm_bench [--threads T] [--reps R] [--warmup W] [--shapes vit|decoder|all|MxKxN,...]\n"
-               "                      [--families f1,f2] [--chunk ROWS] [--reference] [--json FILE]\n",
+               "                      [--families f1,f2] [--chunk ROWS] [--split static|dynamic] [--reference]\n"
+               "                      [--json FILE]\n",
                msg);
   std::exit(2);
 }
@@ -445,6 +474,11 @@ Options parse(int argc, char** argv) {
     else if (arg == "--reps") o.reps = std::max(1, std::atoi(value().c_str()));
     else if (arg == "--warmup") o.warmup = std::max(0, std::atoi(value().c_str()));
     else if (arg == "--chunk") o.chunk = std::max(0, std::atoi(value().c_str()));
+    else if (arg == "--split") {
+      const std::string v = value();
+      if (v != "static" && v != "dynamic") usage(("--split takes static or dynamic, not " + v).c_str());
+      o.dynamic_split = v == "dynamic";
+    }
     else if (arg == "--shapes") shapes = value();
     else if (arg == "--families") families = value();
     else if (arg == "--reference") o.reference = true;

@@ -129,6 +129,10 @@ void gemm(const float* packed, int n, int k, const float* bias, const float* a, 
           float alpha, bool accumulate, int m_begin, int m_end) {
   if (m_end <= m_begin || n <= 0) return;
   alignas(64) float part[kMc * kNr];
+  // A row stride that is a multiple of 4 KiB (lda = 1024, 2048, 3072 floats) puts a tile's 14 rows
+  // of A in one L1 set, more than its ways: measured 1.7x slower at K = 2048 and 3072. Such strides
+  // run two 7-row tiles instead (the same FMA chain per element, so the same bits).
+  const bool half_tiles = (std::size_t(lda) * sizeof(float)) % 4096 == 0;
   const int mc = kMc;
   const int panels = (n + kNr - 1) / kNr;
   for (int i0 = m_begin; i0 < m_end; i0 += mc) {
@@ -144,8 +148,20 @@ void gemm(const float* packed, int n, int k, const float* bias, const float* a, 
         for (int r0 = i0; r0 < i1; r0 += kMr) {
           const int rows = std::min(kMr, i1 - r0);
           epi.c = c + std::ptrdiff_t(r0) * ldc + j0;
-          tile_rows<kMr>(rows, a + std::ptrdiff_t(r0) * lda + k0, lda, bp + std::ptrdiff_t(k0) * kNr, kc,
-                         part + (r0 - i0) * kNr, first, last ? &epi : nullptr);
+          const float* at = a + std::ptrdiff_t(r0) * lda + k0;
+          const float* bk = bp + std::ptrdiff_t(k0) * kNr;
+          if (half_tiles) {
+            const int top = std::min(rows, kMr / 2);
+            tile_rows<kMr / 2>(top, at, lda, bk, kc, part + (r0 - i0) * kNr, first, last ? &epi : nullptr);
+            if (rows > top) {
+              Epilogue e2 = epi;
+              e2.c = epi.c + std::ptrdiff_t(top) * ldc;
+              tile_rows<kMr / 2>(rows - top, at + std::ptrdiff_t(top) * lda, lda, bk, kc, part + (r0 - i0 + top) * kNr,
+                                 first, last ? &e2 : nullptr);
+            }
+            continue;
+          }
+          tile_rows<kMr>(rows, at, lda, bk, kc, part + (r0 - i0) * kNr, first, last ? &epi : nullptr);
         }
         k0 += kc;
       } while (k0 < k);
