@@ -17,12 +17,6 @@ using ref::AttentionArgs;
 constexpr int kRows = 4;
 constexpr int kKeyTile = 16;  // four q registers
 
-int padded_keys(int n_keys) { return (n_keys + kKeyTile - 1) / kKeyTile * kKeyTile; }
-
-std::size_t attention_scratch_floats(int n_keys, int head_dim) {
-  return std::size_t(padded_keys(n_keys)) * std::size_t(head_dim + kRows);
-}
-
 // exp(x) for x <= 0: the x86 file's range reduction and degree-7 polynomial.
 inline float32x4_t exp_nonpositive(float32x4_t x) {
   x = vmaxq_f32(x, vdupq_n_f32(-87.0f));
@@ -43,16 +37,6 @@ inline float32x4_t exp_nonpositive(float32x4_t x) {
 
 // Scalar lanes of the same formula, for tails (one element through a vector).
 inline float exp_nonpositive1(float x) { return vgetq_lane_f32(exp_nonpositive(vdupq_n_f32(x)), 0); }
-
-void transpose_keys(const AttentionArgs& g, std::ptrdiff_t col, int nkp, float* kt) {
-  const int hd = g.head_dim;
-  for (int t = 0; t < g.n_keys; ++t) {
-    const float* kr = g.k + std::ptrdiff_t(t) * g.ldk + col;
-    for (int d = 0; d < hd; ++d) kt[std::ptrdiff_t(d) * nkp + t] = kr[d];
-  }
-  for (int d = 0; d < hd; ++d)
-    for (int t = g.n_keys; t < nkp; ++t) kt[std::ptrdiff_t(d) * nkp + t] = 0.0f;
-}
 
 template <int R>
 void score_rows(const float* const* q, const float* kt, int nkp, int hd, float scale, float* s) {
@@ -146,22 +130,7 @@ void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const fl
   }
 }
 
-void attention(const AttentionArgs& g, int head, int q_begin, int q_end, float* scratch) {
-  if (g.head_dim <= 0 || g.n_keys <= 0 || q_begin >= q_end) return;
-  const std::ptrdiff_t col = std::ptrdiff_t(head) * g.head_dim;
-  const int nkp = padded_keys(g.n_keys);
-  float* kt = scratch;
-  float* s = scratch + std::size_t(nkp) * g.head_dim;
-  transpose_keys(g, col, nkp, kt);
-  int q = q_begin;
-  for (; q + kRows <= q_end; q += kRows) attention_rows<kRows>(g, col, q, kt, nkp, s);
-  switch (q_end - q) {
-    case 3: attention_rows<3>(g, col, q, kt, nkp, s); break;
-    case 2: attention_rows<2>(g, col, q, kt, nkp, s); break;
-    case 1: attention_rows<1>(g, col, q, kt, nkp, s); break;
-    default: break;
-  }
-}
+#include "internal/attention_driver.inc"
 
 // The reference's double-precision arithmetic lane for lane (lanes 0-1 and 2-3 of its four
 // partial sums in two float64x2 registers): bit-identical.

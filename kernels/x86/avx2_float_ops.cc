@@ -21,12 +21,6 @@ using ref::AttentionArgs;
 constexpr int kRows = 4;     // query rows per tile
 constexpr int kKeyTile = 16; // keys per score tile (two ymm)
 
-int padded_keys(int n_keys) { return (n_keys + kKeyTile - 1) / kKeyTile * kKeyTile; }
-
-std::size_t attention_scratch_floats(int n_keys, int head_dim) {
-  return std::size_t(padded_keys(n_keys)) * std::size_t(head_dim + kRows);
-}
-
 // exp(x) for x <= 0 (softmax arguments after the row maximum is subtracted; GELU's -x^2).
 // x = n ln2 + r with |r| <= ln2 / 2 (ln2 split in two so n ln2 is exact), exp(r) by its degree-7
 // Taylor polynomial (truncation 5e-9 relative), times 2^n built in the exponent bits. Arguments
@@ -68,17 +62,6 @@ inline float hmax(__m256 v) {
 inline __m256i lane_mask(int count) {
   const __m256i idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   return _mm256_cmpgt_epi32(_mm256_set1_epi32(count), idx);
-}
-
-// kt[d * nkp + t] = k[t][col + d]; keys n_keys .. nkp-1 are zero.
-void transpose_keys(const AttentionArgs& g, std::ptrdiff_t col, int nkp, float* kt) {
-  const int hd = g.head_dim;
-  for (int t = 0; t < g.n_keys; ++t) {
-    const float* kr = g.k + std::ptrdiff_t(t) * g.ldk + col;
-    for (int d = 0; d < hd; ++d) kt[std::ptrdiff_t(d) * nkp + t] = kr[d];
-  }
-  for (int d = 0; d < hd; ++d)
-    for (int t = g.n_keys; t < nkp; ++t) kt[std::ptrdiff_t(d) * nkp + t] = 0.0f;
 }
 
 // s[r][t] = scale * <q_r, k_t> for R rows and all nkp (padded) keys.
@@ -177,22 +160,7 @@ void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const fl
   if (j < hd) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, lane_mask(hd - j), true);
 }
 
-void attention(const AttentionArgs& g, int head, int q_begin, int q_end, float* scratch) {
-  if (g.head_dim <= 0 || g.n_keys <= 0 || q_begin >= q_end) return;
-  const std::ptrdiff_t col = std::ptrdiff_t(head) * g.head_dim;
-  const int nkp = padded_keys(g.n_keys);
-  float* kt = scratch;
-  float* s = scratch + std::size_t(nkp) * g.head_dim;
-  transpose_keys(g, col, nkp, kt);
-  int q = q_begin;
-  for (; q + kRows <= q_end; q += kRows) attention_rows<kRows>(g, col, q, kt, nkp, s);
-  switch (q_end - q) {
-    case 3: attention_rows<3>(g, col, q, kt, nkp, s); break;
-    case 2: attention_rows<2>(g, col, q, kt, nkp, s); break;
-    case 1: attention_rows<1>(g, col, q, kt, nkp, s); break;
-    default: break;
-  }
-}
+#include "internal/attention_driver.inc"
 
 // The reference's arithmetic exactly (4 double partial sums, lane l taking elements i = l mod 4,
 // the tail into lane 0; the normalisation in double), four lanes per __m256d: bit-identical.
