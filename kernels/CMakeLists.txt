@@ -35,7 +35,7 @@ endif()
 target_sources(dvo_kernels PRIVATE x86/registry.cc arm/registry.cc)
 if(DVO_ARCH_X86)
   set(DVO_X86_AVX2_SOURCES x86/avx2_float_ops.cc x86/avx2_f32.cc x86/avx2_f16.cc x86/avx2_s8.cc x86/avx2_conv.cc)
-  set(DVO_X86_VNNI_SOURCES x86/vnni_f32.cc x86/vnni_f16.cc x86/vnni_s8.cc x86/vnni_conv.cc)
+  set(DVO_X86_VNNI_SOURCES x86/vnni_float_ops.cc x86/vnni_f32.cc x86/vnni_f16.cc x86/vnni_s8.cc x86/vnni_conv.cc)
   target_sources(dvo_kernels PRIVATE ${DVO_X86_AVX2_SOURCES} ${DVO_X86_VNNI_SOURCES})
   set_source_files_properties(${DVO_X86_AVX2_SOURCES} PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma;-mf16c")
   set_source_files_properties(${DVO_X86_VNNI_SOURCES} PROPERTIES COMPILE_OPTIONS

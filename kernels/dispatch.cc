@@ -101,8 +101,10 @@ const FloatOps& float_ops(Family f) {
   const FloatOps* table = nullptr;
   switch (f) {
     case Family::kReference: break;
-    case Family::kX86Avx2:
-    case Family::kX86Vnni: table = cpu_can_run(Family::kX86Avx2) ? detail::x86_avx2_float_ops() : nullptr; break;
+    case Family::kX86Avx2: table = cpu_can_run(f) ? detail::x86_avx2_float_ops() : nullptr; break;
+    case Family::kX86Vnni:  // AVX-512 attention where there is AVX-512F, else (AVX-VNNI only) AVX2's
+      if (cpu_can_run(f)) table = cpu_features().avx512f ? detail::x86_vnni_float_ops() : detail::x86_avx2_float_ops();
+      break;
     case Family::kArmNeon:
     case Family::kArmDotprod: table = cpu_can_run(Family::kArmNeon) ? detail::arm_neon_float_ops() : nullptr; break;
   }

@@ -41,6 +41,11 @@ const LinearImpl* arm_dotprod_linear(WeightType t);
 const ConvImpl* arm_dotprod_conv(WeightType t);
 // Float ops (float_ops.h): one table per ISA, shared by its families.
 const FloatOps* x86_avx2_float_ops();               // kernels/x86/avx2_float_ops.cc (AVX2 + FMA)
+const FloatOps* x86_vnni_float_ops();               // kernels/x86/vnni_float_ops.cc (AVX-512F attention)
+// The AVX2 LayerNorm and GELU, shared by both x86 tables (kernels/x86/avx2_float_ops.cc).
+void x86_avx2_layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y,
+                         int ldy, int dim, int row_begin, int row_end);
+void x86_avx2_gelu(float* x, std::size_t n);
 const FloatOps* arm_neon_float_ops();               // kernels/arm/neon_float_ops.cc
 
 // Dynamic per-row int8 quantisation shared by every family, so all int8 kernels see the same

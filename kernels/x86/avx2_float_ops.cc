@@ -11,7 +11,7 @@
 #include <cmath>
 #include <cstdint>
 
-#include "dvo/kernels/float_ops.h"
+#include "internal/impl.h"
 
 namespace dvo::kernels::detail {
 namespace {
@@ -162,9 +162,12 @@ void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const fl
 
 #include "internal/attention_driver.inc"
 
+}  // namespace
+
 // The reference's arithmetic exactly (4 double partial sums, lane l taking elements i = l mod 4,
 // the tail into lane 0; the normalisation in double), four lanes per __m256d: bit-identical.
-void layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y, int ldy,
+// Also x86_vnni's (8 double lanes would sum in another order).
+void x86_avx2_layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y, int ldy,
                 int dim, int row_begin, int row_end) {
   if (dim <= 0) return;
   const int d4 = dim & ~3;
@@ -208,6 +211,8 @@ void layer_norm(const float* x, int ldx, const float* gamma, const float* beta, 
   }
 }
 
+namespace {
+
 // gelu(x) = x/2 (1 + erf(x / sqrt 2)); erf(a) = 1 - t P(t) exp(-a^2), t = 1 / (1 + p a) for a >= 0
 // (Abramowitz & Stegun 7.1.26, |error| <= 1.5e-7), odd symmetry for a < 0.
 inline __m256 gelu8(__m256 x) {
@@ -227,7 +232,9 @@ inline __m256 gelu8(__m256 x) {
   return _mm256_mul_ps(_mm256_mul_ps(x, _mm256_set1_ps(0.5f)), _mm256_add_ps(_mm256_set1_ps(1.0f), erf));
 }
 
-void gelu(float* x, std::size_t n) {
+}  // namespace
+
+void x86_avx2_gelu(float* x, std::size_t n) {
   std::size_t i = 0;
   for (; i + 8 <= n; i += 8) _mm256_storeu_ps(x + i, gelu8(_mm256_loadu_ps(x + i)));
   if (i < n) {
@@ -236,8 +243,7 @@ void gelu(float* x, std::size_t n) {
   }
 }
 
-}  // namespace
-
-extern const FloatOps kX86Avx2FloatOps = {"x86_avx2", attention, attention_scratch_floats, layer_norm, gelu};
+extern const FloatOps kX86Avx2FloatOps = {"x86_avx2", attention, attention_scratch_floats, x86_avx2_layer_norm,
+                                          x86_avx2_gelu};
 
 }  // namespace dvo::kernels::detail

@@ -9,7 +9,7 @@ namespace dvo::kernels::detail {
 extern const LinearImpl kX86Avx2LinearF32, kX86Avx2LinearF16, kX86Avx2LinearS8;
 extern const LinearImpl kX86VnniLinearF32, kX86VnniLinearF16, kX86VnniLinearS8;
 extern const ConvImpl kX86Avx2ConvF32, kX86Avx2ConvF16, kX86VnniConvF32, kX86VnniConvF16;
-extern const FloatOps kX86Avx2FloatOps;
+extern const FloatOps kX86Avx2FloatOps, kX86VnniFloatOps;
 
 namespace {
 template <typename T>
@@ -39,12 +39,14 @@ const ConvImpl* x86_vnni_conv(WeightType t) {
   return t == WeightType::kF32 ? present(kX86VnniConvF32) : t == WeightType::kF16 ? present(kX86VnniConvF16) : nullptr;
 }
 const FloatOps* x86_avx2_float_ops() { return &kX86Avx2FloatOps; }
+const FloatOps* x86_vnni_float_ops() { return &kX86VnniFloatOps; }
 #else
 const LinearImpl* x86_avx2_linear(WeightType) { return nullptr; }
 const ConvImpl* x86_avx2_conv(WeightType) { return nullptr; }
 const LinearImpl* x86_vnni_linear(WeightType) { return nullptr; }
 const ConvImpl* x86_vnni_conv(WeightType) { return nullptr; }
 const FloatOps* x86_avx2_float_ops() { return nullptr; }
+const FloatOps* x86_vnni_float_ops() { return nullptr; }
 #endif
 
 }  // namespace dvo::kernels::detail
