@@ -47,6 +47,14 @@ add_subdirectory(kernels)
 add_subdirectory(runtime)
 add_subdirectory(converter)
 
+# dvo_dump_outputs (tools/dvo_dump_outputs.cc): the C API alone, no OpenCV or Eigen, so it is built
+# in every configuration, cross builds included: scripts/ci_arm.sh compares its outputs on aarch64
+# with those of the x86-64 build (docs/DEPLOYMENT.md).
+add_executable(dvo_dump_outputs tools/dvo_dump_outputs.cc)
+target_link_libraries(dvo_dump_outputs PRIVATE dvo)
+target_compile_options(dvo_dump_outputs PRIVATE -Wall -Wextra)
+set_target_properties(dvo_dump_outputs PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tools)
+
 if(DVO_BUILD_TOOLS)
   find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
   if(OpenCV_FOUND)

@@ -37,6 +37,12 @@
 #     The split applies when DVO_ARM_CPUS holds a CPU of each kind (the default); a single model,
 #     or DVO_ARM_FULL=1, runs the whole suite (still without soak and bench) under each.
 #
+# Then the outputs of this build against the x86-64 build's: tools/dvo_dump_outputs runs 8 sample
+# frames through the bundled model as fp32, fp16 and int8 files natively and under each CPU model,
+# and tools/dvo_outputs.py compare checks each aarch64 stream against the x86-64 one within the
+# precision's documented budget (section "aarch64 outputs against x86-64" below; needs the native
+# build's packages, scripts/setup.sh; DVO_ARM_VS_X86=0 skips it).
+#
 # Installs its own packages (the cross toolchain is not part of scripts/setup.sh, which stays lean
 # for the demo and the native tests). Idempotent; builds into build/aarch64 (DVO_ARM_BUILD_DIR).
 set -euo pipefail
@@ -118,6 +124,7 @@ select_tests() {  # select_tests KIND
 }
 status=0
 summary=()
+declare -A picked   # CPU model -> the family AUTO picked (the probe)
 for cpu in $cpus; do
   say "=== qemu-aarch64 -cpu $cpu"
   # The probe through ctest, so that it runs under exactly the emulator the suite uses.
@@ -160,7 +167,84 @@ for cpu in $cpus; do
   t_cpu=$(( $(date +%s) - t_run ))
   say "-cpu $cpu, kernels $family: $line, $skipped skipped (${t_cpu}s)"
   summary+=("-cpu $cpu: kernels $family: $line, $skipped skipped; ${t_cpu}s")
+  picked[$cpu]=$family
 done
+
+# ---- aarch64 outputs against x86-64 ------------------------------------------------------------
+# tools/dvo_dump_outputs runs the same frames (the first DVO_ARM_VS_X86_FRAMES of
+# data/sample_stream, 160x128) through the bundled model as fp32, fp16 and int8 files, once in the
+# native x86-64 build (DVO_NATIVE_BUILD_DIR, default build/; configured like scripts/build.sh when
+# absent, so it needs scripts/setup.sh's packages) and, under qemu, in this build per CPU model,
+# each on the family AUTO picks there. tools/dvo_outputs.py compare checks every aarch64 stream
+# against the x86-64 one within the precision's documented budget (fp32: relative L2 <= 1e-4;
+# fp16: depth AbsRel, pose6 relative L2 <= 1e-3; int8: depth AbsRel <= 0.01, rotation <= 0.05 deg,
+# translation direction <= 1 deg). DVO_ARM_VS_X86=0 skips it.
+if [ "${DVO_ARM_VS_X86:-1}" = 1 ]; then
+  t_vs=$(date +%s)
+  native=${DVO_NATIVE_BUILD_DIR:-$root/build}
+  vs=$build/outputs_vs_x86
+  nframes=${DVO_ARM_VS_X86_FRAMES:-8}
+  precisions="fp32 fp16 int8"
+  py=/usr/bin/python3
+  vs_ok=1
+  if [ ! -f "$native/CMakeCache.txt" ]; then
+    say "configuring the native build in $native (for the x86-64 side)"
+    cmake -S "$root" -B "$native" -G Ninja -DCMAKE_BUILD_TYPE=Release > "$native.configure.log" 2>&1 || {
+      cat "$native.configure.log"; vs_ok=0; }
+  fi
+  if [ "$vs_ok" = 1 ] && ! nice cmake --build "$native" -j "$jobs" --target dvo_dump_outputs > "$vs.native_build.log" 2>&1; then
+    tail -40 "$vs.native_build.log"; vs_ok=0
+  fi
+  rm -rf "$vs"; mkdir -p "$vs"
+  if [ "$vs_ok" = 1 ]; then
+    # The model files: fp32 is the bundled one; fp16 / int8 converted from its checkpoint
+    # (scripts/make_zoo.sh's, the one tests/python/test_quantize.py measures; default recipe).
+    cp "$root/models/zoo/crocodvo-small-dpt-ad.dvo" "$vs/fp32.dvo"
+    { $py "$root/scripts/make_random_checkpoint.py" --config crocodvo-small --variant dvo+dpt+ad --seed 1 \
+          -o "$vs/crocodvo-small-dpt-ad.pth" &&
+      "$root/converter/dvo_convert" "$vs/crocodvo-small-dpt-ad.pth" -o "$vs/fp16.dvo" --precision fp16 --quiet &&
+      "$root/converter/dvo_convert" "$vs/crocodvo-small-dpt-ad.pth" -o "$vs/int8.dvo" --precision int8 --quiet &&
+      $py "$root/tools/dvo_outputs.py" frames "$root/data/sample_stream" -n "$nframes" -o "$vs/frames.bin"
+    } > "$vs/prepare.log" 2>&1 || { cat "$vs/prepare.log"; vs_ok=0; }
+  fi
+  if [ "$vs_ok" = 1 ]; then
+    for prec in $precisions; do
+      "$native/tools/dvo_dump_outputs" "$vs/$prec.dvo" "$vs/frames.bin" "$vs/x86_64_$prec.bin" > "$vs/x86_64_$prec.log" 2>&1 || {
+        cat "$vs/x86_64_$prec.log"; vs_ok=0; }
+      say "x86-64 $prec: $(head -1 "$vs/x86_64_$prec.log" | sed 's/^dvo_dump_outputs: //')"
+    done
+  fi
+  if [ "$vs_ok" = 1 ]; then
+    for cpu in $cpus; do
+      for prec in $precisions; do
+        # The emulator command of toolchains/aarch64-linux-gnu.cmake (multiarch mode).
+        if ! QEMU_CPU=$cpu qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib \
+             "$build/tools/dvo_dump_outputs" "$vs/$prec.dvo" "$vs/frames.bin" "$vs/${cpu}_$prec.bin" > "$vs/${cpu}_$prec.log" 2>&1; then
+          cat "$vs/${cpu}_$prec.log"; status=1
+          summary+=("-cpu $cpu vs x86-64, $prec: dvo_dump_outputs FAILED"); continue
+        fi
+        say "-cpu $cpu $prec: $(head -1 "$vs/${cpu}_$prec.log" | sed 's/^dvo_dump_outputs: //')"
+        fam=$(sed -n 's/^dvo_dump_outputs: .*, kernels \([a-z0-9_]*\),.*/\1/p' "$vs/${cpu}_$prec.log")
+        [ "$fam" = "${picked[$cpu]}" ] || {
+          echo "ci_arm: FAIL: -cpu $cpu: dvo_dump_outputs ran $fam, the suite's AUTO picked ${picked[$cpu]}"; status=1; }
+        x86fam=$(sed -n 's/^dvo_dump_outputs: .*, kernels \([a-z0-9_]*\),.*/\1/p' "$vs/x86_64_$prec.log")
+        if $py "$root/tools/dvo_outputs.py" compare --precision "$prec" --label "-cpu $cpu $fam vs x86-64 $x86fam" \
+             "$vs/x86_64_$prec.bin" "$vs/${cpu}_$prec.bin" > "$vs/compare_${cpu}_$prec.log" 2>&1; then
+          verdict=pass
+        else
+          verdict=FAIL; status=1
+        fi
+        sed 's/^dvo_outputs: /  /' "$vs/compare_${cpu}_$prec.log"
+        worst=$(sed -n 's/.*frames: worst //p' "$vs/compare_${cpu}_$prec.log")
+        summary+=("-cpu $cpu vs x86-64, $prec ($fam vs $x86fam, $nframes frames): $verdict; worst $worst")
+      done
+    done
+    say "aarch64 vs x86-64 outputs done ($(( $(date +%s) - t_vs ))s)"
+  else
+    echo "ci_arm: FAIL: the x86-64 side of the aarch64 vs x86-64 comparison could not be prepared"
+    status=1
+  fi
+fi
 
 # ---- what ships --------------------------------------------------------------------------------
 so=$(readlink -f "$build/runtime/dist/libdvo.so")

@@ -3,6 +3,7 @@
 # every binary runs through CMAKE_CROSSCOMPILING_EMULATOR (qemu-aarch64: scripts/ci_arm.sh).
 #
 #   deploy.platform_probe  the CPU features the kernel dispatcher sees and the family it picks
+#   deploy.dump_outputs    tools/dvo_dump_outputs and tools/dvo_outputs.py compare (native only)
 #   firmware.demo          examples/firmware: model linked into the binary, static arena sized from
 #                          the API, one thread, no heap after start-up (counted), golden outputs
 #   deploy.consumer        cmake --install, then an outside C99 project built against the installed
@@ -14,6 +15,18 @@ target_link_libraries(dvo_platform_probe PRIVATE dvo_kernels)
 target_include_directories(dvo_platform_probe PRIVATE ${DVO_ROOT}/kernels/include)
 add_test(NAME deploy.platform_probe COMMAND dvo_platform_probe)
 set_tests_properties(deploy.platform_probe PROPERTIES PASS_REGULAR_EXPRESSION "platform: best_family=" LABELS deploy)
+
+# ---- deploy.dump_outputs -----------------------------------------------------------------------
+# tools/dvo_dump_outputs + tools/dvo_outputs.py compare, the pair scripts/ci_arm.sh uses to compare
+# the aarch64 build with the x86-64 one; here natively, AUTO against the reference family (fp32
+# budget). Not in cross builds: the check script runs the host's Python and the binary directly.
+if(NOT CMAKE_CROSSCOMPILING AND TARGET dvo_dump_outputs)
+  add_test(NAME deploy.dump_outputs
+           COMMAND bash ${DVO_ROOT}/tests/tools/check_dump_outputs.sh $<TARGET_FILE:dvo_dump_outputs> ${DVO_ROOT}
+                   ${CMAKE_CURRENT_BINARY_DIR}/dump_outputs)
+  set_tests_properties(deploy.dump_outputs PROPERTIES PASS_REGULAR_EXPRESSION "deploy.dump_outputs: PASS"
+                       LABELS deploy TIMEOUT 300)
+endif()
 
 if(NOT TARGET dvo_static)
   message(STATUS "DVO_INSTALL=OFF: firmware.demo and deploy.consumer are not built")

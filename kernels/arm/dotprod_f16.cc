@@ -1,6 +1,6 @@
-// arm_dotprod fp16 Linear: native fp16 FMA (FMLA .8h) where the CPU has fp16 arithmetic, in
-// short fp16 blocks flushed into fp32 accumulators; the widening kernel of neon_f16.cc otherwise
-// (docs/KERNELS.md, "fp16"). Compiled with -march=armv8.2-a+dotprod+fp16, run only after the
+// arm_dotprod fp16 Linear: the widening kernel of neon_f16.cc by default; with DVO_ARM_FP16_ARITH=1
+// and a CPU with fp16 arithmetic, native fp16 FMA (FMLA .8h) in short fp16 blocks flushed into fp32
+// accumulators (docs/QUANTIZATION.md, "fp16 arithmetic"). Compiled with -march=armv8.2-a+dotprod+fp16, run only after the
 // dispatcher saw dotprod; the fp16 instructions only after cpu_features().fp16_arith.
 //
 // Packed layout (arm_dotprod, kF16): arm_neon's kF16 panels, then a 64-byte side block:
@@ -20,8 +20,8 @@
 // Accuracy cost, documented in docs/KERNELS.md and bounded by the tests: an output differs from
 // the exact dot product of the fp16 weights by at most ~(2 + kBlock) * 2^-11 * sum_i |a_i w_i|;
 // on random layers the relative L2 error is ~7e-4 (kBlock 8: 5e-4, 32: 9e-4; the fp16 rounding of
-// the activations alone is ~1.5e-4), versus ~6e-7 for the widening kernels. DVO_ARM_FP16_ARITH=0
-// selects the widening kernel instead. FMLAL (fp16 products accumulated in fp32, FEAT_FHM) would avoid the fp16 sums but runs
+// the activations alone is ~1.5e-4), versus ~6e-7 for the widening kernels. Because a whole model
+// then misses the fp16 budget, the native path runs only with DVO_ARM_FP16_ARITH=1 (opt-in). FMLAL (fp16 products accumulated in fp32, FEAT_FHM) would avoid the fp16 sums but runs
 // at the fp32 FMA rate: no faster than widening, so it is not used.
 // A row whose max |a| is not finite sends the whole call to the widening kernel (inf/NaN then
 // propagate exactly as in fp32).
@@ -80,12 +80,14 @@ std::size_t f16_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
 }
 
-// DVO_ARM_FP16_ARITH=0 in the environment keeps the widening kernel on fp16 CPUs (the fp32-exact
-// accumulation, at half the speed); read once.
+// The native fp16 path is opt-in: DVO_ARM_FP16_ARITH=1 in the environment (read once). Over a
+// whole model its rounding exceeds the fp16 accuracy budget (measured under qemu neoverse-n1:
+// depth AbsRel 1.69e-3 against the fp32 file, budget 1e-3; docs/QUANTIZATION.md), so by default
+// fp16 CPUs run the widening kernel, whose outputs equal x86's and arm_neon's to float rounding.
 bool native_allowed_by_env() {
   static const bool allowed = [] {
     const char* v = std::getenv("DVO_ARM_FP16_ARITH");
-    return !(v && v[0] == '0');
+    return v && v[0] == '1';
   }();
   return allowed;
 }
