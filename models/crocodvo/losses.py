@@ -29,9 +29,16 @@ Choices the paper leaves open (documented in docs/TRAINING.md):
   instead of the paper's sum keeps the weight 0.1 meaningful at any resolution. `power=1`
   gives SC-Depth's non-squared variant.
 * The mask m_s is not detached (as in SC-Depth); `detach_mask=True` stops its gradient.
+
+Not in the paper, off by default: `gaussian_blur` lets the trainer compute the loss on blurred
+copies of both images early in training (coarse to fine, `TrainConfig.photo_blur_sigma`). On the
+small synthetic CPU recipe the photometric gradient at zero motion points away from the true pose
+for frames 2-4 apart (fine textures alias beyond a pixel or two of motion); a 4 px blur makes it
+agree with the true rotation in about 90% of pairs (docs/TRAINING.md).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Dict, NamedTuple, Optional
 
@@ -65,6 +72,22 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     num = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
     den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
     return num / den
+
+
+def gaussian_blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of [B, C, H, W] (radius ceil(3 sigma), replicated borders, the
+    size kept); sigma <= 0 returns img itself."""
+    if sigma <= 0:
+        return img
+    radius = max(1, int(math.ceil(3.0 * sigma)))
+    t = torch.arange(-radius, radius + 1, dtype=img.dtype, device=img.device)
+    g = torch.exp(-0.5 * (t / sigma) ** 2)
+    g = g / g.sum()
+    c = img.shape[1]
+    x = F.pad(img, (radius, radius, 0, 0), mode="replicate")
+    x = F.conv2d(x, g.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    x = F.pad(x, (0, 0, radius, radius), mode="replicate")
+    return F.conv2d(x, g.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
 
 
 def photometric_error(img: torch.Tensor, warped: torch.Tensor, ssim_weight: float = 0.85) -> torch.Tensor:

@@ -45,7 +45,7 @@ from .checkpoint import (config_from_croco, load_croco_backbone, load_training_c
                          parse_croco_kwargs, save_training_checkpoint)
 from .config import DVOConfig, get_config
 from .dpt import DPTHead
-from .losses import LossWeights, model_pair_loss
+from .losses import LossWeights, gaussian_blur, model_pair_loss
 from .model import CroCoDVO, freeze_backbone_for_adapters
 
 # ---- recipes ----------------------------------------------------------------------------------
@@ -100,6 +100,11 @@ class TrainConfig:
     smoothness_weight: float = 0.1
     smooth_power: int = 2
     detach_mask: bool = False
+    # coarse to fine (not in the paper; 0 = off): the loss sees both images blurred by a Gaussian
+    # of photo_blur_sigma pixels (at the training resolution), the sigma falling linearly to 0
+    # over photo_blur_steps steps (0: constant)
+    photo_blur_sigma: float = 0.0
+    photo_blur_steps: int = 0
     # bookkeeping
     seed: int = 0
     out_dir: str = "runs/crocodvo"
@@ -312,6 +317,15 @@ def lr_at(tcfg: TrainConfig, step: int, total: int) -> float:
     raise ValueError(f"unknown lr_schedule {tcfg.lr_schedule!r}")
 
 
+def blur_sigma_at(tcfg: TrainConfig, step: int) -> float:
+    """The photometric blur at `step`: photo_blur_sigma falling linearly to 0 over photo_blur_steps."""
+    if tcfg.photo_blur_sigma <= 0:
+        return 0.0
+    if tcfg.photo_blur_steps <= 0:
+        return tcfg.photo_blur_sigma
+    return tcfg.photo_blur_sigma * max(0.0, 1.0 - step / tcfg.photo_blur_steps)
+
+
 def _rng_state() -> Dict[str, Any]:
     st = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
     if torch.cuda.is_available():
@@ -460,7 +474,9 @@ class Trainer:
             g["lr"] = lr
         self.pair.train()
         out_cur, out_prev = self.pair((cur - mean) / std, (prev - mean) / std)
-        terms = model_pair_loss(out_cur, out_prev, cur, prev, K, self.weights)
+        sigma = blur_sigma_at(self.tcfg, self.step)
+        terms = model_pair_loss(out_cur, out_prev, gaussian_blur(cur, sigma), gaussian_blur(prev, sigma), K,
+                                self.weights)
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         if self.tcfg.grad_clip:
@@ -474,6 +490,7 @@ class Trainer:
             stats["trans_norm"] = float(out_cur.pose6[:, 3:].norm(dim=1).mean())
             stats["rot_deg"] = float(out_cur.pose6[:, :3].norm(dim=1).mean() * 180.0 / math.pi)
         stats["lr"] = lr
+        stats["blur_sigma"] = sigma
         return stats
 
     def _reduce(self, stats: Dict[str, float]) -> Dict[str, float]:

@@ -7,7 +7,7 @@ import torch
 
 from crocodvo import synthetic
 from crocodvo.data import PairDataset, load_tum_sequence
-from crocodvo.losses import (LossWeights, depth_inconsistency, direction_loss, masked_mean, pair_loss,
+from crocodvo.losses import (LossWeights, depth_inconsistency, direction_loss, gaussian_blur, masked_mean, pair_loss,
                              photometric_error, smoothness_loss, ssim)
 from crocodvo.warp import backproject, inverse_warp, pixel_grid, project, transform_points
 
@@ -88,6 +88,28 @@ def test_ssim_and_photometric_mix():
     dssim = ((1 - ssim(x, y)) / 2).clamp(0, 1).mean(1, keepdim=True)
     assert torch.allclose(photometric_error(x, y), 0.15 * l1 + 0.85 * dssim, atol=1e-6)
     assert torch.allclose(photometric_error(x, y, ssim_weight=0.0), l1, atol=1e-6)
+
+
+def test_gaussian_blur():
+    x = textured(seed=3)
+    assert gaussian_blur(x, 0.0) is x
+    flat = torch.full((1, 3, 17, 23), 0.37)
+    assert torch.allclose(gaussian_blur(flat, 2.5), flat, atol=1e-6)  # weights sum to 1, borders replicated
+    noise = torch.rand(1, 3, 24, 32, generator=torch.Generator().manual_seed(1))
+    y = gaussian_blur(noise, 2.0)
+    assert y.shape == noise.shape
+    assert torch.allclose(y.mean(), noise.mean(), atol=0.02)
+    # A blur removes high frequencies: the total variation drops a lot, and more with sigma.
+    tv = lambda t: (t[..., 1:] - t[..., :-1]).abs().mean() + (t[..., 1:, :] - t[..., :-1, :]).abs().mean()
+    assert tv(y) < 0.5 * tv(noise) and tv(gaussian_blur(noise, 4.0)) < tv(y)
+    # A unit impulse away from the borders spreads into the normalised separable Gaussian.
+    imp = torch.zeros(1, 1, 31, 31)
+    imp[0, 0, 15, 15] = 1.0
+    out = gaussian_blur(imp, 1.5)[0, 0]
+    t = torch.arange(-15, 16, dtype=torch.float32)
+    g = torch.exp(-0.5 * (t / 1.5) ** 2) * (t.abs() <= 5)
+    g = g / g.sum()
+    assert torch.allclose(out, g[:, None] * g[None, :], atol=1e-6)
 
 
 def test_geometric_term_and_mask_values():

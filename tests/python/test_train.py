@@ -12,7 +12,7 @@ from crocodvo.data import PairDataset, load_tum_sequence
 from crocodvo.eval_metrics import (ate, best_constant_abs_rel, chain_relative_poses,
                                    median_scaled_depth_metrics, umeyama_sim3)
 from crocodvo.pretrain import CroCoPretrainNet, save_pretrain_checkpoint
-from crocodvo.train import PRESETS, Trainer, lr_at, make_train_config
+from crocodvo.train import PRESETS, Trainer, blur_sigma_at, lr_at, make_train_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -40,6 +40,13 @@ def test_lr_schedules():
     assert lr_at(t, 0, 110) == pytest.approx(0.1) and lr_at(t, 10, 110) == pytest.approx(1.0)
     assert lr_at(t, 60, 110) == pytest.approx(0.55) and lr_at(t, 110, 110) == pytest.approx(0.1)
     assert lr_at(make_train_config("tum"), 1000, 2000) == 1e-4
+
+
+def test_photometric_blur_schedule():
+    assert blur_sigma_at(make_train_config("tum"), 0) == 0.0  # the paper's loss: no blur
+    t = make_train_config("custom", photo_blur_sigma=4.0, photo_blur_steps=100)
+    assert [blur_sigma_at(t, s) for s in (0, 25, 100, 500)] == [4.0, 3.0, 0.0, 0.0]
+    assert blur_sigma_at(make_train_config("custom", photo_blur_sigma=2.0), 10 ** 6) == 2.0
 
 
 # ---- evaluation metrics ----
@@ -112,6 +119,19 @@ def test_train_checkpoint_metrics_and_eval_hook(tmp_path, tiny_data):
     model = model_from_training_checkpoint(tmp_path / "checkpoint.pth")
     assert model.cfg.variant == "dvo+dpt+ad" and model.cfg.max_depth == 10.0
     assert json.load(open(tmp_path / "train_config.json"))["max_steps"] == 2
+
+
+def test_blurred_loss_changes_the_step_and_is_logged(tmp_path, tiny_data):
+    def last_train_record(out):
+        return [json.loads(l) for l in open(out / "metrics.jsonl") if '"train"' in l][-1]
+
+    Trainer(_cfg(tmp_path / "a", tiny_data, max_steps=1), quiet=True).train()
+    Trainer(_cfg(tmp_path / "b", tiny_data, max_steps=1, photo_blur_sigma=3.0, photo_blur_steps=10),
+            quiet=True).train()
+    sharp, blurred = last_train_record(tmp_path / "a"), last_train_record(tmp_path / "b")
+    assert sharp["blur_sigma"] == 0.0 and blurred["blur_sigma"] == 3.0
+    # Same seed and data: only the blur differs, and it lowers the photometric error of the pair.
+    assert blurred["photometric"] < sharp["photometric"]
 
 
 def test_resume_is_bit_identical(tmp_path, tiny_data):
