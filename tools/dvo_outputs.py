@@ -118,7 +118,7 @@ def read_outputs(path: str) -> Outputs:
     return Outputs(path, kernels, model, arch, threads, frames)
 
 
-# ---- metrics: tests/python/test_quantize.py ----------------------------------------------------
+# ---- metrics (tests/python/test_quantize.py uses these two angle functions) ----------------------
 
 def rotation_angle_deg(R: np.ndarray) -> float:
     # atan2 of (sin, cos) of the angle: acos of the trace alone loses small angles to rounding.

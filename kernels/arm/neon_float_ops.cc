@@ -12,8 +12,6 @@
 namespace dvo::kernels::detail {
 namespace {
 
-using ref::AttentionArgs;
-
 constexpr int kRows = 4;
 constexpr int kKeyTile = 16;  // four q registers
 
@@ -104,27 +102,19 @@ void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, in
     for (int w = 0; w < W; ++w) vst1q_f32(out[r] + j0 + 4 * w, vmulq_n_f32(acc[r][w], inv[r]));
 }
 
+// Every channel of R rows: 16-channel tiles, then 4, then one lane at a time (the same
+// multiply-adds).
 template <int R>
-void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const float* kt, int nkp, float* s) {
-  const int hd = g.head_dim, n = g.n_keys;
-  const float* q[R];
-  float* out[R];
-  for (int r = 0; r < R; ++r) {
-    q[r] = g.q + std::ptrdiff_t(q0 + r) * g.ldq + col;
-    out[r] = g.out + std::ptrdiff_t(q0 + r) * g.ldo + col;
-  }
-  score_rows<R>(q, kt, nkp, hd, g.scale, s);  // q rows are read before out (which may alias q) is written
-  float inv[R];
-  for (int r = 0; r < R; ++r) inv[r] = softmax_unnormalised(s + std::ptrdiff_t(r) * nkp, n);
-  const float* vbase = g.v + col;
+void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n, int hd, const float* inv,
+                         float* const* out) {
   int j = 0;
-  for (; j + 16 <= hd; j += 16) weighted_values<R, 4>(s, nkp, vbase, g.ldv, n, j, inv, out);
-  for (; j + 4 <= hd; j += 4) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out);
-  for (; j < hd; ++j) {  // channel tail: the same multiply-adds, one lane
+  for (; j + 16 <= hd; j += 16) weighted_values<R, 4>(s, nkp, v, ldv, n, j, inv, out);
+  for (; j + 4 <= hd; j += 4) weighted_values<R, 1>(s, nkp, v, ldv, n, j, inv, out);
+  for (; j < hd; ++j) {
     for (int r = 0; r < R; ++r) {
       float acc = 0.0f;
       const float* pr = s + std::ptrdiff_t(r) * nkp;
-      for (int t = 0; t < n; ++t) acc = std::fma(pr[t], vbase[std::ptrdiff_t(t) * g.ldv + j], acc);
+      for (int t = 0; t < n; ++t) acc = std::fma(pr[t], v[std::ptrdiff_t(t) * ldv + j], acc);
       out[r][j] = acc * inv[r];
     }
   }

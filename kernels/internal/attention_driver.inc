@@ -1,7 +1,11 @@
 // The ISA-independent half of the SIMD attention kernels (float_ops.h), included by
-// kernels/x86/avx2_float_ops.cc and kernels/arm/neon_float_ops.cc inside their anonymous
-// namespace after they define kRows, kKeyTile and attention_rows<R> (R = 1..kRows query rows:
-// scores against the transposed keys, softmax, weighted values). Not a standalone header.
+// kernels/x86/avx2_float_ops.cc, vnni_float_ops.cc and kernels/arm/neon_float_ops.cc inside their
+// anonymous namespace after they define, for R = 1..kRows query rows:
+//   kRows, kKeyTile                       the tile sizes
+//   score_rows<R>(q, kt, nkp, hd, scale, s)   s[r][t] = scale <q_r, k_t> against transposed keys
+//   softmax_unnormalised(s_row, n) -> 1/sum   exp(s - max) in place
+//   weighted_value_rows<R>(s, nkp, v, ldv, n, hd, inv, out)   out_r = inv_r sum_t s[r][t] v_t
+// Not a standalone header.
 
 int padded_keys(int n_keys) { return (n_keys + kKeyTile - 1) / kKeyTile * kKeyTile; }
 
@@ -19,6 +23,22 @@ void transpose_keys(const ref::AttentionArgs& g, std::ptrdiff_t col, int nkp, fl
   }
   for (int d = 0; d < hd; ++d)
     for (int t = g.n_keys; t < nkp; ++t) kt[std::ptrdiff_t(d) * nkp + t] = 0.0f;
+}
+
+// R query rows from q0: their q rows are read (scores) before their out rows, which may alias
+// them, are written.
+template <int R>
+void attention_rows(const ref::AttentionArgs& g, std::ptrdiff_t col, int q0, const float* kt, int nkp, float* s) {
+  const float* q[R];
+  float* out[R];
+  for (int r = 0; r < R; ++r) {
+    q[r] = g.q + std::ptrdiff_t(q0 + r) * g.ldq + col;
+    out[r] = g.out + std::ptrdiff_t(q0 + r) * g.ldo + col;
+  }
+  score_rows<R>(q, kt, nkp, g.head_dim, g.scale, s);
+  float inv[R];
+  for (int r = 0; r < R; ++r) inv[r] = softmax_unnormalised(s + std::ptrdiff_t(r) * nkp, g.n_keys);
+  weighted_value_rows<R>(s, nkp, g.v + col, g.ldv, g.n_keys, g.head_dim, inv, out);
 }
 
 void attention(const ref::AttentionArgs& g, int head, int q_begin, int q_end, float* scratch) {

@@ -16,8 +16,6 @@
 namespace dvo::kernels::detail {
 namespace {
 
-using ref::AttentionArgs;
-
 constexpr int kRows = 4;     // query rows per tile
 constexpr int kKeyTile = 16; // keys per score tile (two ymm)
 
@@ -140,24 +138,15 @@ void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, in
   }
 }
 
+// Every channel of R rows: 16-channel tiles, then 8, then a masked tail.
 template <int R>
-void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const float* kt, int nkp, float* s) {
-  const int hd = g.head_dim, n = g.n_keys;
-  const float* q[R];
-  float* out[R];
-  for (int r = 0; r < R; ++r) {
-    q[r] = g.q + std::ptrdiff_t(q0 + r) * g.ldq + col;
-    out[r] = g.out + std::ptrdiff_t(q0 + r) * g.ldo + col;
-  }
-  score_rows<R>(q, kt, nkp, hd, g.scale, s);  // reads q rows before out (which may alias q) is written
-  float inv[R];
-  for (int r = 0; r < R; ++r) inv[r] = softmax_unnormalised(s + std::ptrdiff_t(r) * nkp, n);
-  const float* vbase = g.v + col;
+void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n, int hd, const float* inv,
+                         float* const* out) {
   const __m256i none = _mm256_setzero_si256();
   int j = 0;
-  for (; j + 16 <= hd; j += 16) weighted_values<R, 2>(s, nkp, vbase, g.ldv, n, j, inv, out, none, false);
-  for (; j + 8 <= hd; j += 8) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, none, false);
-  if (j < hd) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, lane_mask(hd - j), true);
+  for (; j + 16 <= hd; j += 16) weighted_values<R, 2>(s, nkp, v, ldv, n, j, inv, out, none, false);
+  for (; j + 8 <= hd; j += 8) weighted_values<R, 1>(s, nkp, v, ldv, n, j, inv, out, none, false);
+  if (j < hd) weighted_values<R, 1>(s, nkp, v, ldv, n, j, inv, out, lane_mask(hd - j), true);
 }
 
 #include "internal/attention_driver.inc"

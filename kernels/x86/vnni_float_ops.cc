@@ -18,8 +18,6 @@
 namespace dvo::kernels::detail {
 namespace {
 
-using ref::AttentionArgs;
-
 constexpr int kRows = 4;
 constexpr int kKeyTile = 32;  // two zmm
 
@@ -127,23 +125,14 @@ void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, in
   }
 }
 
+// Every channel of R rows: 32-channel tiles, then a masked 32- or 16-channel tail.
 template <int R>
-void attention_rows(const AttentionArgs& g, std::ptrdiff_t col, int q0, const float* kt, int nkp, float* s) {
-  const int hd = g.head_dim, n = g.n_keys;
-  const float* q[R];
-  float* out[R];
-  for (int r = 0; r < R; ++r) {
-    q[r] = g.q + std::ptrdiff_t(q0 + r) * g.ldq + col;
-    out[r] = g.out + std::ptrdiff_t(q0 + r) * g.ldo + col;
-  }
-  score_rows<R>(q, kt, nkp, hd, g.scale, s);  // q rows are read before out (which may alias q) is written
-  float inv[R];
-  for (int r = 0; r < R; ++r) inv[r] = softmax_unnormalised(s + std::ptrdiff_t(r) * nkp, n);
-  const float* vbase = g.v + col;
+void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n, int hd, const float* inv,
+                         float* const* out) {
   int j = 0;
-  for (; j + 32 <= hd; j += 32) weighted_values<R, 2>(s, nkp, vbase, g.ldv, n, j, inv, out, 0xffff);
-  if (hd - j > 16) weighted_values<R, 2>(s, nkp, vbase, g.ldv, n, j, inv, out, first_lanes(hd - j - 16));
-  else if (hd > j) weighted_values<R, 1>(s, nkp, vbase, g.ldv, n, j, inv, out, first_lanes(hd - j));
+  for (; j + 32 <= hd; j += 32) weighted_values<R, 2>(s, nkp, v, ldv, n, j, inv, out, 0xffff);
+  if (hd - j > 16) weighted_values<R, 2>(s, nkp, v, ldv, n, j, inv, out, first_lanes(hd - j - 16));
+  else if (hd > j) weighted_values<R, 1>(s, nkp, v, ldv, n, j, inv, out, first_lanes(hd - j));
 }
 
 #include "internal/attention_driver.inc"

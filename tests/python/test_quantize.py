@@ -257,15 +257,19 @@ def run_stream(lib, path: str, family: str, frames) -> Dict[str, object]:
     return {"info": info, "results": results}
 
 
-def rotation_angle_deg(R: np.ndarray) -> float:
-    # atan2 of (sin, cos) of the angle: acos of the trace alone loses small angles to rounding.
-    s = 0.5 * math.sqrt((R[2, 1] - R[1, 2]) ** 2 + (R[0, 2] - R[2, 0]) ** 2 + (R[1, 0] - R[0, 1]) ** 2)
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    return math.degrees(math.atan2(s, c))
+def _load_dvo_outputs():
+    """tools/dvo_outputs.py (loaded from its file: tools/ is not a package). Its angle metrics are
+    the ones used here, so the cross-build comparison and these budgets measure the same thing."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("dvo_outputs", os.path.join(ROOT, "tools", "dvo_outputs.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
-def vector_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return math.degrees(math.atan2(np.linalg.norm(np.cross(a, b)), float(np.dot(a, b))))
+_DVO_OUTPUTS = _load_dvo_outputs()
+rotation_angle_deg = _DVO_OUTPUTS.rotation_angle_deg
+vector_angle_deg = _DVO_OUTPUTS.vector_angle_deg
 
 
 def rodrigues(r: np.ndarray) -> np.ndarray:
