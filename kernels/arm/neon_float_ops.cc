@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 #include "dvo/kernels/float_ops.h"
 
@@ -40,7 +41,9 @@ template <int R>
 void score_rows(const float* const* q, const float* kt, int nkp, int hd, float scale, float* s) {
   for (int t = 0; t < nkp; t += kKeyTile) {
     float32x4_t acc[R][4];
+    #pragma GCC unroll 8
     for (int r = 0; r < R; ++r)
+      #pragma GCC unroll 8
       for (int c = 0; c < 4; ++c) acc[r][c] = vdupq_n_f32(0.0f);
     const float* kp = kt + t;
     for (int d = 0; d < hd; ++d, kp += nkp) {
@@ -54,7 +57,9 @@ void score_rows(const float* const* q, const float* kt, int nkp, int hd, float s
         acc[r][3] = vfmaq_f32(acc[r][3], qv, k3);
       }
     }
+    #pragma GCC unroll 8
     for (int r = 0; r < R; ++r)
+      #pragma GCC unroll 8
       for (int c = 0; c < 4; ++c) vst1q_f32(s + std::ptrdiff_t(r) * nkp + t + 4 * c, vmulq_n_f32(acc[r][c], scale));
   }
 }
@@ -86,19 +91,25 @@ template <int R, int W>
 void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, int j0, const float* inv,
                      float* const* out) {
   float32x4_t acc[R][W];
+  #pragma GCC unroll 8
   for (int r = 0; r < R; ++r)
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) acc[r][w] = vdupq_n_f32(0.0f);
   const float* vr = v + j0;
   for (int t = 0; t < n; ++t, vr += ldv) {
     float32x4_t vv[W];
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) vv[w] = vld1q_f32(vr + 4 * w);
 #pragma GCC unroll 4
     for (int r = 0; r < R; ++r) {
       const float pb = p[std::ptrdiff_t(r) * nkp + t];
+      #pragma GCC unroll 8
       for (int w = 0; w < W; ++w) acc[r][w] = vfmaq_n_f32(acc[r][w], vv[w], pb);
     }
   }
+  #pragma GCC unroll 8
   for (int r = 0; r < R; ++r)
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) vst1q_f32(out[r] + j0 + 4 * w, vmulq_n_f32(acc[r][w], inv[r]));
 }
 
@@ -111,6 +122,7 @@ void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n
   for (; j + 16 <= hd; j += 16) weighted_values<R, 4>(s, nkp, v, ldv, n, j, inv, out);
   for (; j + 4 <= hd; j += 4) weighted_values<R, 1>(s, nkp, v, ldv, n, j, inv, out);
   for (; j < hd; ++j) {
+    #pragma GCC unroll 8
     for (int r = 0; r < R; ++r) {
       float acc = 0.0f;
       const float* pr = s + std::ptrdiff_t(r) * nkp;

@@ -10,6 +10,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 #include "internal/impl.h"
 
@@ -68,6 +69,7 @@ void score_rows(const float* const* q, const float* kt, int nkp, int hd, float s
   const __m256 sc = _mm256_set1_ps(scale);
   for (int t = 0; t < nkp; t += kKeyTile) {
     __m256 acc[R][2];
+    #pragma GCC unroll 8
     for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_ps();
     const float* kp = kt + t;
     for (int d = 0; d < hd; ++d, kp += nkp) {
@@ -79,6 +81,7 @@ void score_rows(const float* const* q, const float* kt, int nkp, int hd, float s
         acc[r][1] = _mm256_fmadd_ps(qv, k1, acc[r][1]);
       }
     }
+    #pragma GCC unroll 8
     for (int r = 0; r < R; ++r) {
       _mm256_storeu_ps(s + std::ptrdiff_t(r) * nkp + t, _mm256_mul_ps(acc[r][0], sc));
       _mm256_storeu_ps(s + std::ptrdiff_t(r) * nkp + t + 8, _mm256_mul_ps(acc[r][1], sc));
@@ -116,20 +119,26 @@ template <int R, int W>
 void weighted_values(const float* p, int nkp, const float* v, int ldv, int n, int j0, const float* inv,
                      float* const* out, __m256i tail_mask, bool masked) {
   __m256 acc[R][W];
+  #pragma GCC unroll 8
   for (int r = 0; r < R; ++r)
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) acc[r][w] = _mm256_setzero_ps();
   const float* vr = v + j0;
   for (int t = 0; t < n; ++t, vr += ldv) {
     __m256 vv[W];
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) vv[w] = masked ? _mm256_maskload_ps(vr + 8 * w, tail_mask) : _mm256_loadu_ps(vr + 8 * w);
 #pragma GCC unroll 4
     for (int r = 0; r < R; ++r) {
       const __m256 pb = _mm256_broadcast_ss(p + std::ptrdiff_t(r) * nkp + t);
+      #pragma GCC unroll 8
       for (int w = 0; w < W; ++w) acc[r][w] = _mm256_fmadd_ps(pb, vv[w], acc[r][w]);
     }
   }
+  #pragma GCC unroll 8
   for (int r = 0; r < R; ++r) {
     const __m256 s = _mm256_set1_ps(inv[r]);
+    #pragma GCC unroll 8
     for (int w = 0; w < W; ++w) {
       const __m256 o = _mm256_mul_ps(acc[r][w], s);
       if (masked) _mm256_maskstore_ps(out[r] + j0 + 8 * w, tail_mask, o);

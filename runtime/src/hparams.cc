@@ -31,9 +31,9 @@ constexpr int kMaxDepth = 256;
 constexpr int64_t kMaxElements = INT32_MAX;
 // The threads a session may use (session.cc's kMaxThreads): attention scratch is threads x N.
 constexpr int64_t kMaxSessionThreads = 64;
-// The largest attention scratch of any family per thread: keys padded to 16, x (head_dim + 4)
-// (kernels/x86/avx2_float_ops.cc, kernels/arm/neon_float_ops.cc).
-constexpr int64_t kAttentionKeyPad = 16, kAttentionRowTile = 4;
+// The largest attention scratch of any family per thread: keys padded to 32, x (2 head_dim + 4)
+// (transposed keys, packed values, 4 rows of scores: kernels/internal/attention_driver.inc).
+constexpr int64_t kAttentionKeyPad = 32, kAttentionRowTile = 4;
 // Normalised pixels and RoPE angles are float: keep them far below FLT_MAX (3.4e38).
 constexpr double kMaxFiniteMagnitude = 1e30;
 static_assert(sizeof(std::size_t) >= 8, "the arena bound above assumes a 64-bit size_t");
@@ -89,9 +89,9 @@ dvo_status check_derived_sizes(const HParams& h) {
   DVO_RETURN_IF_ERROR(check_elements("the adapter buffer (tokens x adapter_dim)", {n, h.adapter_dim}));
   const int64_t padded_keys = n + kAttentionKeyPad;
   DVO_RETURN_IF_ERROR(check_elements("the encoder attention scratch (threads x keys x head_dim)",
-                                     {kMaxSessionThreads, padded_keys, de / std::max(1, h.enc_heads) + kAttentionRowTile}));
+                                     {kMaxSessionThreads, padded_keys, 2 * (de / std::max(1, h.enc_heads)) + kAttentionRowTile}));
   DVO_RETURN_IF_ERROR(check_elements("the decoder attention scratch (threads x keys x head_dim)",
-                                     {kMaxSessionThreads, padded_keys, dd / std::max(1, h.dec_heads) + kAttentionRowTile}));
+                                     {kMaxSessionThreads, padded_keys, 2 * (dd / std::max(1, h.dec_heads)) + kAttentionRowTile}));
   // ops::attention's work items: heads x query ranges, at most heads x tokens.
   DVO_RETURN_IF_ERROR(check_elements("the encoder attention range (heads x tokens)", {h.enc_heads, n}));
   DVO_RETURN_IF_ERROR(check_elements("the decoder attention range (heads x tokens)", {h.dec_heads, n}));
