@@ -25,18 +25,13 @@
 // the input channels in order, from +0, then the epilogue: independent of the tile, the row range
 // and the ISA, so any split of the output rows gives the same bits and x86_avx2's convolutions
 // (same chain) agree bit for bit.
-#include <immintrin.h>
+#include "x86/avx512_intrinsics.h"
 
 #include <algorithm>
 #include <cstdint>
 
 #include "dvo/kernels/cpu.h"
 #include "internal/impl.h"
-
-#if defined(__GNUC__) && !defined(__clang__)
-// GCC 12's _mm512_cvtph_ps (avx512fintrin.h, "__m512 __Y = __Y;") trips -Wmaybe-uninitialized.
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
 
 namespace dvo::kernels::detail {
 

@@ -7,12 +7,7 @@
 // Micro-kernel: 8 rows x 3 panels (48 columns, 24 zmm accumulators); activations are broadcast
 // from the rows in place (no scratch). Every output is accumulated with FMA in k order, then
 // (+ bias) * alpha (+ c) as in the reference.
-// GCC 12's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_*() idiom.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-#include <immintrin.h>
+#include "x86/avx512_intrinsics.h"
 
 #include <algorithm>
 #include <cstring>

@@ -3,18 +3,12 @@
 // masks for the tails); LayerNorm and GELU are the AVX2 ones (LayerNorm must keep the reference's four
 // double lanes to stay bit-identical). CPUs with AVX-VNNI but no AVX-512 get the AVX2 table
 // (kernels/dispatch.cc).
-#include <immintrin.h>
+#include "x86/avx512_intrinsics.h"
 
 #include <cstdint>
 #include <cstring>
 
 #include "internal/impl.h"
-
-// GCC 12's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_*() idiom.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
 
 namespace dvo::kernels::detail {
 namespace {

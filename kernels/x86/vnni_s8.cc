@@ -19,12 +19,7 @@
 // weight vectors and one 4-byte broadcast per row. All rows of the call are quantised once up
 // front (the quantisation is amortised over the whole n), then column tiles sweep row blocks so a
 // tile's weights stay in L1/L2 while every row block reads them.
-// GCC 12's AVX-512 headers trip -Wuninitialized on their own _mm512_undefined_*() idiom.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-#include <immintrin.h>
+#include "x86/avx512_intrinsics.h"
 
 #include <algorithm>
 #include <atomic>

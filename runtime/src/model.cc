@@ -52,6 +52,7 @@ dvo_status Model::choose_family(const dvo_model_options& options) {
   if (!kernels::family_runs_here(family_))
     return fail(DVO_ERROR_UNSUPPORTED, "kernel family %s cannot run on this CPU or is not in this build",
                 kernels::family_name(family_));
+  float_ops_ = &kernels::float_ops(family_);
   return DVO_OK;
 }
 

@@ -5,6 +5,7 @@
 #include <memory>
 #include <string>
 
+#include "dvo/kernels/float_ops.h"
 #include "hparams.h"
 #include "model_file.h"
 #include "weights.h"
@@ -17,6 +18,8 @@ class Model {
   dvo_status open_memory(const void* data, std::size_t size, const dvo_model_options& options);
 
   kernels::Family family() const { return family_; }
+  // The family's float ops (attention, LayerNorm, GELU), looked up once when the family is chosen.
+  const kernels::FloatOps& float_ops() const { return *float_ops_; }
   const PackedStorage& packed() const { return packed_; }
   double load_ms() const { return load_ms_; }
 
@@ -35,6 +38,7 @@ class Model {
 
   ModelFile file_;
   kernels::Family family_ = kernels::Family::kReference;
+  const kernels::FloatOps* float_ops_ = &kernels::float_ops(kernels::Family::kReference);
   PackedStorage packed_;
   double load_ms_ = 0;
   HParams hp_;

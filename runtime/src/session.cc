@@ -138,7 +138,7 @@ void Session::run_program(ExecContext& ctx) {
   const ops::RopeTables* dec_rope = hp.rope ? &p_.dec_rope : nullptr;
   stages::Hooks hooks;
   ctx.set_kernel_scratch(p_.kernel_scratch, kernel_scratch_bytes_);
-  ctx.set_float_ops(&kernels::float_ops(model_->family()));
+  ctx.set_float_ops(&model_->float_ops());
 
   const ops::Mat patches = ops::new_mat(ctx, n, hp.patch_values(), "input.patches");
   {
