@@ -59,6 +59,17 @@ def test_metrics_are_test_quantize_ones():
         np.testing.assert_array_equal(ours[k], theirs[k], err_msg=k)
 
 
+def test_angle_metrics_on_hand_made_cases():
+    # test_quantize.py takes these two from dvo_outputs.py, so check them against known angles.
+    for angle in (1e-6, 1e-3, 0.1, 1.0, 3.0):
+        axis = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+        R = test_quantize.rodrigues(axis * angle)
+        assert dvo_outputs.rotation_angle_deg(R) == pytest.approx(np.degrees(angle), rel=1e-9, abs=1e-12)
+    assert dvo_outputs.vector_angle_deg(np.array([1.0, 0, 0]), np.array([0, 2.0, 0])) == pytest.approx(90.0)
+    assert dvo_outputs.vector_angle_deg(np.array([1.0, 1, 0]), np.array([3.0, 0, 0])) == pytest.approx(45.0)
+    assert dvo_outputs.vector_angle_deg(np.array([1.0, 0, 0]), np.array([-1.0, 1e-9, 0])) == pytest.approx(180.0)
+
+
 def test_budgets_are_the_documented_ones():
     b = dict((p, dict(v)) for p, v in dvo_outputs.BUDGETS.items())
     assert b["int8"] == {"absrel": test_quantize.INT8_DEPTH_ABSREL, "rotation_deg": test_quantize.INT8_ROTATION_DEG,
