@@ -153,8 +153,8 @@ inline std::size_t attention_scratch_floats(const ExecContext& ctx, int n_keys, 
 // Multi-head softmax attention; `scores` holds num_threads slices of attention_scratch_floats.
 // Work items are (head, query range): whole heads when there are enough of them to keep every
 // thread busy (heads >= 2 x threads: a family's per-item setup, such as transposing the head's
-// keys, is then paid once per head), else each head split into ceil(4 x threads / heads) ranges. Every family computes a
-// row from its own query only, so the split never changes the bits.
+// keys, is then paid once per head), else each head split into ceil(4 x threads / heads) ranges.
+// Every family computes a row from its own query only, so the split never changes the bits.
 inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat& v, const Mat& out,
                       int heads, Buffer scores) {
   ctx.op({q.buf, kmat.buf, v.buf, out.buf, scores}, [&] {
