@@ -46,6 +46,7 @@ def parse_args(argv=None):
     p.add_argument("--max-depth", type=float)
     p.add_argument("--croco-checkpoint", help="official CroCo weights (CroCo.pth, CroCo_V2_*.pth)")
     p.add_argument("--init-checkpoint", help="a CroCo-DVO training checkpoint to start from")
+    p.add_argument("--pose-prior", help="poses from scripts/align_pairs.py to bootstrap the training (docs/TRAINING.md)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--freeze-backbone", dest="freeze_backbone", action="store_const", const=True)
     g.add_argument("--full-finetune", dest="freeze_backbone", action="store_const", const=False,

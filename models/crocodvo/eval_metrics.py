@@ -133,6 +133,22 @@ def rpe_translation(pred_poses: np.ndarray, gt_poses: np.ndarray) -> float:
     return float(np.linalg.norm(s * ps - gs, axis=1).mean())
 
 
+def constant_motion_ate(gt_poses: np.ndarray) -> float:
+    """ATE RMSE of the best input-independent odometry: the sequence's own mean relative motion
+    (mean axis-angle, mean translation of its consecutive ground-truth poses) repeated at every
+    frame. A pose output that ignores its input can reach this, so a trained pose should beat it,
+    not only the zero-motion baseline."""
+    import torch
+    from .align import matrix_to_pose6
+    from .geometry import pose6_to_matrix
+    gt = np.asarray(gt_poses, dtype=np.float64)
+    rel = np.stack([np.linalg.inv(gt[i]) @ gt[i + 1] for i in range(len(gt) - 1)])
+    mean6 = matrix_to_pose6(torch.from_numpy(rel)).mean(0, keepdim=True)
+    step = pose6_to_matrix(mean6)[0].numpy()
+    pred = chain_relative_poses([step] * len(rel))
+    return ate(pred[:, :3, 3], gt[:, :3, 3])["ate_rmse"]
+
+
 # ---- a model on a sequence ----------------------------------------------------------------
 def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Optional[Sequence[np.ndarray]],
                       gt_poses: Optional[np.ndarray], min_depth: float = 1e-3, max_depth: float = 10.0,
@@ -142,7 +158,7 @@ def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Opti
 
     frames_uint8: [H, W, 3]; gt_depths: metres at any resolution (predictions are resized
     bilinearly to it); gt_poses: camera-to-world [N, 4, 4]. With baselines, also the
-    constant-depth AbsRel and the zero-motion ATE."""
+    constant-depth AbsRel and the zero-motion and constant-motion ATE."""
     from .stream import run_stream
     import torch.nn.functional as F
 
@@ -170,6 +186,7 @@ def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Opti
         if baselines:
             zero = np.zeros((len(gt_poses), 3))
             res["ate_rmse_zero_motion"] = ate(zero, gt_poses[:, :3, 3])["ate_rmse"]
+            res["ate_rmse_constant_motion"] = constant_motion_ate(gt_poses)
         # path lengths, for the scale story
         res["gt_path_length"] = float(np.linalg.norm(np.diff(gt_poses[:, :3, 3], axis=0), axis=1).sum())
     return res

@@ -45,7 +45,7 @@ from .checkpoint import (config_from_croco, load_croco_backbone, load_training_c
                          parse_croco_kwargs, save_training_checkpoint)
 from .config import DVOConfig, get_config
 from .dpt import DPTHead
-from .losses import LossWeights, gaussian_blur, model_pair_loss
+from .losses import LossWeights, gaussian_blur, model_pair_loss, pair_loss
 from .model import CroCoDVO, freeze_backbone_for_adapters
 
 # ---- recipes ----------------------------------------------------------------------------------
@@ -82,7 +82,8 @@ class TrainConfig:
     init_checkpoint: Optional[str] = None    # a CroCo-DVO training checkpoint to start from
     freeze_backbone: Optional[bool] = None   # None: frozen exactly for the "+ad" variants
     depth_init: Optional[float] = None       # initial depth [m] set through the last depth bias
-    pose_init: str = "default"               # "zero": pose_head.fc2 zeroed, the first poses are I
+    pose_init: str = "default"               # "zero": pose_head.fc2 zeroed, the first poses are I;
+                                             # "difference": also fc1 on enc_prev - enc_cur (difference_pose_head)
     # optimisation
     epochs: int = 50
     max_steps: Optional[int] = None        # overrides epochs when set
@@ -90,6 +91,7 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 0.01             # on weight matrices / kernels only
     betas: Tuple[float, float] = (0.9, 0.999)
+    pose_head_lr_mult: float = 1.0        # the pose head's lr = lr * this (its last layer starts at 0)
     lr_schedule: str = "constant"          # constant | cosine
     warmup_steps: int = 0
     min_lr_ratio: float = 0.1              # cosine floor, as a fraction of lr
@@ -105,6 +107,12 @@ class TrainConfig:
     # over photo_blur_steps steps (0: constant)
     photo_blur_sigma: float = 0.0
     photo_blur_steps: int = 0
+    # pose bootstrap (not in the paper; crocodvo.align): a file from scripts/align_pairs.py. For
+    # the first pose_prior_steps steps (None: all) the loss warps with the prior's pose, not the
+    # network's, and pose_prior_weight * pose_prior_loss pulls the network's pose onto it.
+    pose_prior: Optional[str] = None
+    pose_prior_steps: Optional[int] = None
+    pose_prior_weight: float = 0.1
     # bookkeeping
     seed: int = 0
     out_dir: str = "runs/crocodvo"
@@ -150,9 +158,14 @@ PRESETS: Dict[str, Dict[str, Any]] = {
                  max_depth=200.0),
     # The bundled model's CPU recipe (docs/TRAINING.md): crocodvo-small, all weights trained
     # (there is no pretrained small CroCo to freeze), frame strides 1-4 for parallax.
+    # With a pose prior (scripts/align_pairs.py, --pose-prior): its translations are at the
+    # alignment's constant depth of 3 m, hence depth_init; the pose head starts on the token
+    # difference, with raw outputs in radians and metres (scales 1) and a 10x learning rate.
     "synthetic-small": dict(dataset="synthetic", model_config="crocodvo-small", variant="dvo+dpt+ad",
                             img_width=160, img_height=128, min_depth=0.1, max_depth=10.0,
-                            freeze_backbone=False, pose_init="zero", epochs=1000, max_steps=4000, batch_size=4, lr=2e-4,
+                            model_overrides={"pose_rot_scale": 1.0, "pose_trans_scale": 1.0},
+                            freeze_backbone=False, pose_init="difference", depth_init=3.0,
+                            pose_head_lr_mult=10.0, epochs=1000, max_steps=4000, batch_size=4, lr=3e-4,
                             lr_schedule="cosine", warmup_steps=100, grad_clip=1.0,
                             strides=[1, 2, 3, 4], cache_frames=True, log_every=20, eval_every=500,
                             ckpt_every=250, threads=1, eval_max_frames=90),
@@ -268,6 +281,27 @@ def zero_pose_head(model: CroCoDVO) -> None:
         model.pose_head.fc2.bias.zero_()
 
 
+def difference_pose_head(model: CroCoDVO) -> None:
+    """pose_head.fc1 made to see enc_prev - enc_cur (hidden units in pairs of opposite sign, so
+    the pair passes the difference through the ReLU unchanged), fc2 = 0.
+
+    Why: at the start the two frames' tokens are nearly alike, so a random fc1 gives nearly the
+    same output for (cur, prev) and (prev, cur) while the two directions' motions are opposite;
+    the pose that fits both is zero motion, and the gradient towards telling them apart is
+    second order. On the difference the two directions start opposite. Only the initial values
+    change: the head is the same layer pair (the runtime does not know)."""
+    head = model.pose_head
+    dim, hidden = head.fc1.in_features // 2, head.fc1.out_features
+    half = hidden // 2
+    with torch.no_grad():
+        w = head.fc1.weight
+        w[:, dim:] = -w[:, :dim]
+        w[half:2 * half] = -w[:half]
+        head.fc1.bias.zero_()
+        head.fc2.weight.zero_()
+        head.fc2.bias.zero_()
+
+
 def build_model(tcfg: TrainConfig, log=print) -> Tuple[CroCoDVO, DVOConfig]:
     croco = None
     if tcfg.croco_checkpoint:
@@ -288,21 +322,26 @@ def build_model(tcfg: TrainConfig, log=print) -> Tuple[CroCoDVO, DVOConfig]:
             set_initial_depth(model, tcfg.depth_init)
         if tcfg.pose_init == "zero":
             zero_pose_head(model)
+        elif tcfg.pose_init == "difference":
+            difference_pose_head(model)
         elif tcfg.pose_init != "default":
-            raise ValueError(f"pose_init must be 'default' or 'zero', got {tcfg.pose_init!r}")
+            raise ValueError(f"pose_init must be 'default', 'zero' or 'difference', got {tcfg.pose_init!r}")
     freeze = tcfg.freeze_backbone if tcfg.freeze_backbone is not None else cfg.variant.endswith("+ad")
     if freeze:
         freeze_backbone_for_adapters(model)
     return model, cfg
 
 
-def _param_groups(model: nn.Module, weight_decay: float):
-    decay, no_decay = [], []
+def _param_groups(model: nn.Module, weight_decay: float, pose_head_lr_mult: float = 1.0):
+    """Weight decay on matrices and kernels only; the pose head's learning rate times its
+    multiplier ('lr_mult', applied by Trainer.train_step)."""
+    groups: Dict[Tuple[bool, bool], List[nn.Parameter]] = {}
     for name, p in model.named_parameters():
-        if not p.requires_grad:
-            continue
-        (decay if p.dim() >= 2 else no_decay).append(p)
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+        if p.requires_grad:
+            groups.setdefault((p.dim() >= 2, name.startswith("pose_head.")), []).append(p)
+    return [{"params": ps, "weight_decay": weight_decay if decays else 0.0,
+             "lr_mult": pose_head_lr_mult if pose else 1.0}
+            for (decays, pose), ps in sorted(groups.items())]
 
 
 def lr_at(tcfg: TrainConfig, step: int, total: int) -> float:
@@ -371,8 +410,8 @@ class Trainer:
         self.cfg = cfg
         self.model = model.to(self.dist.device)
         self.trainable = [n for n, p in self.model.named_parameters() if p.requires_grad]
-        self.optimizer = torch.optim.AdamW(_param_groups(self.model, tcfg.weight_decay), lr=tcfg.lr,
-                                           betas=tuple(tcfg.betas))
+        groups = _param_groups(self.model, tcfg.weight_decay, tcfg.pose_head_lr_mult)
+        self.optimizer = torch.optim.AdamW(groups, lr=tcfg.lr, betas=tuple(tcfg.betas))
         self.pair = PairForward(self.model)
         if self.dist.distributed:
             # DPT(E) leaves the decoder without gradient: DDP must be told.
@@ -395,6 +434,13 @@ class Trainer:
         self.total_steps = tcfg.max_steps or tcfg.epochs * self.steps_per_epoch
         self.step = 0
         self.weights = tcfg.loss_weights()
+        self.pose_prior = None
+        if tcfg.pose_prior:
+            from .align import PosePrior
+            self.pose_prior = PosePrior.load(tcfg.pose_prior)
+            self.log(f"pose prior {tcfg.pose_prior}: {len(self.pose_prior.steps)} consecutive poses "
+                     f"(depth {self.pose_prior.depth} m), used for "
+                     f"{tcfg.pose_prior_steps if tcfg.pose_prior_steps is not None else 'all'} steps")
         self.history: List[Dict[str, Any]] = []
         if tcfg.resume:
             path = os.path.join(tcfg.out_dir, "checkpoint.pth") if tcfg.resume == "auto" else tcfg.resume
@@ -471,12 +517,21 @@ class Trainer:
         std = torch.tensor(self.cfg.std, device=dev).view(1, 3, 1, 1)
         lr = lr_at(self.tcfg, self.step, self.total_steps)
         for g in self.optimizer.param_groups:
-            g["lr"] = lr
+            g["lr"] = lr * g.get("lr_mult", 1.0)
         self.pair.train()
         out_cur, out_prev = self.pair((cur - mean) / std, (prev - mean) / std)
         sigma = blur_sigma_at(self.tcfg, self.step)
-        terms = model_pair_loss(out_cur, out_prev, gaussian_blur(cur, sigma), gaussian_blur(prev, sigma), K,
-                                self.weights)
+        img_cur, img_prev = gaussian_blur(cur, sigma), gaussian_blur(prev, sigma)
+        prior = self._prior_poses(batch)
+        if prior is None:
+            terms = model_pair_loss(out_cur, out_prev, img_cur, img_prev, K, self.weights)
+        else:
+            from .align import pose_prior_loss
+            terms = pair_loss(img_cur, img_prev, out_cur.depth, out_prev.depth, prior, torch.linalg.inv(prior), K,
+                              self.weights)
+            reg = pose_prior_loss(out_cur.pose6, out_prev.pose6, prior, self.pose_prior)
+            terms["loss"] = terms["loss"] + self.tcfg.pose_prior_weight * reg
+            terms["pose_prior"] = reg.detach()
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         if self.tcfg.grad_clip:
@@ -492,6 +547,14 @@ class Trainer:
         stats["lr"] = lr
         stats["blur_sigma"] = sigma
         return stats
+
+    def _prior_poses(self, batch) -> Optional[torch.Tensor]:
+        """The prior's T_prev_cur for the batch while the bootstrap lasts, else None."""
+        t = self.tcfg
+        if self.pose_prior is None or (t.pose_prior_steps is not None and self.step >= t.pose_prior_steps):
+            return None
+        names = [s.name for s in self.train_set.sequences]
+        return self.pose_prior.lookup_batch(names, batch["index"]).to(self.dist.device)
 
     def _reduce(self, stats: Dict[str, float]) -> Dict[str, float]:
         if not self.dist.distributed:
@@ -549,7 +612,8 @@ class Trainer:
                 acc.append(self.train_step(batch))
                 if self.step % t.log_every == 0 or self.step == self.total_steps:
                     now = time.time()
-                    mean = {k: float(np.mean([a[k] for a in acc])) for k in acc[0]}
+                    keys = [k for k in acc[0] if all(k in a for a in acc)]  # pose_prior ends mid-window
+                    mean = {k: float(np.mean([a[k] for a in acc])) for k in keys}
                     mean = self._reduce(mean)
                     rate = (self.step - last_step) * t.batch_size / max(now - last_t, 1e-9)
                     rec = {"type": "train", "step": self.step, "epoch": epoch, **mean,
@@ -559,7 +623,8 @@ class Trainer:
                              f"(Lp^m {mean['photometric']:.4f} Lg {mean['geometric']:.4f} "
                              f"Ls {mean['smoothness']:.4f}) lr {mean['lr']:.2e} "
                              f"|t| {mean['trans_norm']:.4f} rot {mean['rot_deg']:.2f}deg "
-                             f"{rate:.1f} pairs/s")
+                             + (f"prior {mean['pose_prior']:.3f} " if "pose_prior" in mean else "")
+                             + f"{rate:.1f} pairs/s")
                     last_t, last_step, acc = now, self.step, []
                 if t.eval_every and self.step % t.eval_every == 0 and self.step != self.total_steps:
                     self.evaluate()

@@ -77,6 +77,20 @@ def test_sim3_alignment_and_ate():
     assert zero == pytest.approx(np.sqrt(((gt - gt.mean(0)) ** 2).sum(1).mean()))
 
 
+def test_constant_motion_baseline():
+    from crocodvo.eval_metrics import constant_motion_ate
+    from crocodvo.geometry import pose6_to_matrix
+    step = pose6_to_matrix(torch.tensor([[0.0, 0.02, 0.01, 0.03, 0.0, 0.1]], dtype=torch.float64))[0].numpy()
+    steady = chain_relative_poses([step] * 20)
+    assert constant_motion_ate(steady) < 1e-9  # a constant velocity is its own best constant
+    rng = np.random.default_rng(4)
+    six = torch.from_numpy(rng.normal(size=(20, 6)) * [0.03, 0.03, 0.03, 0.05, 0.05, 0.05])
+    wander = chain_relative_poses(list(pose6_to_matrix(six).numpy()))
+    base = constant_motion_ate(wander)
+    # Sim(3) alignment may scale a path to a point, so no path scores worse than zero motion.
+    assert 0.01 < base <= ate(np.zeros((21, 3)), wander[:, :3, 3])["ate_rmse"] + 1e-12
+
+
 def test_chain_relative_poses():
     step = np.eye(4)
     step[:3, 3] = [0.0, 0.0, 0.1]
