@@ -13,8 +13,9 @@ stores Linear and convolution weights as IEEE half (biases, norms, positional ta
 transposed convolutions stay fp32). int8 stores Linear weights (with the patch embedding and the
 DPT 1x1 convolutions, which the runtime runs as Linear layers) as symmetric per-output-channel
 int8; 3x3 convolutions, which have no int8 kernels, as --int8-convs (default fp16). --precision
-int8 makes the encoder and decoder int8 but for their attention output projections, and the
-other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS). Per stage (patch_embed, encoder, decoder (with
+int8 makes the encoder and decoder int8 but for their attention output projections, the pose
+head fp32 and the other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS); --precision fp16 keeps the
+pose head fp32 too (FP32_STAGES). Per stage (patch_embed, encoder, decoder (with
 decoder_embed), linear_head, dpt, pose) and per layer (module name) overrides refine --precision. Activations of int8 layers are quantised per token at
 run time, or with static scales calibrated on frames (--calibrate); the calibration prints a
 per-layer error report (and --report writes it as JSON). --pack writes the int8/fp16 Linear
@@ -64,7 +65,13 @@ DEFAULT_INT8_CONVS = "fp16"
 # patch embedding, the DPT 1x1 convolutions and the pose head each cost a large share of the
 # int8 error budget for a small share of the multiply-adds). --stage-precision overrides.
 INT8_RECIPE = {"patch_embed": "fp16", "encoder": "int8", "decoder": "int8", "linear_head": "fp16",
-               "dpt": "fp16", "pose": "fp16"}
+               "dpt": "fp16", "pose": "fp32"}
+# Stages that --precision fp16 and int8 keep fp32 (--stage-precision overrides). The pose head's
+# first layer subtracts the two frames' tokens (on a trained model its two halves nearly cancel,
+# crocodvo.train.difference_pose_head), which amplifies any rounding of its weights: with only
+# the pose head fp16 the bundled trained model's pose6 relative L2 is 0.013 against the 1e-3
+# budget (docs/QUANTIZATION.md). It is about 5,000 weights.
+FP32_STAGES = ("pose",)
 # Inside the recipe's int8 stages the attention output projections (attn.proj, cross_attn.proj;
 # 1/12 of an encoder block's and 2/16 of a decoder block's Linear multiply-adds) stay fp16. On the
 # bundled model their input is >99.9% the same vector for every token (near-uniform attention), so
@@ -521,7 +528,10 @@ def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=No
     plan = {}
     for name, kind in kinds.items():
         stage = stage_of(name)
-        prec = stages.get(stage, recipe_precision(name, stage) if precision == "int8" else precision)
+        default = recipe_precision(name, stage) if precision == "int8" else precision
+        if stage in FP32_STAGES:
+            default = "fp32"
+        prec = stages.get(stage, default)
         best = None
         for key in layers:
             if name == key or name.startswith(key + "."):
@@ -544,7 +554,9 @@ def _summary(plan: Mapping[str, Tuple[str, str, str, str]]) -> str:
     if len(req) == 1:
         return req.pop()
     if all(p[2] == recipe_precision(m, p[1]) for m, p in plan.items()):
-        return "int8 (encoder, decoder except attention output projections; fp16 elsewhere)"
+        return "int8 (encoder, decoder except attention output projections; pose head fp32; fp16 elsewhere)"
+    if all(p[2] == ("fp32" if p[1] in FP32_STAGES else "fp16") for p in plan.values()):
+        return "fp16 (pose head fp32)"
     parts = []
     for st in STAGES:
         ps = sorted({p[2] for p in plan.values() if p[1] == st})

@@ -38,7 +38,7 @@ import os
 import platform
 import subprocess
 import sys
-from typing import Callable, Dict, List, NamedTuple, Optional, Union
+from typing import Callable, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 import pytest
@@ -58,8 +58,7 @@ DVO_PACK = os.path.join(BUILD, "converter", "dvo_pack")
 CLI = os.path.join(ROOT, "converter", "dvo_convert")
 SAMPLE = os.path.join(ROOT, "data", "sample_stream")
 BUNDLED_RANDOM = os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo")
-# The bundled trained model's checkpoint, once the training work ships it next to its .dvo.
-# To measure it, add to MODELS:  ModelCase("crocodvo-small-trained", TRAINED_CHECKPOINT, TRAINED_DVO)
+# The bundled trained model (scripts/make_trained_model.sh) and its checkpoint.
 TRAINED_CHECKPOINT = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.pth")
 TRAINED_DVO = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
 
@@ -228,10 +227,24 @@ class ModelCase(NamedTuple):
     name: str
     checkpoint: Union[str, Callable[[str], str]]  # a path, or a function writing one into a folder
     bundled: Optional[str] = None                 # the bundled .dvo its fp32 conversion must equal
+    # convert() options of the int8 / fp16 files measured (None: the plain --precision recipe),
+    # and extra dvo_convert arguments of the static-activation file of c.
+    int8_options: Optional[Dict[str, object]] = None
+    fp16_options: Optional[Dict[str, object]] = None
+    static_args: Tuple[str, ...] = ()
 
+
+# The trained model's pose reads the difference of the two frames' encoder tokens, which magnifies
+# any rounding of what feeds it (docs/QUANTIZATION.md, "The bundled trained model"): its int8 file
+# is made with --auto-precision on the sample frames (scripts/make_trained_model.sh), and in fp16
+# the patch embedding and the encoder stay fp32.
+TRAINED_INT8 = {"precision": "int8", "auto_precision": True, "calibrate": os.path.join(SAMPLE, "rgb")}
+TRAINED_FP16 = {"precision": "fp16", "stage_precision": "patch_embed=fp32,encoder=fp32"}
 
 MODELS: List[ModelCase] = [
     ModelCase("crocodvo-small-dpt-ad", random_zoo_checkpoint, BUNDLED_RANDOM),
+    ModelCase("crocodvo-small-trained", TRAINED_CHECKPOINT, TRAINED_DVO, TRAINED_INT8, TRAINED_FP16,
+              ("--auto-precision",)),
 ]
 
 RUN_FAMILIES = ("auto", "reference")
@@ -303,17 +316,18 @@ def describe(tag: str, d: Dict[str, np.ndarray]) -> str:
 
 
 def measure(checkpoint: str, folder: str, families=RUN_FAMILIES, frames=None,
-            int8_options: Optional[Dict[str, object]] = None) -> Dict[str, object]:
+            int8_options: Optional[Dict[str, object]] = None,
+            fp16_options: Optional[Dict[str, object]] = None) -> Dict[str, object]:
     """Converts the checkpoint to fp32 / fp16 / int8 in `folder` and runs each on every family.
-    int8_options replace the "int8" file's convert() options (default: precision int8)."""
+    int8_options / fp16_options replace those files' convert() options (default: the precision)."""
     from dvo_convert import convert
     frames = sample_frames() if frames is None else frames
     lib = dvo_ctypes.load()
     paths = {}
+    chosen = {"fp32": None, "fp16": fp16_options, "int8": int8_options}
     for prec in ("fp32", "fp16", "int8"):
         paths[prec] = os.path.join(folder, f"{prec}.dvo")
-        options = dict(int8_options or {"precision": "int8"}) if prec == "int8" else {"precision": prec}
-        convert(checkpoint, paths[prec], **options)
+        convert(checkpoint, paths[prec], **dict(chosen[prec] or {"precision": prec}))
     runs = {(prec, fam): run_stream(lib, paths[prec], fam, frames) for prec in paths for fam in families}
     return {"checkpoint": checkpoint, "paths": paths, "runs": runs, "frames": frames, "lib": lib}
 
@@ -329,7 +343,7 @@ def model(request, tmp_path_factory):
     else:
         require_file(case.checkpoint, f"the checkpoint of {case.name}")
         ckpt = case.checkpoint
-    m = measure(ckpt, folder)
+    m = measure(ckpt, folder, int8_options=case.int8_options, fp16_options=case.fp16_options)
     m["case"] = case
     m["folder"] = folder
     return m
@@ -430,7 +444,7 @@ def test_prepacked_model_equals_packed_at_load(model):
     auto = model["runs"][("int8", "auto")]
     fam = _runtime_family(model)
     path = os.path.join(model["folder"], f"int8-{fam}.dvo")
-    convert(model["checkpoint"], path, precision="int8", pack=fam)
+    convert(model["checkpoint"], path, **dict(model["case"].int8_options or {"precision": "int8"}, pack=fam))
     run = run_stream(model["lib"], path, fam, model["frames"])
     assert run["info"]["packed_at_load"] < auto["info"]["packed_at_load"]
     for a, b in zip(run["results"], auto["results"]):
@@ -461,7 +475,8 @@ def test_calibrate_report_and_static_activations(model):
     out = os.path.join(model["folder"], "int8-static.dvo")
     rep_path = os.path.join(model["folder"], "report.json")
     r = subprocess.run([CLI, model["checkpoint"], "-o", out, "--precision", "int8", "--calibrate",
-                        os.path.join(SAMPLE, "rgb"), "--report", rep_path], capture_output=True, text=True, timeout=900)
+                        os.path.join(SAMPLE, "rgb"), "--report", rep_path, *model["case"].static_args],
+                       capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     assert "quantisation report (static activations" in r.stderr and "static activation scales" in r.stdout
     with open(rep_path) as f:

@@ -8,10 +8,10 @@ Corrupted copies of data/sample_stream (rendered by models/crocodvo/synthetic.py
   score lower than the same frames of the clean sequence. (With ground-truth poses a dropped frame
   is consistent, as it should be: tests/cpp/test_self_check.cc checks a drop against the
   one-frame motion instead.)
-* End to end with a trained model (to come with the bundled trained model, docs/TRAINING.md):
-  `dvo_run --self-check` on the clean and the corrupted streams; the model's own depth and
-  pose must score lower on the corrupted frames (and on the frame after a drop) than on the same
-  frames of the clean stream.
+* End to end with the bundled trained model (docs/TRAINING.md): `dvo_run --self-check` on the
+  clean and the occluded or dropped streams; the model's own depth and pose must score lower on
+  the corrupted frames (and on the frame after a drop) than on the same frames of the clean
+  stream. (Blur is not detected this way with this model; see the test.)
 """
 import json
 import os
@@ -30,6 +30,7 @@ DVO_EVAL = os.path.join(BUILD, "tools", "dvo_eval")
 DVO_RUN = os.path.join(BUILD, "tools", "dvo_run")
 SAMPLE = os.path.join(ROOT, "data", "sample_stream")
 RANDOM = os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo")
+TRAINED = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
 CORRUPT = (8, 16)  # frames corrupted in each copy
 
 
@@ -127,3 +128,17 @@ def test_dvo_run_self_check_plumbing(tmp_path):
     q = run_quality(tmp_path, RANDOM, SAMPLE, "random")
     assert q[0] == -1.0 and len(q) == 24
     assert all(0.0 <= v <= 1.0 for i, v in q.items() if i > 0)
+
+
+# Not "blur": with the trained model's own depth and pose a blurred frame scores higher than the
+# clean one (frame 8: 0.826 against 0.792; docs/EVALUATION.md): blur lowers the photometric error
+# that the model's imperfect motion leaves. The ground-truth test above covers blur.
+@pytest.mark.parametrize("kind", ["occlusion", "drop"])
+def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):
+    clean = run_quality(tmp_path, TRAINED, SAMPLE, "clean")
+    bad = run_quality(tmp_path, TRAINED, corrupted_copy(tmp_path, kind, occluder_depth=False), kind)
+    hit = [t + 1 for t in CORRUPT] if kind == "drop" else list(CORRUPT)  # after a drop: the frame after the gap
+    for i in hit:
+        assert bad[i] < clean[i], (kind, i, bad[i], clean[i])
+    others = [clean[i] for i in clean if i > 0 and i not in CORRUPT and i - 1 not in CORRUPT]
+    assert np.mean([bad[i] for i in hit]) < np.mean(others), (kind, bad, clean)

@@ -1,4 +1,6 @@
-"""The bundled demo model is what scripts/make_zoo.sh makes, byte for byte."""
+"""The bundled models are what their scripts make: the random-weight demo model (scripts/make_zoo.sh)
+and the trained model's .dvo files (the conversion step of scripts/make_trained_model.sh), byte
+for byte."""
 import os
 import subprocess
 
@@ -11,3 +13,19 @@ def test_zoo_model_regenerates_identically(tmp_path):
                    capture_output=True)
     committed = open(os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo"), "rb").read()
     assert out.read_bytes() == committed
+
+
+TRAINED_PTH = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.pth")
+
+
+def test_trained_model_files_are_the_conversion_of_its_checkpoint(tmp_path):
+    # scripts/make_trained_model.sh trains the checkpoint (40 minutes) and converts it; the
+    # conversion part is checked here: both shipped .dvo files, byte for byte.
+    convert = os.path.join(ROOT, "converter", "dvo_convert.py")
+    for name, extra in (("crocodvo-small-trained.dvo", []), ("crocodvo-small-trained-int8.dvo",
+                        ["--precision", "int8", "--auto-precision", "--calibrate", os.path.join(ROOT, "data", "sample_stream", "rgb")])):
+        out = tmp_path / name
+        subprocess.run(["/usr/bin/python3", convert, TRAINED_PTH, "-o", str(out), "--quiet"] + extra, check=True,
+                       capture_output=True)
+        committed = open(os.path.join(ROOT, "models", "zoo", name), "rb").read()
+        assert out.read_bytes() == committed, name

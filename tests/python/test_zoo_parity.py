@@ -26,9 +26,8 @@ class ZooModel(NamedTuple):
     checkpoint: Union[str, Callable[[str], str]]  # a path, or a function writing one into a folder
 
 
-ZOO: List[ZooModel] = [ZooModel("crocodvo-small-dpt-ad", BUNDLED_RANDOM, random_zoo_checkpoint)]
-if os.path.exists(TRAINED_DVO) or os.path.exists(TRAINED_CHECKPOINT):
-    ZOO.append(ZooModel("crocodvo-small-trained", TRAINED_DVO, TRAINED_CHECKPOINT))
+ZOO: List[ZooModel] = [ZooModel("crocodvo-small-dpt-ad", BUNDLED_RANDOM, random_zoo_checkpoint),
+                       ZooModel("crocodvo-small-trained", TRAINED_DVO, TRAINED_CHECKPOINT)]
 
 
 def rel_l2(a: np.ndarray, b: np.ndarray) -> float:
