@@ -5,7 +5,9 @@
         [--croco-checkpoint CroCo.pth] [--variant dvo+dpt+ad] [--eval-root /data/tum/fr3_walking]
     torchrun --nproc_per_node 8 scripts/train.py --preset kitti --data-root /data/kitti_raw \
         --split-file splits/eigen_zhou/train_files.txt --out runs/kitti
-    scripts/train.py --preset synthetic-small --data-root DIR --eval-root DIR/val --out runs/small
+    scripts/align_pairs.py --data-root DIR --out DIR/pose_prior.pt --jobs 2
+    scripts/train.py --preset synthetic-small --data-root DIR --pose-prior DIR/pose_prior.pt \
+        --eval-root DIR/val --out runs/small          (scripts/make_trained_model.sh)
 
 Presets: nyuv2, tum, bonn, kitti, gibson, ddad (the paper's recipes) and synthetic-small (the
 bundled model's CPU recipe). Any option overrides the preset. --resume auto continues from
