@@ -2,7 +2,7 @@
 """Pose prior for training: direct photometric alignment of consecutive frames (crocodvo.align).
 
     scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/pose_prior.pt
-    scripts/train.py ... --set pose_prior='"SEQS/pose_prior.pt"' --set depth_init=3.0
+    scripts/train.py --preset synthetic-small ... --pose-prior SEQS/pose_prior.pt
 
 No ground truth is read. --jobs N splits the sequences over N processes (one thread each).
 """

@@ -21,32 +21,15 @@ the trainer should start the depth near it (TrainConfig.depth_init).
 """
 from __future__ import annotations
 
-import math
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Sequence, Tuple
 
 import torch
 
-from .geometry import pose6_to_matrix
+from .geometry import matrix_to_pose6, pose6_to_matrix
 from .losses import gaussian_blur, photometric_error
 from .warp import inverse_warp
 
 PRIOR_FORMAT = "crocodvo-pose-prior-v1"
-
-
-def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
-    """[B, 3, 3] rotations -> [B, 3] axis-angle (the inverse of axis_angle_to_matrix for angles
-    below pi; theta / sin(theta) -> 1 at 0 keeps small angles exact)."""
-    w = 0.5 * torch.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
-    s = w.norm(dim=1)
-    c = 0.5 * (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
-    theta = torch.atan2(s, c)
-    factor = torch.where(s > 1e-8, theta / s.clamp_min(1e-12), torch.ones_like(s))
-    return w * factor[:, None]
-
-
-def matrix_to_pose6(T: torch.Tensor) -> torch.Tensor:
-    """[B, 4, 4] -> [B, 6] (axis-angle, translation), the pose head's parametrisation."""
-    return torch.cat([matrix_to_axis_angle(T[:, :3, :3]), T[:, :3, 3]], 1)
 
 
 def _photometric_per_pair(img_tgt, img_src, depth, T_src_tgt, K) -> torch.Tensor:
@@ -81,7 +64,7 @@ def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: f
 def align_sequences(sequences, width: int = 80, height: int = 64, depth: float = 3.0, iters: int = 60,
                     batch: int = 64, log: Callable[[str], None] = print) -> Dict:
     """align_pairs over every consecutive pair of every sequence; returns the prior's content
-    (see PosePrior.from_dict)."""
+    (what PosePrior(content) reads and scripts/align_pairs.py saves)."""
     from .data.common import PairDataset
     ds = PairDataset(sequences, width, height, [1], cache=False)
     poses: List[torch.Tensor] = []

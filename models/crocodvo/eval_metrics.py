@@ -139,8 +139,7 @@ def constant_motion_ate(gt_poses: np.ndarray) -> float:
     frame. A pose output that ignores its input can reach this, so a trained pose should beat it,
     not only the zero-motion baseline."""
     import torch
-    from .align import matrix_to_pose6
-    from .geometry import pose6_to_matrix
+    from .geometry import matrix_to_pose6, pose6_to_matrix
     gt = np.asarray(gt_poses, dtype=np.float64)
     rel = np.stack([np.linalg.inv(gt[i]) @ gt[i + 1] for i in range(len(gt) - 1)])
     mean6 = matrix_to_pose6(torch.from_numpy(rel)).mean(0, keepdim=True)

@@ -1,4 +1,4 @@
-"""Rigid-motion helpers for the pose head: axis-angle (Rodrigues) to rotation matrices."""
+"""Rigid-motion helpers for the pose head: axis-angle (Rodrigues) to rotation matrices and back."""
 from __future__ import annotations
 
 import torch
@@ -42,3 +42,19 @@ def pose6_to_matrix(pose6: torch.Tensor) -> torch.Tensor:
     bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=pose6.dtype, device=pose6.device)
     top = torch.cat([rot, pose6[:, 3:, None]], dim=2)
     return torch.cat([top, bottom.expand(pose6.shape[0], 1, 4)], dim=1)
+
+
+def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
+    """[B, 3, 3] rotations -> [B, 3] axis-angle (the inverse of axis_angle_to_matrix for angles
+    below pi; theta / sin(theta) -> 1 at 0 keeps small angles exact)."""
+    w = 0.5 * torch.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    s = w.norm(dim=1)
+    c = 0.5 * (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
+    theta = torch.atan2(s, c)
+    factor = torch.where(s > 1e-8, theta / s.clamp_min(1e-12), torch.ones_like(s))
+    return w * factor[:, None]
+
+
+def matrix_to_pose6(T: torch.Tensor) -> torch.Tensor:
+    """[B, 4, 4] -> [B, 6] (axis-angle, translation), the pose head's parametrisation."""
+    return torch.cat([matrix_to_axis_angle(T[:, :3, :3]), T[:, :3, 3]], 1)

@@ -438,6 +438,7 @@ class Trainer:
         if tcfg.pose_prior:
             from .align import PosePrior
             self.pose_prior = PosePrior.load(tcfg.pose_prior)
+            self._sequence_names = [s.name for s in self.train_set.sequences]
             self.log(f"pose prior {tcfg.pose_prior}: {len(self.pose_prior.steps)} consecutive poses "
                      f"(depth {self.pose_prior.depth} m), used for "
                      f"{tcfg.pose_prior_steps if tcfg.pose_prior_steps is not None else 'all'} steps")
@@ -553,8 +554,7 @@ class Trainer:
         t = self.tcfg
         if self.pose_prior is None or (t.pose_prior_steps is not None and self.step >= t.pose_prior_steps):
             return None
-        names = [s.name for s in self.train_set.sequences]
-        return self.pose_prior.lookup_batch(names, batch["index"]).to(self.dist.device)
+        return self.pose_prior.lookup_batch(self._sequence_names, batch["index"]).to(self.dist.device)
 
     def _reduce(self, stats: Dict[str, float]) -> Dict[str, float]:
         if not self.dist.distributed:

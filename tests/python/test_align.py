@@ -7,10 +7,9 @@ import pytest
 import torch
 
 from crocodvo import synthetic
-from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, matrix_to_axis_angle,
-                            matrix_to_pose6, pose_prior_loss)
+from crocodvo.align import PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, pose_prior_loss
 from crocodvo.data import load_tum_root
-from crocodvo.geometry import axis_angle_to_matrix, pose6_to_matrix
+from crocodvo.geometry import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from crocodvo.losses import gaussian_blur
 from crocodvo.train import Trainer, make_train_config
 from crocodvo.warp import inverse_warp
