@@ -1,10 +1,16 @@
 #!/usr/bin/env -S /usr/bin/python3
 """Pose prior for training: direct photometric alignment of consecutive frames (crocodvo.align).
 
-    scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/pose_prior.pt
+    scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/prior_direct.pt
+    scripts/align_pairs.py --dataset synthetic --data-root SEQS --steps-from SEQS/prior_direct.pt \
+        --long-stride 8 --out SEQS/pose_prior.pt
     scripts/train.py --preset synthetic-small ... --pose-prior SEQS/pose_prior.pt
 
-No ground truth is read. --jobs N splits the sequences over N processes (one thread each).
+The first command aligns consecutive frames with a constant depth; the second adds pairs 8
+frames apart aligned with a free depth and corrects the consecutive translations with them
+(docs/TRAINING.md, "The pose prior's translation"). No ground truth is used; where the
+sequences have some, the prior's errors are printed as a diagnostic. --jobs N splits the
+sequences over N processes (one thread each).
 """
 from __future__ import annotations
 
@@ -28,6 +34,12 @@ def parse_args(argv=None):
     p.add_argument("--height", type=int, default=64)
     p.add_argument("--depth", type=float, default=3.0, help="the constant depth [m]; sets the translation scale")
     p.add_argument("--iters", type=int, default=60)
+    p.add_argument("--long-stride", type=int, default=0,
+                   help="also align pairs this many frames apart with free depth and correct the "
+                        "consecutive translations with them (0: off; the bundled recipe uses 8)")
+    p.add_argument("--long-iters", type=int, default=200)
+    p.add_argument("--depth-cell", type=int, default=4, help="free-depth grid cell [px] for the long pairs")
+    p.add_argument("--steps-from", help="reuse the consecutive poses of this prior instead of aligning them again")
     p.add_argument("--jobs", type=int, default=1)
     return p.parse_args(argv)
 
@@ -39,14 +51,17 @@ def _align_some(args):
     from crocodvo.align import align_sequences
     from crocodvo.data import load_sequences
     seqs = load_sequences(a.dataset, a.data_root, None, None, names)
+    steps_from = torch.load(a.steps_from, map_location="cpu") if a.steps_from else None
     return align_sequences(seqs, a.width, a.height, a.depth, a.iters,
-                           log=lambda m: print(f"[{','.join(names)}] {m}", flush=True))
+                           log=lambda m: print(f"[{','.join(names)}] {m}", flush=True),
+                           long_stride=a.long_stride, long_iters=a.long_iters, depth_cell=a.depth_cell,
+                           steps_from=steps_from)
 
 
 def main(argv=None) -> int:
     a = parse_args(argv)
     import torch
-    from crocodvo.align import PosePrior
+    from crocodvo.align import PosePrior, prior_errors
     from crocodvo.data import load_sequences
     names = a.sequences or [s.name for s in load_sequences(a.dataset, a.data_root, None, None, None)]
     jobs = max(1, min(a.jobs, len(names)))
@@ -60,12 +75,20 @@ def main(argv=None) -> int:
             parts = pool.map(_align_some, [(a, g) for g in groups])
     content = dict(parts[0])
     content["keys"] = [k for p in parts for k in p["keys"]]
-    content["T_prev_cur"] = torch.cat([p["T_prev_cur"] for p in parts])
+    for key in ("T_prev_cur", "T_prev_cur_direct", "T_long"):
+        if key in content:
+            content[key] = torch.cat([p[key] for p in parts])
+    if "long_keys" in content:
+        content["long_keys"] = [k for p in parts for k in p["long_keys"]]
     PosePrior(content)  # validates
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     torch.save(content, a.out)
     print(f"{len(content['keys'])} consecutive poses of {len(names)} sequences -> {a.out} "
           f"({time.time() - t0:.0f} s)")
+    # Where the sequences have ground-truth poses (generated data), say how good the prior is.
+    errors = prior_errors(PosePrior(content), load_sequences(a.dataset, a.data_root, None, None, names))
+    if errors:
+        print("against ground truth (diagnostic only): " + ", ".join(f"{k} {v:.2f}" for k, v in errors.items()))
     return 0
 
 

@@ -21,9 +21,11 @@ the trainer should start the depth near it (TrainConfig.depth_init).
 """
 from __future__ import annotations
 
-from typing import Callable, Dict, List, Sequence, Tuple
+import math
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
+import torch.nn.functional as F
 
 from .geometry import matrix_to_pose6, pose6_to_matrix
 from .losses import gaussian_blur, photometric_error
@@ -32,51 +34,189 @@ from .warp import inverse_warp
 PRIOR_FORMAT = "crocodvo-pose-prior-v1"
 
 
-def _photometric_per_pair(img_tgt, img_src, depth, T_src_tgt, K) -> torch.Tensor:
+def _photometric_per_pair(img_tgt, img_src, depth_tgt, depth_src, T_src_tgt, K) -> torch.Tensor:
     """[B] mean L_p (L1 + SSIM, no mask) over each pair's valid pixels."""
-    w = inverse_warp(img_src, depth, depth, T_src_tgt, K)
+    w = inverse_warp(img_src, depth_src, depth_tgt, T_src_tgt, K)
     lp = photometric_error(img_tgt, w.image)
     return (lp * w.valid).sum((1, 2, 3)) / w.valid.sum((1, 2, 3)).clamp_min(1.0)
 
 
+def _log_depth_map(log_depth: torch.Tensor, depth: float, size) -> torch.Tensor:
+    """A free depth grid [B, 1, gh, gw] (log metres) as a depth map at size (h, w), each map's mean
+    log depth pinned to log(depth): the grid shapes the scene, the constant keeps the scale."""
+    centred = log_depth - log_depth.mean((1, 2, 3), keepdim=True)
+    return float(depth) * torch.exp(F.interpolate(centred, size=size, mode="bilinear", align_corners=True))
+
+
+def _grid_smoothness(log_depth: torch.Tensor) -> torch.Tensor:
+    """[B] mean absolute difference of neighbouring grid cells."""
+    return ((log_depth[..., 1:, :] - log_depth[..., :-1, :]).abs().mean((1, 2, 3))
+            + (log_depth[..., :, 1:] - log_depth[..., :, :-1]).abs().mean((1, 2, 3)))
+
+
 def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: float,
-                iters: int = 60, lr: float = 3e-3, blur_sigma: float = 2.0) -> torch.Tensor:
+                iters: int = 60, lr: float = 3e-3, blur_sigma: float = 2.0,
+                init: Optional[torch.Tensor] = None, depth_cell: int = 0,
+                depth_lr: float = 5e-2, smoothness: float = 0.005) -> torch.Tensor:
     """T_prev_cur [B, 4, 4] for each pair (images [B, 3, H, W] in [0, 1], K [B, 3, 3] at this
     size): both directions of the photometric loss, the reverse pose the exact inverse, the blur
-    falling linearly from blur_sigma to 0 over the first 80 % of the iterations. Each pair's
-    loss is its own (summed, not pooled), so a pair's pose does not depend on the batch."""
+    falling linearly from blur_sigma to 0 over the first 80 % of the iterations (70 % with free
+    depth). Each pair's loss is its own (summed, not pooled), so a pair's pose does not depend on
+    the batch. init [B, 4, 4] starts from given poses instead of no motion.
+
+    depth_cell 0: both depths are the constant `depth`. depth_cell c > 0: each image also gets a
+    free depth on a grid of c x c pixel cells (bilinear between cell centres, mean log depth
+    pinned to log(depth), `smoothness` x the grid's neighbour differences), optimised with the
+    pose. A constant depth biases the translation towards explaining the scene's real depth
+    layout (docs/TRAINING.md, "The pose prior's translation"); with free depth only the flow's
+    direction constrains it, which needs a baseline long enough for parallax (several frames)."""
     b, _, h, w = cur.shape
-    pose6 = torch.zeros(b, 6, dtype=cur.dtype, requires_grad=True)
-    opt = torch.optim.Adam([pose6], lr=lr)
+    start = torch.zeros(b, 6, dtype=cur.dtype) if init is None else matrix_to_pose6(init.to(cur.dtype))
+    pose6 = start.clone().requires_grad_(True)
+    groups = [{"params": [pose6], "lr": lr}]
+    if depth_cell > 0:
+        grid = (max(1, h // depth_cell), max(1, w // depth_cell))
+        log_cur = torch.zeros(b, 1, *grid, dtype=cur.dtype, requires_grad=True)
+        log_prev = torch.zeros(b, 1, *grid, dtype=cur.dtype, requires_grad=True)
+        groups.append({"params": [log_cur, log_prev], "lr": depth_lr})
+    opt = torch.optim.Adam(groups)
     flat = torch.full((b, 1, h, w), float(depth), dtype=cur.dtype)
+    fade = 0.7 if depth_cell > 0 else 0.8
     for it in range(iters):
-        sigma = max(0.0, blur_sigma * (1.0 - it / (0.8 * iters)))
+        sigma = max(0.0, blur_sigma * (1.0 - it / (fade * iters)))
         T = pose6_to_matrix(pose6)
         ic, ip = gaussian_blur(cur, sigma), gaussian_blur(prev, sigma)
-        loss = 0.5 * (_photometric_per_pair(ic, ip, flat, T, K)
-                      + _photometric_per_pair(ip, ic, flat, torch.linalg.inv(T), K)).sum()
+        if depth_cell > 0:
+            d_cur, d_prev = _log_depth_map(log_cur, depth, (h, w)), _log_depth_map(log_prev, depth, (h, w))
+            reg = smoothness * (_grid_smoothness(log_cur) + _grid_smoothness(log_prev))
+        else:
+            d_cur, d_prev, reg = flat, flat, 0.0
+        per_pair = 0.5 * (_photometric_per_pair(ic, ip, d_cur, d_prev, T, K)
+                          + _photometric_per_pair(ip, ic, d_prev, d_cur, torch.linalg.inv(T), K))
+        loss = (per_pair + reg).sum()
         opt.zero_grad()
         loss.backward()
         opt.step()
     return pose6_to_matrix(pose6.detach())
 
 
-def align_sequences(sequences, width: int = 80, height: int = 64, depth: float = 3.0, iters: int = 60,
-                    batch: int = 64, log: Callable[[str], None] = print) -> Dict:
-    """align_pairs over every consecutive pair of every sequence; returns the prior's content
-    (what PosePrior(content) reads and scripts/align_pairs.py saves)."""
-    from .data.common import PairDataset
-    ds = PairDataset(sequences, width, height, [1], cache=False)
+def _chordal(R: torch.Tensor) -> torch.Tensor:
+    """[B] ||R - I||_F: about sqrt(2) x the rotation angle for small angles, smooth at 0."""
+    return (R - torch.eye(3, dtype=R.dtype)).flatten(1).norm(dim=1)
+
+
+def refine_with_long_pairs(steps: torch.Tensor, long_T: torch.Tensor, stride: int,
+                           rot_sigma: float = 0.0035, dir_sigma: float = 0.05, length_sigma: float = 0.3,
+                           step_dir_sigma: float = 0.35, accel_sigma: float = 0.15,
+                           iters: int = 400) -> torch.Tensor:
+    """Consecutive poses [N-1, 4, 4] of one sequence, corrected by the long pairs' motion.
+
+    A pose graph over the frames' poses: every consecutive pair keeps its rotation (sigma
+    rot_sigma, chordal) and its translation length (relative sigma length_sigma) from `steps`;
+    every pair (i, i + stride) of `long_T` [N - stride, 4, 4] contributes its rotation and its
+    translation direction (sigma dir_sigma, unit-vector difference) but not its length, whose
+    scale is that pair's own. The long pairs fix the direction over L frames, not how it is shared
+    among the L steps, so two weak terms keep the steps smooth: each step's own direction (sigma
+    step_dir_sigma, about 20 deg: it is biased) and a constant velocity (the change between
+    consecutive steps' translations, sigma accel_sigma x the mean step length). Adam on the squared
+    normalised residuals, from the chained steps."""
+    steps = steps.double()
+    n = len(steps) + 1
+    # The unknowns are the steps themselves (not the frames' world poses): a correction of one
+    # step's direction is then one small change, not a shift of every later frame.
+    step6 = matrix_to_pose6(steps).clone().requires_grad_(True)
+    opt = torch.optim.Adam([step6], lr=1e-3)
+    long_T = long_T.double()
+    i_long = torch.arange(0, n - stride)
+    step_len = steps[:, :3, 3].norm(dim=1)
+    length_scale = step_len.mean().clamp_min(1e-9)
+    unit_long = long_T[:, :3, 3] / long_T[:, :3, 3].norm(dim=1, keepdim=True).clamp_min(1e-12)
+    unit_step = steps[:, :3, 3] / step_len[:, None].clamp_min(1e-12)
+
+    def world(rel):
+        out = [torch.eye(4, dtype=torch.float64)]
+        for T in rel:
+            out.append(out[-1] @ T)
+        return torch.stack(out)
+
+    for it in range(iters):
+        for g in opt.param_groups:
+            g["lr"] = 1e-3 if it < iters // 2 else 1e-4
+        rel1 = pose6_to_matrix(step6)
+        Tw = world(rel1)
+        rel_long = torch.linalg.inv(Tw[i_long]) @ Tw[i_long + stride]
+        r_rot1 = _chordal(steps[:, :3, :3].transpose(1, 2) @ rel1[:, :3, :3]) / rot_sigma
+        r_len = (rel1[:, :3, 3].norm(dim=1) - step_len) / (length_sigma * length_scale)
+        r_rot_long = _chordal(long_T[:, :3, :3].transpose(1, 2) @ rel_long[:, :3, :3]) / rot_sigma
+        t_long = rel_long[:, :3, 3]
+        r_dir = (t_long / t_long.norm(dim=1, keepdim=True).clamp_min(1e-12) - unit_long).norm(dim=1) / dir_sigma
+        t1 = rel1[:, :3, 3]
+        r_step_dir = (t1 / t1.norm(dim=1, keepdim=True).clamp_min(1e-12) - unit_step).norm(dim=1) / step_dir_sigma
+        r_accel = (t1[1:] - t1[:-1]).norm(dim=1) / (accel_sigma * length_scale)
+        loss = (r_rot1.square().sum() + r_len.square().sum() + r_rot_long.square().sum() + r_dir.square().sum()
+                + r_step_dir.square().sum() + r_accel.square().sum())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return pose6_to_matrix(step6.detach()).float()
+
+
+def _align_dataset(ds, depth: float, iters: int, batch: int, log, init=None, **kw) -> torch.Tensor:
     poses: List[torch.Tensor] = []
     for k in range(0, len(ds), batch):
         items = [ds[i] for i in range(k, min(k + batch, len(ds)))]
         stack = {key: torch.stack([it[key] for it in items]) for key in ("cur", "prev", "K")}
-        poses.append(align_pairs(stack["cur"], stack["prev"], stack["K"], depth, iters))
+        start = None if init is None else init[k:k + len(items)]
+        poses.append(align_pairs(stack["cur"], stack["prev"], stack["K"], depth, iters, init=start, **kw))
         log(f"aligned {min(k + batch, len(ds))}/{len(ds)} pairs")
+    return torch.cat(poses) if poses else torch.zeros(0, 4, 4)
+
+
+def align_sequences(sequences, width: int = 80, height: int = 64, depth: float = 3.0, iters: int = 60,
+                    batch: int = 64, log: Callable[[str], None] = print, long_stride: int = 0,
+                    long_iters: int = 200, depth_cell: int = 4, steps_from: Optional[Dict] = None) -> Dict:
+    """align_pairs over every consecutive pair of every sequence; returns the prior's content
+    (what PosePrior(content) reads and scripts/align_pairs.py saves).
+
+    long_stride L > 0 then aligns every pair (i, i + L) with free depth (depth_cell), starting
+    from the chained consecutive poses, and corrects the consecutive poses with them
+    (refine_with_long_pairs): the consecutive translations' directions come from the long pairs.
+    steps_from: a prior's content whose direct consecutive poses are reused instead of aligned
+    again (its size, depth and iterations must match)."""
+    from .data.common import PairDataset
+    ds = PairDataset(sequences, width, height, [1])
     names = [s.name for s in sequences]
     keys = [(names[si], i, j) for si, i, j in ds.pairs]
-    return {"format": PRIOR_FORMAT, "depth": float(depth), "size": [width, height], "iters": iters,
-            "keys": keys, "T_prev_cur": torch.cat(poses) if poses else torch.zeros(0, 4, 4)}
+    if steps_from is not None:
+        got = (list(steps_from["size"]), float(steps_from["depth"]), int(steps_from["iters"]))
+        if got != ([width, height], float(depth), iters):
+            raise ValueError(f"steps_from was aligned at size/depth/iters {got}, not {([width, height], float(depth), iters)}")
+        direct = steps_from.get("T_prev_cur_direct", steps_from["T_prev_cur"])
+        table = {(str(n), int(i)): T for (n, i, _), T in zip(steps_from["keys"], direct)}
+        missing = [k for k in keys if (k[0], k[1]) not in table]
+        if missing:
+            raise KeyError(f"steps_from has no pose for {missing[0][0]} frames {missing[0][1]}->{missing[0][2]}")
+        steps = torch.stack([table[(n, i)] for n, i, _ in keys]) if keys else torch.zeros(0, 4, 4)
+    else:
+        steps = _align_dataset(ds, depth, iters, batch, log)
+    content = {"format": PRIOR_FORMAT, "depth": float(depth), "size": [width, height], "iters": iters,
+               "keys": keys, "T_prev_cur": steps}
+    if long_stride > 0:
+        chained = PosePrior(dict(content))
+        long_ds = PairDataset(sequences, width, height, [long_stride])
+        init = torch.stack([chained.lookup(names[si], i, j) for si, i, j in long_ds.pairs]) if len(long_ds) else None
+        long_T = _align_dataset(long_ds, depth, long_iters, batch, log, init=init, depth_cell=depth_cell,
+                                blur_sigma=1.5, lr=1e-3)
+        refined = steps.clone()
+        for si in range(len(sequences)):
+            rows = [k for k, (s, _, _) in enumerate(ds.pairs) if s == si]
+            rows_long = [k for k, (s, _, _) in enumerate(long_ds.pairs) if s == si]
+            if rows and rows_long:
+                refined[rows] = refine_with_long_pairs(steps[rows], long_T[rows_long], long_stride)
+        content.update(T_prev_cur=refined, T_prev_cur_direct=steps, long_stride=long_stride,
+                       long_keys=[(names[si], i, j) for si, i, j in long_ds.pairs], T_long=long_T,
+                       depth_cell=depth_cell, long_iters=long_iters)
+    return content
 
 
 class PosePrior:
@@ -114,6 +254,41 @@ class PosePrior:
     def lookup_batch(self, names: Sequence[str], index: torch.Tensor) -> torch.Tensor:
         """[B, 4, 4] for a batch's 'index' rows (sequence, prev, cur)."""
         return torch.stack([self.lookup(names[int(s)], int(i), int(j)) for s, i, j in index.tolist()])
+
+
+def prior_errors(prior: "PosePrior", sequences, strides: Sequence[int] = (1, 4, 8)) -> Dict[str, float]:
+    """A diagnostic against ground truth (which building the prior never reads): over the
+    sequences that have poses (pairs with a NaN pose skipped), the mean rotation error of consecutive pairs and the mean and
+    median translation direction error for each stride, in degrees. Empty without poses."""
+    import numpy as np
+
+    from .data.common import relative_pose
+
+    rot: List[float] = []
+    dirs: Dict[int, List[float]] = {int(s): [] for s in strides}
+    for seq in sequences:
+        if seq.poses is None:
+            continue
+        for s in dirs:
+            for i in range(len(seq) - s):
+                if not (np.isfinite(seq.poses[i]).all() and np.isfinite(seq.poses[i + s]).all()):
+                    continue
+                P = prior.lookup(seq.name, i, i + s).double()
+                G = torch.from_numpy(relative_pose(seq.poses[i], seq.poses[i + s])).double()
+                a, b = P[:3, 3], G[:3, 3]
+                cos = float(a @ b / (a.norm() * b.norm()).clamp_min(1e-12))
+                dirs[s].append(math.degrees(math.acos(max(-1.0, min(1.0, cos)))))
+                if s == 1:
+                    c = 0.5 * (float((P[:3, :3].T @ G[:3, :3]).trace()) - 1.0)
+                    rot.append(math.degrees(math.acos(max(-1.0, min(1.0, c)))))
+    if not rot:
+        return {}
+    out = {"rotation_err_deg": float(np.mean(rot))}
+    for s, v in dirs.items():
+        if v:
+            out[f"translation_dir_err_deg_s{s}"] = float(np.mean(v))
+            out[f"translation_dir_err_deg_s{s}_median"] = float(np.median(v))
+    return out
 
 
 def pose_prior_loss(pose6_cur: torch.Tensor, pose6_prev: torch.Tensor, prior_T_prev_cur: torch.Tensor,

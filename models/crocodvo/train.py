@@ -45,6 +45,7 @@ from .checkpoint import (config_from_croco, load_croco_backbone, load_training_c
                          parse_croco_kwargs, save_training_checkpoint)
 from .config import DVOConfig, get_config
 from .dpt import DPTHead
+from .geometry import pose6_to_matrix
 from .losses import LossWeights, gaussian_blur, model_pair_loss, pair_loss
 from .model import CroCoDVO, freeze_backbone_for_adapters
 
@@ -113,6 +114,12 @@ class TrainConfig:
     pose_prior: Optional[str] = None
     pose_prior_steps: Optional[int] = None
     pose_prior_weight: float = 0.1
+    # False: the network's pose is computed from detached encoder tokens, so the pose regression
+    # (and, once the prior ends, the photometric loss through the pose) trains the pose head only
+    # and the encoder learns from the depth alone. Measured on the CPU recipe (docs/TRAINING.md,
+    # "The pose prior's translation"): a little better depth, but the head alone does not learn
+    # the motion, so the bundled recipe keeps the default.
+    pose_grad_to_encoder: bool = True
     # bookkeeping
     seed: int = 0
     out_dir: str = "runs/crocodvo"
@@ -217,17 +224,26 @@ def init_distributed(backend: Optional[str] = None) -> DistInfo:
 
 class PairForward(nn.Module):
     """One DDP forward per step: both frames encoded once, the model's output for (cur, prev)
-    and for (prev, cur)."""
+    and for (prev, cur). detach_pose_tokens: the poses read detached tokens
+    (TrainConfig.pose_grad_to_encoder False)."""
 
-    def __init__(self, model: CroCoDVO):
+    def __init__(self, model: CroCoDVO, detach_pose_tokens: bool = False):
         super().__init__()
         self.model = model
+        self.detach_pose_tokens = detach_pose_tokens
 
     def forward(self, cur: torch.Tensor, prev: torch.Tensor):
         m = self.model
         enc_c, hooks_c = m.encode(cur)
         enc_p, hooks_p = m.encode(prev)
-        return m.forward_tokens(enc_c, hooks_c, enc_p), m.forward_tokens(enc_p, hooks_p, enc_c)
+        out_c, out_p = m.forward_tokens(enc_c, hooks_c, enc_p), m.forward_tokens(enc_p, hooks_p, enc_c)
+        if self.detach_pose_tokens:
+            out_c, out_p = self._detached_pose(out_c, enc_c, enc_p), self._detached_pose(out_p, enc_p, enc_c)
+        return out_c, out_p
+
+    def _detached_pose(self, out, enc_cur, enc_prev):
+        pose6 = self.model.pose6(enc_cur.detach(), enc_prev.detach())
+        return out._replace(pose6=pose6, pose=pose6_to_matrix(pose6))
 
 
 class _SkipSampler(torch.utils.data.Sampler):
@@ -412,7 +428,7 @@ class Trainer:
         self.trainable = [n for n, p in self.model.named_parameters() if p.requires_grad]
         groups = _param_groups(self.model, tcfg.weight_decay, tcfg.pose_head_lr_mult)
         self.optimizer = torch.optim.AdamW(groups, lr=tcfg.lr, betas=tuple(tcfg.betas))
-        self.pair = PairForward(self.model)
+        self.pair = PairForward(self.model, detach_pose_tokens=not tcfg.pose_grad_to_encoder)
         if self.dist.distributed:
             # DPT(E) leaves the decoder without gradient: DDP must be told.
             unused = not self.model.needs_decoder and any(n.startswith("dec") for n in self.trainable)

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from crocodvo import synthetic
-from crocodvo.align import PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, pose_prior_loss
+from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, pose_prior_loss,
+                            refine_with_long_pairs)
 from crocodvo.data import load_tum_root
 from crocodvo.geometry import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from crocodvo.losses import gaussian_blur
@@ -78,6 +79,75 @@ def test_direct_alignment_recovers_a_known_motion():
     assert float((found[:, :3, 3] - truth[:, :3, 3]).norm()) < 0.15 * float(truth[:, :3, 3].norm())
 
 
+def _direction_error_deg(T, truth):
+    a, b = T[:, :3, 3].double(), truth[:, :3, 3].double()
+    cos = (a * b).sum(1) / (a.norm(dim=1) * b.norm(dim=1))
+    return torch.rad2deg(torch.acos(cos.clamp(-1, 1)))
+
+
+def test_free_depth_keeps_the_translation_a_constant_depth_bends():
+    # A floor-like scene, depth from 5 m (top rows) to 2 m (bottom), a forward motion. Started
+    # at the true motion, the constant-depth alignment trades the pitch against a vertical
+    # translation to fit the depth layout (the prior's bias on generated rooms); with a free depth
+    # grid the true motion stays the optimum.
+    g = torch.Generator().manual_seed(21)
+    h, w = 48, 64
+    prev = gaussian_blur(torch.rand(1, 3, h, w, generator=g), 1.5)
+    prev = (prev - prev.min()) / (prev.max() - prev.min())
+    K = torch.tensor([[50.0, 0, (w - 1) / 2], [0, 50.0, (h - 1) / 2], [0, 0, 1]])[None]
+    rows = torch.linspace(5.0, 2.0, h).view(1, 1, h, 1).expand(1, 1, h, w)
+    truth = pose6_to_matrix(torch.tensor([[0.004, -0.01, 0.002, 0.01, -0.015, 0.1]]))
+    cur = inverse_warp(prev, rows, rows, truth, K).image
+    kw = dict(iters=150, init=truth, lr=1e-3, blur_sigma=1.5)
+    constant = align_pairs(cur, prev, K, 3.0, **kw)
+    free = align_pairs(cur, prev, K, 3.0, depth_cell=4, **kw)
+    err_constant, err_free = float(_direction_error_deg(constant, truth)), float(_direction_error_deg(free, truth))
+    assert err_constant > 20.0, (err_free, err_constant)
+    assert err_free < 4.0, (err_free, err_constant)
+
+
+def _trajectory_steps(n, g):
+    """Consecutive T_prev_cur of a smooth forward path with a slow, varying yaw."""
+    yaw = 0.01 + 0.005 * torch.sin(torch.arange(n, dtype=torch.float64) / 5)
+    six = torch.zeros(n, 6, dtype=torch.float64)
+    six[:, 1], six[:, 5] = yaw, 0.03
+    six[:, 3] = 0.004 * torch.cos(torch.arange(n, dtype=torch.float64) / 7)
+    return pose6_to_matrix(six + 1e-4 * torch.randn(n, 6, generator=g, dtype=torch.float64))
+
+
+def _chain(steps, stride):
+    world = [torch.eye(4, dtype=torch.float64)]
+    for T in steps:
+        world.append(world[-1] @ T)
+    world = torch.stack(world)
+    return torch.linalg.inv(world[:-stride]) @ world[stride:]
+
+
+def test_long_pairs_straighten_biased_consecutive_translations():
+    g = torch.Generator().manual_seed(8)
+    truth = _trajectory_steps(40, g)
+    # The consecutive translations tilted 15 deg upwards (about the camera x axis), rotations kept.
+    tilt = axis_angle_to_matrix(torch.tensor([[math.radians(15.0), 0.0, 0.0]], dtype=torch.float64))[0]
+    biased = truth.clone()
+    biased[:, :3, 3] = biased[:, :3, 3] @ tilt.T
+    # The long pairs' translations come with arbitrary scales of their own.
+    long_T = _chain(truth, 8)
+    long_T[:, :3, 3] *= torch.rand(len(long_T), 1, generator=g, dtype=torch.float64) + 0.5
+    refined = refine_with_long_pairs(biased.float(), long_T.float(), 8).double()
+    before, after = _direction_error_deg(biased, truth), _direction_error_deg(refined, truth)
+    assert float(before.mean()) == pytest.approx(15.0, abs=0.1)
+    assert float(after.mean()) < 3.0, float(after.mean())
+    assert float(_direction_error_deg(_chain(refined, 4), _chain(truth, 4)).mean()) < 2.0
+    lengths = refined[:, :3, 3].norm(dim=1) / truth[:, :3, 3].norm(dim=1)
+    assert float((lengths - 1).abs().max()) < 0.1
+    rot_err = (refined[:, :3, :3].transpose(1, 2) @ truth[:, :3, :3] - torch.eye(3, dtype=torch.float64)).flatten(1).norm(dim=1)
+    assert float(rot_err.max()) < 1e-3
+    # Consistent inputs stay put, but for the constant-velocity term's pull on a path whose
+    # sideways motion varies (and Adam's last steps).
+    same = _direction_error_deg(refine_with_long_pairs(truth.float(), _chain(truth, 8).float(), 8).double(), truth)
+    assert float(same.mean()) < 0.5 and float(same.max()) < 1.0, (float(same.mean()), float(same.max()))
+
+
 @pytest.fixture(scope="module")
 def prior_data(tmp_path_factory):
     root = tmp_path_factory.mktemp("prior")
@@ -86,6 +156,23 @@ def prior_data(tmp_path_factory):
                               log=lambda m: None)
     torch.save(content, root / "prior.pt")
     return root
+
+
+def test_long_pairs_reuse_the_direct_poses_and_keep_the_prior_format(prior_data):
+    direct = torch.load(prior_data / "prior.pt")
+    seqs = load_tum_root(str(prior_data / "data"))
+    content = align_sequences(seqs, 28, 20, depth=2.0, iters=3, log=lambda m: None, long_stride=2,
+                              long_iters=3, steps_from=direct)
+    assert torch.equal(content["T_prev_cur_direct"], direct["T_prev_cur"])
+    assert content["keys"] == direct["keys"]
+    assert content["long_keys"] == [("seq0", i, i + 2) for i in range(3)] and content["T_long"].shape == (3, 4, 4)
+    assert not torch.allclose(content["T_prev_cur"], direct["T_prev_cur"])
+    assert sorted(PosePrior(content).steps) == [("seq0", i) for i in range(4)]
+    with pytest.raises(ValueError, match="aligned at size/depth/iters"):
+        align_sequences(seqs, 28, 20, depth=3.0, iters=3, log=lambda m: None, long_stride=2, steps_from=direct)
+    with pytest.raises(KeyError, match="seq0 frames 0->1"):
+        align_sequences(seqs, 28, 20, depth=2.0, iters=3, log=lambda m: None, long_stride=2,
+                        steps_from=dict(direct, keys=[("other", i, i + 1) for i in range(4)]))
 
 
 def _cfg(out, data, **kw):
@@ -150,3 +237,70 @@ def test_a_pairs_alignment_does_not_depend_on_its_batch():
     alone = align_pairs(imgs[2:3], imgs[1:2], K[:1], 2.0, iters=20)
     assert torch.allclose(together[1], alone[0], atol=1e-6)
 
+
+
+def test_prior_errors_measure_a_prior_against_the_ground_truth(prior_data):
+    from crocodvo.align import prior_errors
+    from crocodvo.data import relative_pose
+    seqs = load_tum_root(str(prior_data / "data"))
+    seq = seqs[0]
+    gt = torch.stack([torch.from_numpy(relative_pose(seq.poses[i], seq.poses[i + 1])).float() for i in range(len(seq) - 1)])
+    content = {"format": PRIOR_FORMAT, "depth": 2.0, "size": [28, 20], "iters": 0,
+               "keys": [("seq0", i, i + 1) for i in range(len(seq) - 1)], "T_prev_cur": gt}
+    exact = prior_errors(PosePrior(content), seqs, strides=(1, 2))
+    assert exact["rotation_err_deg"] < 0.05 and exact["translation_dir_err_deg_s2"] < 0.05
+    # Every translation turned 10 deg about an axis at right angles to it.
+    tilted = gt.clone()
+    for T in tilted:
+        axis = torch.nn.functional.normalize(torch.linalg.cross(T[:3, 3], torch.tensor([0.3, 1.0, 0.2])), dim=0)
+        T[:3, 3] = axis_angle_to_matrix(math.radians(10.0) * axis[None])[0] @ T[:3, 3]
+    errors = prior_errors(PosePrior(dict(content, T_prev_cur=tilted)), seqs, strides=(1,))
+    assert errors["translation_dir_err_deg_s1"] == pytest.approx(10.0, abs=0.01)
+    assert errors["rotation_err_deg"] < 0.05
+    import dataclasses
+    assert prior_errors(PosePrior(content), [dataclasses.replace(seq, poses=None)], strides=(1,)) == {}
+
+
+def test_align_pairs_script_builds_the_two_stage_prior(tmp_path):
+    import os
+    import subprocess
+    import sys
+    for k, seed in enumerate((41, 42)):
+        synthetic.generate_sequence(str(tmp_path / "data" / f"seq{k}"), 6, 56, 40, seed=seed, supersample=1)
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "align_pairs.py")
+    common = [sys.executable, script, "--data-root", str(tmp_path / "data"), "--width", "28", "--height", "20",
+              "--depth", "2", "--iters", "3"]
+    subprocess.run(common + ["--out", str(tmp_path / "direct.pt")], check=True, capture_output=True)
+    run = subprocess.run(common + ["--out", str(tmp_path / "prior.pt"), "--steps-from", str(tmp_path / "direct.pt"),
+                                   "--long-stride", "3", "--long-iters", "2", "--jobs", "2"],
+                         check=True, capture_output=True, text=True)
+    assert "against ground truth (diagnostic only): rotation_err_deg" in run.stdout
+    direct, prior = torch.load(tmp_path / "direct.pt"), torch.load(tmp_path / "prior.pt")
+    order = {key: k for k, key in enumerate(direct["keys"])}
+    assert sorted(prior["keys"]) == sorted(direct["keys"]) and len(prior["keys"]) == 10
+    assert torch.equal(prior["T_prev_cur_direct"], direct["T_prev_cur"][[order[k] for k in prior["keys"]]])
+    assert sorted(prior["long_keys"]) == [(f"seq{s}", i, i + 3) for s in (0, 1) for i in range(3)]
+    assert prior["T_long"].shape == (6, 4, 4) and prior["long_stride"] == 3
+    assert sorted(PosePrior(prior).steps) == sorted((n, i) for n, i, _ in direct["keys"])
+
+
+@pytest.mark.parametrize("to_encoder", [True, False])
+def test_pose_gradient_reaches_the_encoder_only_when_asked(tmp_path, prior_data, to_encoder):
+    tr = Trainer(_cfg(tmp_path, prior_data, pose_init="difference", pose_grad_to_encoder=to_encoder), quiet=True)
+    g = torch.Generator().manual_seed(6)
+    cur, prev = torch.randn(2, 2, 3, 80, 112, generator=g).unbind(0)
+    with torch.no_grad():  # fc2 starts at zero, which would stop every pose gradient
+        tr.model.pose_head.fc2.weight.copy_(torch.randn(tr.model.pose_head.fc2.weight.shape, generator=g))
+    out_cur, out_prev = tr.pair(cur, prev)
+    encoder_weight = tr.model.patch_embed.proj.weight
+    head_weight = tr.model.pose_head.fc1.weight
+    pose_grad = torch.autograd.grad((out_cur.pose6.square().sum() + out_prev.pose6.square().sum()),
+                                    [encoder_weight, head_weight], allow_unused=True, retain_graph=True)
+    assert pose_grad[1] is not None and float(pose_grad[1].abs().max()) > 0
+    reaches = pose_grad[0] is not None and float(pose_grad[0].abs().max()) > 0
+    assert reaches == to_encoder
+    # The depth's gradient reaches the encoder either way, and the outputs are the same.
+    assert float(torch.autograd.grad(out_cur.depth.sum(), encoder_weight)[0].abs().max()) > 0
+    with torch.no_grad():
+        ref = tr.model(cur, prev)
+    assert torch.allclose(ref.pose6, out_cur.pose6, atol=1e-6) and torch.allclose(ref.pose, out_cur.pose, atol=1e-6)
