@@ -9,6 +9,9 @@ training can start from such poses (a *pose prior*):
    optimised with Adam on the two-direction photometric loss (L1 + SSIM, no mask, no other
    term) with both depths set to one constant, on images downsampled to a small size and blurred
    coarse to fine. No ground truth is used: this is classical direct visual odometry.
+   Optionally (`long_stride`), pairs several frames apart are aligned again with a free depth
+   grid per image, and a pose graph (`refine_with_long_pairs`) gives the consecutive poses their
+   translation directions: the constant depth bends the translation (docs/TRAINING.md).
 2. `PosePrior`: those poses, keyed by (sequence name, frame, frame + 1); a pair k frames apart
    gets the product of its k consecutive poses.
 3. The trainer (TrainConfig.pose_prior) warps with the prior pose instead of the network's for
@@ -122,6 +125,8 @@ def refine_with_long_pairs(steps: torch.Tensor, long_T: torch.Tensor, stride: in
     normalised residuals, from the chained steps."""
     steps = steps.double()
     n = len(steps) + 1
+    if len(long_T) != n - stride:
+        raise ValueError(f"{len(long_T)} long pairs for {n} frames at stride {stride} (expected {n - stride})")
     # The unknowns are the steps themselves (not the frames' world poses): a correction of one
     # step's direction is then one small change, not a shift of every later frame.
     step6 = matrix_to_pose6(steps).clone().requires_grad_(True)

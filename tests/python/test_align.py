@@ -146,6 +146,8 @@ def test_long_pairs_straighten_biased_consecutive_translations():
     # sideways motion varies (and Adam's last steps).
     same = _direction_error_deg(refine_with_long_pairs(truth.float(), _chain(truth, 8).float(), 8).double(), truth)
     assert float(same.mean()) < 0.5 and float(same.max()) < 1.0, (float(same.mean()), float(same.max()))
+    with pytest.raises(ValueError, match=r"32 long pairs for 41 frames at stride 8 \(expected 33\)"):
+        refine_with_long_pairs(truth.float(), _chain(truth, 8).float()[1:], 8)
 
 
 @pytest.fixture(scope="module")
