@@ -1,14 +1,16 @@
 #!/usr/bin/env -S /usr/bin/python3
 """Pose prior for training: direct photometric alignment of consecutive frames (crocodvo.align).
 
-    scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/prior_direct.pt
-    scripts/align_pairs.py --dataset synthetic --data-root SEQS --steps-from SEQS/prior_direct.pt \
-        --long-stride 8 --out SEQS/pose_prior.pt
+    scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/pose_prior.pt
     scripts/train.py --preset synthetic-small ... --pose-prior SEQS/pose_prior.pt
 
-The first command aligns consecutive frames with a constant depth; the second adds pairs 8
-frames apart aligned with a free depth and corrects the consecutive translations with them
-(docs/TRAINING.md, "The pose prior's translation"). No ground truth is used; where the
+aligns consecutive frames with a constant depth (the bundled recipe). The optional second stage
+
+    scripts/align_pairs.py --dataset synthetic --data-root SEQS --steps-from SEQS/pose_prior.pt \
+        --long-stride 8 --out SEQS/pose_prior_long8.pt
+
+adds pairs 8 frames apart aligned with a free depth and corrects the consecutive translations
+with them (docs/TRAINING.md, "The pose prior's translation": measured, not in the recipe). No ground truth is used; where the
 sequences have some, the prior's errors are printed as a diagnostic. --jobs N splits the
 sequences over N processes (one thread each).
 """
@@ -36,7 +38,7 @@ def parse_args(argv=None):
     p.add_argument("--iters", type=int, default=60)
     p.add_argument("--long-stride", type=int, default=0,
                    help="also align pairs this many frames apart with free depth and correct the "
-                        "consecutive translations with them (0: off; the bundled recipe uses 8)")
+                        "consecutive translations with them (0: off, as in the bundled recipe; docs/TRAINING.md measures 8)")
     p.add_argument("--long-iters", type=int, default=200)
     p.add_argument("--depth-cell", type=int, default=4, help="free-depth grid cell [px] for the long pairs")
     p.add_argument("--steps-from", help="reuse the consecutive poses of this prior instead of aligning them again")
@@ -80,13 +82,13 @@ def main(argv=None) -> int:
             content[key] = torch.cat([p[key] for p in parts])
     if "long_keys" in content:
         content["long_keys"] = [k for p in parts for k in p["long_keys"]]
-    PosePrior(content)  # validates
+    prior = PosePrior(content)  # validates
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     torch.save(content, a.out)
     print(f"{len(content['keys'])} consecutive poses of {len(names)} sequences -> {a.out} "
           f"({time.time() - t0:.0f} s)")
     # Where the sequences have ground-truth poses (generated data), say how good the prior is.
-    errors = prior_errors(PosePrior(content), load_sequences(a.dataset, a.data_root, None, None, names))
+    errors = prior_errors(prior, load_sequences(a.dataset, a.data_root, None, None, names))
     if errors:
         print("against ground truth (diagnostic only): " + ", ".join(f"{k} {v:.2f}" for k, v in errors.items()))
     return 0

@@ -30,7 +30,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import torch
 import torch.nn.functional as F
 
-from .geometry import matrix_to_pose6, pose6_to_matrix
+from .geometry import matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from .losses import gaussian_blur, photometric_error
 from .warp import inverse_warp
 
@@ -263,8 +263,9 @@ class PosePrior:
 
 def prior_errors(prior: "PosePrior", sequences, strides: Sequence[int] = (1, 4, 8)) -> Dict[str, float]:
     """A diagnostic against ground truth (which building the prior never reads): over the
-    sequences that have poses (pairs with a NaN pose skipped), the mean rotation error of consecutive pairs and the mean and
-    median translation direction error for each stride, in degrees. Empty without poses."""
+    sequences that have poses (pairs with a NaN pose skipped), the mean rotation error of
+    consecutive pairs and the mean and median translation direction error for each stride, in
+    degrees. Empty without poses."""
     import numpy as np
 
     from .data.common import relative_pose
@@ -281,11 +282,11 @@ def prior_errors(prior: "PosePrior", sequences, strides: Sequence[int] = (1, 4, 
                 P = prior.lookup(seq.name, i, i + s).double()
                 G = torch.from_numpy(relative_pose(seq.poses[i], seq.poses[i + s])).double()
                 a, b = P[:3, 3], G[:3, 3]
-                cos = float(a @ b / (a.norm() * b.norm()).clamp_min(1e-12))
-                dirs[s].append(math.degrees(math.acos(max(-1.0, min(1.0, cos)))))
+                # atan2 of (sin, cos), as for the rotation: acos loses small angles to rounding.
+                dirs[s].append(math.degrees(math.atan2(float(torch.linalg.cross(a, b).norm()), float(a @ b))))
                 if s == 1:
-                    c = 0.5 * (float((P[:3, :3].T @ G[:3, :3]).trace()) - 1.0)
-                    rot.append(math.degrees(math.acos(max(-1.0, min(1.0, c)))))
+                    err = matrix_to_axis_angle((P[:3, :3].T @ G[:3, :3])[None])[0]
+                    rot.append(math.degrees(float(err.norm())))
     if not rot:
         return {}
     out = {"rotation_err_deg": float(np.mean(rot))}
