@@ -10,9 +10,11 @@ aligns consecutive frames with a constant depth (the bundled recipe). The option
         --long-stride 8 --out SEQS/pose_prior_long8.pt
 
 adds pairs 8 frames apart aligned with a free depth and corrects the consecutive translations
-with them (docs/TRAINING.md, "The pose prior's translation": measured, not in the recipe). No ground truth is used; where the
-sequences have some, the prior's errors are printed as a diagnostic. --jobs N splits the
-sequences over N processes (one thread each).
+with them (docs/TRAINING.md, "The pose prior's translation": measured, not in the recipe).
+With --depth-from CHECKPOINT --depth-cell 0 the long pairs are aligned with that trained
+model's depth instead (one expectation-maximisation round; measured, not in the recipe). No
+ground truth is used; where the sequences have some, the prior's errors are printed as a
+diagnostic. --jobs N splits the sequences over N processes (one thread each).
 """
 from __future__ import annotations
 
@@ -42,6 +44,9 @@ def parse_args(argv=None):
     p.add_argument("--long-iters", type=int, default=200)
     p.add_argument("--depth-cell", type=int, default=4, help="free-depth grid cell [px] for the long pairs")
     p.add_argument("--steps-from", help="reuse the consecutive poses of this prior instead of aligning them again")
+    p.add_argument("--depth-from", metavar="CHECKPOINT",
+                   help="align the long pairs with this trained model's depth instead of the constant "
+                        "(one expectation-maximisation round; --depth-cell 0 keeps it as it is)")
     p.add_argument("--jobs", type=int, default=1)
     return p.parse_args(argv)
 
@@ -54,14 +59,20 @@ def _align_some(args):
     from crocodvo.data import load_sequences
     seqs = load_sequences(a.dataset, a.data_root, None, None, names)
     steps_from = torch.load(a.steps_from, map_location="cpu") if a.steps_from else None
+    depth_model = None
+    if a.depth_from:
+        from crocodvo.checkpoint import model_from_training_checkpoint
+        depth_model = model_from_training_checkpoint(a.depth_from)
     return align_sequences(seqs, a.width, a.height, a.depth, a.iters,
                            log=lambda m: print(f"[{','.join(names)}] {m}", flush=True),
                            long_stride=a.long_stride, long_iters=a.long_iters, depth_cell=a.depth_cell,
-                           steps_from=steps_from)
+                           steps_from=steps_from, depth_model=depth_model)
 
 
 def main(argv=None) -> int:
     a = parse_args(argv)
+    if a.depth_from and a.long_stride <= 0:
+        raise SystemExit("--depth-from aligns the long pairs: it needs --long-stride")
     import torch
     from crocodvo.align import PosePrior, prior_errors
     from crocodvo.data import load_sequences

@@ -12,6 +12,8 @@ training can start from such poses (a *pose prior*):
    Optionally (`long_stride`), pairs several frames apart are aligned again with a free depth
    grid per image, and a pose graph (`refine_with_long_pairs`) gives the consecutive poses their
    translation directions: the constant depth bends the translation (docs/TRAINING.md).
+   Those long pairs can also be aligned with a trained model's depth (`depth_model`): one
+   expectation-maximisation round, for the views of one large plane where free depth is ambiguous.
 2. `PosePrior`: those poses, keyed by (sequence name, frame, frame + 1); a pair k frames apart
    gets the product of its k consecutive poses.
 3. The trainer (TrainConfig.pose_prior) warps with the prior pose instead of the network's for
@@ -44,11 +46,20 @@ def _photometric_per_pair(img_tgt, img_src, depth_tgt, depth_src, T_src_tgt, K) 
     return (lp * w.valid).sum((1, 2, 3)) / w.valid.sum((1, 2, 3)).clamp_min(1.0)
 
 
-def _log_depth_map(log_depth: torch.Tensor, depth: float, size) -> torch.Tensor:
-    """A free depth grid [B, 1, gh, gw] (log metres) as a depth map at size (h, w), each map's mean
-    log depth pinned to log(depth): the grid shapes the scene, the constant keeps the scale."""
+def _log_depth_map(log_depth: torch.Tensor, base, size) -> torch.Tensor:
+    """A free depth grid [B, 1, gh, gw] (log metres) as a depth map at size (h, w) times `base` (a
+    constant or maps [B, 1, h, w]), each grid's mean pinned to 0: the grid shapes the scene, the
+    base keeps the scale."""
     centred = log_depth - log_depth.mean((1, 2, 3), keepdim=True)
-    return float(depth) * torch.exp(F.interpolate(centred, size=size, mode="bilinear", align_corners=True))
+    return base * torch.exp(F.interpolate(centred, size=size, mode="bilinear", align_corners=True))
+
+
+def _pair_scaled(d_cur: torch.Tensor, d_prev: torch.Tensor, depth: float):
+    """Both maps [B, 1, h, w] times one factor per pair that sets the pair's mean log depth to
+    log(depth): a given depth shapes the scene, the constant keeps the prior's scale."""
+    mean_log = 0.5 * (d_cur.log().mean((1, 2, 3), keepdim=True) + d_prev.log().mean((1, 2, 3), keepdim=True))
+    f = float(depth) * torch.exp(-mean_log)
+    return d_cur * f, d_prev * f
 
 
 def _grid_smoothness(log_depth: torch.Tensor) -> torch.Tensor:
@@ -60,7 +71,8 @@ def _grid_smoothness(log_depth: torch.Tensor) -> torch.Tensor:
 def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: float,
                 iters: int = 60, lr: float = 3e-3, blur_sigma: float = 2.0,
                 init: Optional[torch.Tensor] = None, depth_cell: int = 0,
-                depth_lr: float = 5e-2, smoothness: float = 0.005) -> torch.Tensor:
+                depth_lr: float = 5e-2, smoothness: float = 0.005,
+                depth_maps: Optional[Tuple[torch.Tensor, torch.Tensor]] = None) -> torch.Tensor:
     """T_prev_cur [B, 4, 4] for each pair (images [B, 3, H, W] in [0, 1], K [B, 3, 3] at this
     size): both directions of the photometric loss, the reverse pose the exact inverse, the blur
     falling linearly from blur_sigma to 0 over the first 80 % of the iterations (70 % with free
@@ -83,17 +95,20 @@ def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: f
         log_prev = torch.zeros(b, 1, *grid, dtype=cur.dtype, requires_grad=True)
         groups.append({"params": [log_cur, log_prev], "lr": depth_lr})
     opt = torch.optim.Adam(groups)
-    flat = torch.full((b, 1, h, w), float(depth), dtype=cur.dtype)
+    if depth_maps is None:
+        base_cur = base_prev = torch.full((b, 1, h, w), float(depth), dtype=cur.dtype)
+    else:
+        base_cur, base_prev = _pair_scaled(depth_maps[0].to(cur.dtype), depth_maps[1].to(cur.dtype), depth)
     fade = 0.7 if depth_cell > 0 else 0.8
     for it in range(iters):
         sigma = max(0.0, blur_sigma * (1.0 - it / (fade * iters)))
         T = pose6_to_matrix(pose6)
         ic, ip = gaussian_blur(cur, sigma), gaussian_blur(prev, sigma)
         if depth_cell > 0:
-            d_cur, d_prev = _log_depth_map(log_cur, depth, (h, w)), _log_depth_map(log_prev, depth, (h, w))
+            d_cur, d_prev = _log_depth_map(log_cur, base_cur, (h, w)), _log_depth_map(log_prev, base_prev, (h, w))
             reg = smoothness * (_grid_smoothness(log_cur) + _grid_smoothness(log_prev))
         else:
-            d_cur, d_prev, reg = flat, flat, 0.0
+            d_cur, d_prev, reg = base_cur, base_prev, 0.0
         per_pair = 0.5 * (_photometric_per_pair(ic, ip, d_cur, d_prev, T, K)
                           + _photometric_per_pair(ip, ic, d_prev, d_cur, torch.linalg.inv(T), K))
         loss = (per_pair + reg).sum()
@@ -166,20 +181,38 @@ def refine_with_long_pairs(steps: torch.Tensor, long_T: torch.Tensor, stride: in
     return pose6_to_matrix(step6.detach()).float()
 
 
-def _align_dataset(ds, depth: float, iters: int, batch: int, log, init=None, **kw) -> torch.Tensor:
+def _align_dataset(ds, depth: float, iters: int, batch: int, log, init=None, depth_maps=None, **kw) -> torch.Tensor:
     poses: List[torch.Tensor] = []
     for k in range(0, len(ds), batch):
         items = [ds[i] for i in range(k, min(k + batch, len(ds)))]
         stack = {key: torch.stack([it[key] for it in items]) for key in ("cur", "prev", "K")}
         start = None if init is None else init[k:k + len(items)]
-        poses.append(align_pairs(stack["cur"], stack["prev"], stack["K"], depth, iters, init=start, **kw))
+        maps = None if depth_maps is None else (depth_maps[0][k:k + len(items)], depth_maps[1][k:k + len(items)])
+        poses.append(align_pairs(stack["cur"], stack["prev"], stack["K"], depth, iters, init=start,
+                                 depth_maps=maps, **kw))
         log(f"aligned {min(k + batch, len(ds))}/{len(ds)} pairs")
     return torch.cat(poses) if poses else torch.zeros(0, 4, 4)
 
 
+def model_depth_maps(model, seq, width: int, height: int, batch: int = 16) -> torch.Tensor:
+    """[N, 1, height, width] the model's depth of every frame of `seq` (each frame with its previous
+    one as the pair, frame 0 with frame 1), computed at the model's size and area-resized."""
+    from .data.common import PairDataset
+    cfg = model.cfg
+    frames_ds = PairDataset([seq], cfg.img_width, cfg.img_height, [1])
+    frames = torch.stack([frames_ds.frame(0, i) for i in range(len(seq))])
+    prevs = torch.cat([frames[1:2], frames[:-1]]) if len(seq) > 1 else frames
+    mean, std = torch.tensor(cfg.mean).view(1, 3, 1, 1), torch.tensor(cfg.std).view(1, 3, 1, 1)
+    with torch.no_grad():
+        depth = torch.cat([model((frames[k:k + batch] - mean) / std, (prevs[k:k + batch] - mean) / std).depth
+                           for k in range(0, len(seq), batch)])
+    return F.interpolate(depth, size=(height, width), mode="area")
+
+
 def align_sequences(sequences, width: int = 80, height: int = 64, depth: float = 3.0, iters: int = 60,
                     batch: int = 64, log: Callable[[str], None] = print, long_stride: int = 0,
-                    long_iters: int = 200, depth_cell: int = 4, steps_from: Optional[Dict] = None) -> Dict:
+                    long_iters: int = 200, depth_cell: int = 4, steps_from: Optional[Dict] = None,
+                    depth_model=None) -> Dict:
     """align_pairs over every consecutive pair of every sequence; returns the prior's content
     (what PosePrior(content) reads and scripts/align_pairs.py saves).
 
@@ -187,8 +220,17 @@ def align_sequences(sequences, width: int = 80, height: int = 64, depth: float =
     from the chained consecutive poses, and corrects the consecutive poses with them
     (refine_with_long_pairs): the consecutive translations' directions come from the long pairs.
     steps_from: a prior's content whose direct consecutive poses are reused instead of aligned
-    again (its size, depth and iterations must match)."""
+    again (its size, depth and iterations must match); the long pairs then start from its
+    (possibly already corrected) consecutive poses.
+
+    depth_model: a CroCoDVO whose depth (model_depth_maps, each pair rescaled to the constant's
+    mean log depth) replaces the constant under the long pairs' free grid (depth_cell 0: the
+    model's depth as it is). With a model trained on a first prior this is one
+    expectation-maximisation round: a depth that knows the rooms' layout keeps a plane-dominated
+    view from trading the translation for the plane's tilt (docs/TRAINING.md)."""
     from .data.common import PairDataset
+    if depth_model is not None and long_stride <= 0:
+        raise ValueError("depth_model aligns the long pairs: it needs long_stride > 0")
     ds = PairDataset(sequences, width, height, [1])
     names = [s.name for s in sequences]
     keys = [(names[si], i, j) for si, i, j in ds.pairs]
@@ -196,22 +238,30 @@ def align_sequences(sequences, width: int = 80, height: int = 64, depth: float =
         got = (list(steps_from["size"]), float(steps_from["depth"]), int(steps_from["iters"]))
         if got != ([width, height], float(depth), iters):
             raise ValueError(f"steps_from was aligned at size/depth/iters {got}, not {([width, height], float(depth), iters)}")
-        direct = steps_from.get("T_prev_cur_direct", steps_from["T_prev_cur"])
-        table = {(str(n), int(i)): T for (n, i, _), T in zip(steps_from["keys"], direct)}
-        missing = [k for k in keys if (k[0], k[1]) not in table]
-        if missing:
-            raise KeyError(f"steps_from has no pose for {missing[0][0]} frames {missing[0][1]}->{missing[0][2]}")
-        steps = torch.stack([table[(n, i)] for n, i, _ in keys]) if keys else torch.zeros(0, 4, 4)
+        def from_table(poses):
+            table = {(str(n), int(i)): T for (n, i, _), T in zip(steps_from["keys"], poses)}
+            missing = [k for k in keys if (k[0], k[1]) not in table]
+            if missing:
+                raise KeyError(f"steps_from has no pose for {missing[0][0]} frames {missing[0][1]}->{missing[0][2]}")
+            return torch.stack([table[(n, i)] for n, i, _ in keys]) if keys else torch.zeros(0, 4, 4)
+
+        steps = from_table(steps_from.get("T_prev_cur_direct", steps_from["T_prev_cur"]))
+        start_steps = from_table(steps_from["T_prev_cur"])
     else:
-        steps = _align_dataset(ds, depth, iters, batch, log)
+        steps = start_steps = _align_dataset(ds, depth, iters, batch, log)
     content = {"format": PRIOR_FORMAT, "depth": float(depth), "size": [width, height], "iters": iters,
                "keys": keys, "T_prev_cur": steps}
     if long_stride > 0:
-        chained = PosePrior(dict(content))
+        chained = PosePrior(dict(content, T_prev_cur=start_steps))
         long_ds = PairDataset(sequences, width, height, [long_stride])
         init = torch.stack([chained.lookup(names[si], i, j) for si, i, j in long_ds.pairs]) if len(long_ds) else None
+        maps = None
+        if depth_model is not None and len(long_ds):
+            per_seq = [model_depth_maps(depth_model, seq, width, height) for seq in sequences]
+            maps = (torch.stack([per_seq[si][j] for si, _, j in long_ds.pairs]),
+                    torch.stack([per_seq[si][i] for si, i, _ in long_ds.pairs]))
         long_T = _align_dataset(long_ds, depth, long_iters, batch, log, init=init, depth_cell=depth_cell,
-                                blur_sigma=1.5, lr=1e-3)
+                                blur_sigma=1.5, lr=1e-3, depth_maps=maps)
         refined = steps.clone()
         for si in range(len(sequences)):
             rows = [k for k, (s, _, _) in enumerate(ds.pairs) if s == si]
@@ -220,7 +270,7 @@ def align_sequences(sequences, width: int = 80, height: int = 64, depth: float =
                 refined[rows] = refine_with_long_pairs(steps[rows], long_T[rows_long], long_stride)
         content.update(T_prev_cur=refined, T_prev_cur_direct=steps, long_stride=long_stride,
                        long_keys=[(names[si], i, j) for si, i, j in long_ds.pairs], T_long=long_T,
-                       depth_cell=depth_cell, long_iters=long_iters)
+                       depth_cell=depth_cell, long_iters=long_iters, long_depth_from_model=depth_model is not None)
     return content
 
 

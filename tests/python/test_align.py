@@ -104,6 +104,12 @@ def test_free_depth_keeps_the_translation_a_constant_depth_bends():
     err_constant, err_free = float(_direction_error_deg(constant, truth)), float(_direction_error_deg(free, truth))
     assert err_constant > 20.0, (err_free, err_constant)
     assert err_free < 4.0, (err_free, err_constant)
+    # A given depth with the scene's layout (here the truth at the wrong scale, as a trained
+    # model's would be) keeps the true direction too: the scale is the constant's, not the map's.
+    given = align_pairs(cur, prev, K, 3.0, depth_maps=(1.7 * rows, 1.7 * rows), **kw)
+    assert float(_direction_error_deg(given, truth)) < 4.0
+    scale = 3.0 / float(rows.log().mean().exp())
+    assert math.isclose(float(given[0, :3, 3].norm()), scale * float(truth[0, :3, 3].norm()), rel_tol=0.1)
 
 
 def _trajectory_steps(n, g):
@@ -175,6 +181,38 @@ def test_long_pairs_reuse_the_direct_poses_and_keep_the_prior_format(prior_data)
     with pytest.raises(KeyError, match="seq0 frames 0->1"):
         align_sequences(seqs, 28, 20, depth=2.0, iters=3, log=lambda m: None, long_stride=2,
                         steps_from=dict(direct, keys=[("other", i, i + 1) for i in range(4)]))
+
+
+def test_long_pairs_aligned_with_a_model_depth(prior_data):
+    from crocodvo.align import model_depth_maps
+    from crocodvo.config import get_config
+    from crocodvo.model import CroCoDVO
+    torch.manual_seed(2)
+    model = CroCoDVO(get_config("crocodvo-tiny", img_width=112, img_height=80)).eval()
+    seqs = load_tum_root(str(prior_data / "data"))
+    maps = model_depth_maps(model, seqs[0], 28, 20, batch=2)
+    # Frame 3 paired with frame 2, at the model's size, then area-resized to the alignment size.
+    from crocodvo.data.common import PairDataset
+    ds = PairDataset(seqs, 112, 80, [1])
+    mean, std = torch.tensor(model.cfg.mean).view(1, 3, 1, 1), torch.tensor(model.cfg.std).view(1, 3, 1, 1)
+    with torch.no_grad():
+        d3 = model((ds.frame(0, 3)[None] - mean) / std, (ds.frame(0, 2)[None] - mean) / std).depth
+    assert maps.shape == (5, 1, 20, 28)
+    assert torch.allclose(maps[3], torch.nn.functional.avg_pool2d(d3, 4)[0], rtol=1e-5, atol=1e-6)
+    direct = torch.load(prior_data / "prior.pt")
+    kw = dict(depth=2.0, iters=3, log=lambda m: None, long_stride=2, long_iters=3, depth_cell=0, steps_from=direct)
+    with_model = align_sequences(seqs, 28, 20, depth_model=model, **kw)
+    constant = align_sequences(seqs, 28, 20, **kw)
+    assert with_model["long_depth_from_model"] and not constant["long_depth_from_model"]
+    assert not torch.allclose(with_model["T_long"], constant["T_long"])
+    # A second round starts its long pairs from the corrected poses it is given.
+    again = align_sequences(seqs, 28, 20, **dict(kw, long_iters=0, steps_from=with_model))
+    chained = PosePrior(with_model)
+    start = torch.stack([chained.lookup("seq0", i, i + 2) for i in range(3)])
+    assert torch.allclose(again["T_long"], start, atol=1e-5)
+    assert torch.equal(again["T_prev_cur_direct"], direct["T_prev_cur"])
+    with pytest.raises(ValueError, match="needs long_stride"):
+        align_sequences(seqs, 28, 20, depth=2.0, iters=3, log=lambda m: None, steps_from=direct, depth_model=model)
 
 
 def _cfg(out, data, **kw):
@@ -284,6 +322,9 @@ def test_align_pairs_script_builds_the_two_stage_prior(tmp_path):
     assert sorted(prior["long_keys"]) == [(f"seq{s}", i, i + 3) for s in (0, 1) for i in range(3)]
     assert prior["T_long"].shape == (6, 4, 4) and prior["long_stride"] == 3
     assert sorted(PosePrior(prior).steps) == sorted((n, i) for n, i, _ in direct["keys"])
+    bad = subprocess.run(common + ["--out", str(tmp_path / "x.pt"), "--depth-from", str(tmp_path / "direct.pt")],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "needs --long-stride" in bad.stderr and not (tmp_path / "x.pt").exists()
 
 
 @pytest.mark.parametrize("to_encoder", [True, False])
