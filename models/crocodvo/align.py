@@ -57,6 +57,9 @@ def _log_depth_map(log_depth: torch.Tensor, base, size) -> torch.Tensor:
 def _pair_scaled(d_cur: torch.Tensor, d_prev: torch.Tensor, depth: float):
     """Both maps [B, 1, h, w] times one factor per pair that sets the pair's mean log depth to
     log(depth): a given depth shapes the scene, the constant keeps the prior's scale."""
+    for d in (d_cur, d_prev):
+        if not (torch.isfinite(d).all() and (d > 0).all()):
+            raise ValueError("depth_maps must be finite and positive")
     mean_log = 0.5 * (d_cur.log().mean((1, 2, 3), keepdim=True) + d_prev.log().mean((1, 2, 3), keepdim=True))
     f = float(depth) * torch.exp(-mean_log)
     return d_cur * f, d_prev * f
@@ -84,7 +87,11 @@ def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: f
     pinned to log(depth), `smoothness` x the grid's neighbour differences), optimised with the
     pose. A constant depth biases the translation towards explaining the scene's real depth
     layout (docs/TRAINING.md, "The pose prior's translation"); with free depth only the flow's
-    direction constrains it, which needs a baseline long enough for parallax (several frames)."""
+    direction constrains it, which needs a baseline long enough for parallax (several frames).
+
+    depth_maps (d_cur, d_prev) [B, 1, H, W]: given depths (a trained model's) instead of the
+    constant, both rescaled by one factor per pair to the mean log depth log(depth); with
+    depth_cell > 0 the free grid multiplies them."""
     b, _, h, w = cur.shape
     start = torch.zeros(b, 6, dtype=cur.dtype) if init is None else matrix_to_pose6(init.to(cur.dtype))
     pose6 = start.clone().requires_grad_(True)

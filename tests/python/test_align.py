@@ -110,6 +110,8 @@ def test_free_depth_keeps_the_translation_a_constant_depth_bends():
     assert float(_direction_error_deg(given, truth)) < 4.0
     scale = 3.0 / float(rows.log().mean().exp())
     assert math.isclose(float(given[0, :3, 3].norm()), scale * float(truth[0, :3, 3].norm()), rel_tol=0.1)
+    with pytest.raises(ValueError, match="finite and positive"):
+        align_pairs(cur, prev, K, 3.0, depth_maps=(rows, torch.zeros_like(rows)), iters=1)
 
 
 def _trajectory_steps(n, g):
