@@ -203,7 +203,8 @@ def _align_dataset(ds, depth: float, iters: int, batch: int, log, init=None, dep
 
 def model_depth_maps(model, seq, width: int, height: int, batch: int = 16) -> torch.Tensor:
     """[N, 1, height, width] the model's depth of every frame of `seq` (each frame with its previous
-    one as the pair, frame 0 with frame 1), computed at the model's size and area-resized."""
+    one as the pair, frame 0 with frame 1, a one-frame sequence with itself), computed at the model's
+    size from the same [0, 1] frames and normalisation the trainer uses, and area-resized."""
     from .data.common import PairDataset
     cfg = model.cfg
     frames_ds = PairDataset([seq], cfg.img_width, cfg.img_height, [1])
