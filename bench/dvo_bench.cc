@@ -62,7 +62,7 @@ struct Args {
   std::string model, mode = "stream", images, kernels, json;
   int threads = 2, warmup = 2, frames = 10;
   int input_w = 0, input_h = 0;
-  bool peak = true, pin = true, serve = false, flops_only = false, quiet = false;
+  bool peak = true, pin = true, serve = false, flops_only = false, quiet = false, pose_refine = false;
   double peak_seconds = 0.2;
 };
 
@@ -70,7 +70,7 @@ void usage() {
   std::fprintf(stderr,
       "usage: dvo_bench --model MODEL.dvo [--mode stream|pair] [--threads N] [--warmup N] [--frames N]\n"
       "                 [--input WxH] [--images DIR] [--kernels NAME] [--json FILE] [--no-peak]\n"
-      "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--quiet]\n"
+      "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--pose-refine] [--quiet]\n"
       "  --mode stream   one push_frame per timed frame (encoder once per frame; default)\n"
       "  --mode pair     per timed pair: reset, push prev, push cur (both frames encoded)\n"
       "  --threads N     session threads (default 2); the caller and the workers are pinned one per CPU\n"
@@ -82,7 +82,9 @@ void usage() {
       "  --json FILE     also write every figure to FILE\n"
       "  --no-peak       skip the FMA/VNNI peak probe; --peak-seconds S per probe (default 0.2)\n"
       "  --serve         harness mode: JSON lines, commands 'run N' / 'quit' on stdin\n"
-      "  --flops-only    print the model's FLOP count as JSON and exit\n");
+      "  --flops-only    print the model's FLOP count as JSON and exit\n"
+      "  --pose-refine   the session's photometric pose refinement on (intrinsics: fx = fy = 0.714 x\n"
+      "                  width, the principal point at the centre; the sample stream's 70-deg view)\n");
 }
 
 bool parse_size(const std::string& s, int* w, int* h) {
@@ -163,6 +165,8 @@ bool parse_args(int argc, char** argv, Args* a) {
       a->serve = true;
     } else if (k == "--flops-only") {
       a->flops_only = true;
+    } else if (k == "--pose-refine") {
+      a->pose_refine = true;
     } else if (k == "--quiet") {
       a->quiet = true;
     } else if (k == "-h" || k == "--help") {
@@ -303,10 +307,10 @@ bool load_images(std::string dir, int max_frames, std::vector<Frame>* frames, st
 }
 
 // ---- timing -------------------------------------------------------------------------------------
-constexpr int kStages = 5;
-const char* const kStageKeys[kStages] = {"preprocess", "encoder", "decoder", "depth_head", "pose_head"};
+constexpr int kStages = 6;
+const char* const kStageKeys[kStages] = {"preprocess", "encoder", "decoder", "depth_head", "pose_head", "pose_refine"};
 const char* const kStageNames[kStages] = {"preprocess", "patch embed + encoder", "decoder", "depth head",
-                                          "pose head"};
+                                          "pose head", "pose refinement"};
 
 struct Samples {
   std::vector<double> total;             // ms per iteration (frame or pair)
@@ -334,7 +338,7 @@ struct Runner {
     dvo_session_stats st;
     dvo_session_get_stats(session, &st);
     const double v[kStages] = {st.last_preprocess_ms, st.last_encoder_ms, st.last_decoder_ms,
-                               st.last_depth_head_ms, st.last_pose_head_ms};
+                               st.last_depth_head_ms, st.last_pose_head_ms, st.last_pose_refine_ms};
     for (int k = 0; k < kStages; ++k) stage_ms[k] += v[k];
     return DVO_OK;
   }
@@ -343,7 +347,7 @@ struct Runner {
   dvo_status iterate(Samples* out) {
     dvo_session_stats before;
     dvo_session_get_stats(session, &before);
-    double stage_ms[kStages] = {0, 0, 0, 0, 0};
+    double stage_ms[kStages] = {0, 0, 0, 0, 0, 0};
     const auto t0 = Clock::now();
     if (pair) {
       dvo_session_reset(session);
@@ -385,7 +389,7 @@ double stage_flops(const FrameFlops& f, int stage) {
     case 2: return f.decoder_stage();
     case 3: return f.depth_head;
     case 4: return f.pose_head;
-    default: return 0;  // preprocess: no multiply-adds
+    default: return 0;  // preprocess, pose refinement: not counted (no weights)
   }
 }
 
@@ -666,6 +670,12 @@ int main(int argc, char** argv) {
 
   dvo_session_options opt = dvo_session_default_options();
   opt.num_threads = a.threads;
+  if (a.pose_refine) {
+    opt.pose_refine = 1;
+    opt.fx = opt.fy = 0.714f * s.info.width;
+    opt.cx = 0.5f * s.info.width - 0.5f;
+    opt.cy = 0.5f * s.info.height - 0.5f;
+  }
   if (s.input_w != s.info.width || s.input_h != s.info.height) {
     opt.input_width = s.input_w;
     opt.input_height = s.input_h;

@@ -19,6 +19,7 @@ add_library(dvo_kernels STATIC
   reference/quant.cc
   reference/resize.cc
   reference/rope.cc
+  reference/pose_refine.cc
   reference/selfcheck.cc
 )
 

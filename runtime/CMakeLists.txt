@@ -15,6 +15,7 @@ add_library(dvo
   src/stages/encoder.cc
   src/stages/linear_head.cc
   src/stages/pose_head.cc
+  src/stages/pose_refine.cc
   src/stages/preprocess.cc
   src/stages/self_check.cc)
 add_dependencies(dvo dvo_schema)

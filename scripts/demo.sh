@@ -8,5 +8,5 @@ bash scripts/setup.sh
 bash scripts/build.sh
 model=models/zoo/crocodvo-small-trained.dvo
 out=${DVO_DEMO_OUT:-out/demo}
-./build/tools/dvo_run --model "$model" --input data/sample_stream --out "$out" --threads 2
+./build/tools/dvo_run --model "$model" --input data/sample_stream --out "$out" --threads 2 --pose-refine
 echo "demo: open $out/preview/*.png for the depth previews; $out/trajectory.txt is the trajectory"

@@ -7,7 +7,8 @@
 #   DVO_SKIP_BUILD=1 bash scripts/eval_example.sh   # with an existing build (DVO_BUILD_DIR, default build/)
 #
 # Models: every bundled model that exists, the random-weight crocodvo-small-dpt-ad.dvo and the
-# trained crocodvo-small-trained.dvo; the plots come from the trained one when it is there.
+# trained crocodvo-small-trained.dvo (also with --pose-refine); the plots come from the trained
+# one (the pose head's trajectory) when it is there.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -47,6 +48,17 @@ for m in "${models[@]}"; do
     cat "$out/$name.md"
   } >> "$tables"
 done
+# The trained model once more with the runtime's photometric pose refinement (docs/API.md).
+trained=models/zoo/crocodvo-small-trained.dvo
+if [ -f "$trained" ]; then
+  "$eval_bin" --model "$trained" --input data/sample_stream --self-check --pose-refine --threads 2 --quiet \
+    --json "$out/crocodvo-small-trained-pose-refine.json" | sed '1,/^$/d' > "$out/crocodvo-small-trained-pose-refine.md"
+  {
+    echo "**crocodvo-small-trained, \`--pose-refine\`**"
+    echo
+    cat "$out/crocodvo-small-trained-pose-refine.md"
+  } >> "$tables"
+fi
 
 # Replace the generated section of docs/EVALUATION.md.
 /usr/bin/python3 - "$tables" <<'PY'

@@ -3,12 +3,14 @@
 metrics, ATE after Sim(3) alignment) against the baselines; plot training curves.
 
     scripts/eval_model.py --checkpoint run/checkpoint.pth --sequence DIR [--dataset synthetic]
-        [--max-frames 90] [--stride 1] [--untrained] [--json report.json]
+        [--max-frames 90] [--stride 1] [--untrained] [--pose-refine] [--json report.json]
     scripts/eval_model.py --plot-metrics run/metrics.jsonl --plot-dir docs/img [--prefix NAME]
 
 --untrained also evaluates the model the checkpoint's run started from (its train_config,
 rebuilt with the same seed). The report always has the constant-depth baselines (the
 median-scaled constant and the per-image AbsRel-optimal constant) and the zero-motion ATE.
+--pose-refine adds "trained_pose_refine": the same model with the runtime's photometric pose
+refinement (crocodvo.pose_refine, the sequence's intrinsics scaled to the model's size).
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ sys.path.insert(0, os.path.join(_ROOT, "models"))
 
 
 def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=1, untrained=False,
-             max_depth=None):
+             max_depth=None, pose_refine=False):
     import torch
     from crocodvo.checkpoint import load_training_checkpoint, model_from_training_checkpoint
     from crocodvo.data import load_sequences
@@ -39,6 +41,13 @@ def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=
               "trained": evaluate_sequence(model, frames, depths, poses, max_depth=cap)}
     _, _, ck = load_training_checkpoint(checkpoint)
     report["step"] = ck.get("step")
+    if pose_refine:
+        from crocodvo.data.common import scale_intrinsics
+        from crocodvo.pose_refine import Intrinsics
+        K = Intrinsics(*scale_intrinsics(seq.intrinsics, (seq.width, seq.height),
+                                         (model.cfg.img_width, model.cfg.img_height)))
+        report["trained_pose_refine"] = evaluate_sequence(model, frames, depths, poses, max_depth=cap,
+                                                          baselines=False, refine=K)
     if untrained and "train_config" in ck:
         tc = TrainConfig.from_dict(ck["train_config"])
         tc.init_checkpoint = None
@@ -101,6 +110,7 @@ def main(argv=None) -> int:
     p.add_argument("--stride", type=int, default=1)
     p.add_argument("--max-depth", type=float, help="ground-truth cap (default: the model's max_depth)")
     p.add_argument("--untrained", action="store_true")
+    p.add_argument("--pose-refine", action="store_true", help="also the runtime's photometric pose refinement")
     p.add_argument("--json", help="write the report here")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--plot-metrics", help="metrics.jsonl of a run: write loss / AbsRel / ATE curves")
@@ -115,7 +125,8 @@ def main(argv=None) -> int:
     if a.checkpoint:
         if not a.sequence:
             p.error("--checkpoint needs --sequence")
-        rep = evaluate(a.checkpoint, a.sequence, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth)
+        rep = evaluate(a.checkpoint, a.sequence, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
+                       a.pose_refine)
         text = json.dumps(rep, indent=1)
         if a.json:
             with open(a.json, "w") as f:

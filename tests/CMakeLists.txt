@@ -66,5 +66,16 @@ target_link_libraries(test_self_check PRIVATE dvo dvo_kernels GTest::gtest_main)
 target_compile_definitions(test_self_check PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
 gtest_discover_tests(test_self_check DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
 
+# Photometric pose refinement (docs/API.md): kernels on the ray-cast room, the session option.
+add_executable(test_pose_refine cpp/test_pose_refine.cc cpp/alloc_counter.cc cpp/test_util.cc)
+if(NOT DVO_ALLOC_COUNTER)
+  target_sources(test_pose_refine PRIVATE cpp/alloc_counter_sanitizer.cc)
+endif()
+target_include_directories(test_pose_refine PRIVATE ${DVO_ROOT}/runtime/src ${DVO_GEN_DIR} ${DVO_FLATBUFFERS_INCLUDE}
+                                                    ${DVO_ROOT}/tests/cpp)
+target_link_libraries(test_pose_refine PRIVATE dvo dvo_kernels GTest::gtest_main)
+target_compile_definitions(test_pose_refine PRIVATE DVO_GOLDEN_DIR="${DVO_ROOT}/tests/golden")
+gtest_discover_tests(test_pose_refine DISCOVERY_TIMEOUT 60 DISCOVERY_MODE PRE_TEST)
+
 # Deployment: platform probe, firmware-style example, installed-package consumer (docs/DEPLOYMENT.md).
 include(${DVO_ROOT}/tests/firmware_tests.cmake)

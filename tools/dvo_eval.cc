@@ -41,7 +41,7 @@ struct Args {
   bool median_scaling = true;
   int threads = 2;
   long max_frames = -1;
-  bool self_check = false, oracle = false, quiet = false;
+  bool self_check = false, pose_refine = false, oracle = false, quiet = false;
   std::string json, plots, plot_prefix, dump;
   int plot_frames = 4;
 };
@@ -56,6 +56,7 @@ void usage() {
       "  depth:   --min-depth M (default 0.001)  --max-depth M (default 10 indoor, 80 kitti, 200 ddad)\n"
       "           --crop none|garg|eigen|nyu (default garg for kitti, nyu for nyu)  --no-median-scaling\n"
       "  run:     --threads N  --max-frames N  --self-check (needs intrinsics)\n"
+      "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
       "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
       "  output:  --json FILE  --plots DIR [--plot-prefix P] [--plot-frames N]  --dump DIR  --quiet\n"
       "docs/EVALUATION.md describes the layouts and every metric.\n");
@@ -101,6 +102,7 @@ bool parse_args(int argc, char** argv, Args* a) {
     else if (k == "--threads") { if (!number(&v)) return false; a->threads = static_cast<int>(v); }
     else if (k == "--max-frames") { if (!number(&v)) return false; a->max_frames = static_cast<long>(v); }
     else if (k == "--self-check") a->self_check = true;
+    else if (k == "--pose-refine") a->pose_refine = true;
     else if (k == "--self-check-oracle") a->oracle = true;
     else if (k == "--json") { if (!next(&a->json)) return false; }
     else if (k == "--plots") { if (!next(&a->plots)) return false; }
@@ -528,11 +530,12 @@ int main(int argc, char** argv) {
     o.input_width = session_w;
     o.input_height = session_h;
     o.pixel_format = DVO_PIXEL_BGR8;
-    if (args.self_check) {
+    if (args.self_check || args.pose_refine) {
       if (!seq.intrinsics.valid()) {
         std::fprintf(stderr,
-                     "dvo_eval: --self-check needs the camera intrinsics (--intrinsics FILE 'fx fy cx cy width "
-                     "height', or intrinsics.txt in the sequence folder)\n");
+                     "dvo_eval: %s needs the camera intrinsics (--intrinsics FILE 'fx fy cx cy width "
+                     "height', or intrinsics.txt in the sequence folder)\n",
+                     args.self_check ? "--self-check" : "--pose-refine");
         return 1;
       }
       Intrinsics k = seq.intrinsics;
@@ -541,20 +544,21 @@ int main(int argc, char** argv) {
         k.height = session_h;
       }
       model_k = scale_intrinsics(k, info.width, info.height);
-      o.self_check = 1;
+      o.self_check = args.self_check ? 1 : 0;
+      o.pose_refine = args.pose_refine ? 1 : 0;
       o.fx = static_cast<float>(model_k.fx);
       o.fy = static_cast<float>(model_k.fy);
       o.cx = static_cast<float>(model_k.cx);
       o.cy = static_cast<float>(model_k.cy);
-      self_check_on = true;
+      self_check_on = args.self_check;
     }
     if (!check(dvo_session_arena_size(model, &o, &arena), "sizing the arena")) return 1;
     dvo_session* session = nullptr;
     if (!check(dvo_session_create(model, &o, &session), "creating the session")) return 1;
     if (!args.quiet)
-      std::fprintf(stderr, "dvo_eval: %s (%s) %dx%d on %s (%s, %ld frames, %s mode)%s\n", info.name, info.variant,
+      std::fprintf(stderr, "dvo_eval: %s (%s) %dx%d on %s (%s, %ld frames, %s mode)%s%s\n", info.name, info.variant,
                    info.width, info.height, args.data.input.c_str(), seq.dataset.c_str(), n_frames,
-                   mode_name(seq.mode), self_check_on ? ", self-check on" : "");
+                   mode_name(seq.mode), self_check_on ? ", self-check on" : "", args.pose_refine ? ", pose refinement on" : "");
 
     auto load = [&](const std::string& path, cv::Mat* img) {
       *img = cv::imread(path, cv::IMREAD_COLOR);
@@ -736,7 +740,7 @@ int main(int argc, char** argv) {
     if (!args.model.empty())
       j << "  \"model_info\": {\"name\": " << json_string(info.name) << ", \"variant\": " << json_string(info.variant)
         << ", \"width\": " << info.width << ", \"height\": " << info.height << ", \"threads\": " << args.threads
-        << ", \"arena_bytes\": " << arena.arena_bytes << ", \"mean_ms\": "
+        << ", \"pose_refine\": " << (args.pose_refine ? "true" : "false") << ", \"arena_bytes\": " << arena.arena_bytes << ", \"mean_ms\": "
         << fmt(records.empty() ? 0.0 : total_ms / records.size()) << "},\n";
     j << "  \"depth\": {\"images\": " << per_image.size() << ", \"min_depth\": " << fmt(dp.min_depth)
       << ", \"max_depth\": " << fmt(dp.max_depth) << ", \"crop\": " << json_string(crop_name(dp.crop))

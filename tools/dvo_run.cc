@@ -47,7 +47,7 @@ struct Args {
   int camera = -1;
   int threads = 2;
   long max_frames = -1;
-  bool quiet = false, self_check = false, show = false;
+  bool quiet = false, self_check = false, pose_refine = false, show = false;
   double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
@@ -55,7 +55,7 @@ void usage() {
   std::fprintf(stderr,
                "usage: dvo_run --model MODEL.dvo (--input DIR|VIDEO | --camera N) --out OUT_DIR [--threads N]\n"
                "               [--max-frames N] [--quiet]\n"
-               "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check]\n"
+               "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
                "               [--preview-video OUT.avi] [--show]\n"
                "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
                "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
@@ -64,6 +64,8 @@ void usage() {
                "      A TUM-style folder's intrinsics.txt is used when neither is given.\n"
                "  --self-check: the run-time consistency check (needs intrinsics): quality per frame in\n"
                "      OUT/self_check.txt, confidence maps in OUT/confidence/\n"
+               "  --pose-refine: photometric refinement of the pose head's pose on the frame's depth\n"
+               "      (needs intrinsics; docs/API.md)\n"
                "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
                "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
                "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n");
@@ -120,6 +122,8 @@ bool parse_args(int argc, char** argv, Args* a) {
       if (!number(&a->cy)) return false;
     } else if (k == "--self-check") {
       a->self_check = true;
+    } else if (k == "--pose-refine") {
+      a->pose_refine = true;
     } else if (k == "--preview-video") {
       if (!value(&a->preview_video)) return false;
     } else if (k == "--show") {
@@ -493,15 +497,17 @@ int main(int argc, char** argv) {
     k.width = frame.cols;
     k.height = frame.rows;
   }
-  if (args.self_check) {
+  if (args.self_check || args.pose_refine) {
     if (!k.valid()) {
       std::fprintf(stderr,
-                   "dvo_run: --self-check needs the camera intrinsics: --intrinsics FILE ('fx fy cx cy width "
-                   "height') or --fx --fy [--cx --cy] at the input resolution\n");
+                   "dvo_run: %s needs the camera intrinsics: --intrinsics FILE ('fx fy cx cy width "
+                   "height') or --fx --fy [--cx --cy] at the input resolution\n",
+                   args.self_check ? "--self-check" : "--pose-refine");
       return 1;
     }
     const dvo::tools::Intrinsics km = dvo::tools::scale_intrinsics(k, info.width, info.height);
-    options.self_check = 1;
+    options.self_check = args.self_check ? 1 : 0;
+    options.pose_refine = args.pose_refine ? 1 : 0;
     options.fx = static_cast<float>(km.fx);
     options.fy = static_cast<float>(km.fy);
     options.cx = static_cast<float>(km.cx);
@@ -517,9 +523,10 @@ int main(int argc, char** argv) {
                  "dvo_run: model %s (%s) %dx%d, frames %dx%d, %d threads, arena %.2f MiB (lower bound %.2f MiB)\n",
                  info.name, info.variant, info.width, info.height, frame.cols, frame.rows, options.num_threads,
                  arena.arena_bytes / 1048576.0, arena.lower_bound_bytes / 1048576.0);
-    if (args.self_check)
-      std::fprintf(stderr, "dvo_run: self-check on, intrinsics from %s: fx %.2f fy %.2f cx %.2f cy %.2f at %dx%d\n",
-                   k_source.c_str(), options.fx, options.fy, options.cx, options.cy, info.width, info.height);
+    if (args.self_check || args.pose_refine)
+      std::fprintf(stderr, "dvo_run: %s%s on, intrinsics from %s: fx %.2f fy %.2f cx %.2f cy %.2f at %dx%d\n",
+                   args.self_check ? "self-check" : "", args.self_check && args.pose_refine ? " and pose refinement"
+                   : (args.pose_refine ? "pose refinement" : ""), k_source.c_str(), options.fx, options.fy, options.cx, options.cy, info.width, info.height);
   }
 
   cv::VideoWriter video;

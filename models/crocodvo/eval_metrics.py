@@ -151,19 +151,21 @@ def constant_motion_ate(gt_poses: np.ndarray) -> float:
 # ---- a model on a sequence ----------------------------------------------------------------
 def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Optional[Sequence[np.ndarray]],
                       gt_poses: Optional[np.ndarray], min_depth: float = 1e-3, max_depth: float = 10.0,
-                      baselines: bool = True) -> Dict[str, float]:
+                      baselines: bool = True, refine=None) -> Dict[str, float]:
     """Runs the model as a stream (crocodvo.stream.run_stream: frame 0 against itself, then
     (i, i-1) pairs) and scores its depths (median-scaled) and its chained trajectory.
 
     frames_uint8: [H, W, 3]; gt_depths: metres at any resolution (predictions are resized
     bilinearly to it); gt_poses: camera-to-world [N, 4, 4]. With baselines, also the
-    constant-depth AbsRel and the zero-motion and constant-motion ATE."""
+    constant-depth AbsRel and the zero-motion and constant-motion ATE. refine
+    (crocodvo.pose_refine.Intrinsics at the model's resolution): the poses are the runtime's
+    pose_refine output instead of the head's."""
     from .stream import run_stream
     import torch.nn.functional as F
 
     was_training = model.training
     model.eval()
-    outs = run_stream(model, frames_uint8, model.cfg)
+    outs = run_stream(model, frames_uint8, model.cfg, refine=refine)
     if was_training:
         model.train()
     res: Dict[str, float] = {"frames": len(outs)}

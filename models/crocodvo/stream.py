@@ -3,10 +3,13 @@ the session tests): every frame is encoded once and its tokens reused for the ne
 
 Frame 0 has no previous frame: it is decoded against itself and its pose is the identity
 (pose6 zeros, pose eye). Frame i > 0 is forward(cur=frame i, prev=frame i-1).
+
+refine (crocodvo.pose_refine.Intrinsics at the model's resolution): the runtime's pose_refine
+option, the pose head's pose corrected by photometric Gauss-Newton on the frame's depth.
 """
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -26,17 +29,49 @@ def first_frame_output(model: CroCoDVO, enc: torch.Tensor, hooks: List[torch.Ten
 
 
 def run_stream(model: CroCoDVO, frames_uint8: Sequence[np.ndarray], cfg: DVOConfig,
-               bgr: bool = False) -> List[DVOOutput]:
+               bgr: bool = False, refine=None) -> List[DVOOutput]:
     """One DVOOutput (batch 1) per frame; frames are uint8 [H,W,3], resized if needed."""
     outputs: List[DVOOutput] = []
     prev_enc = None
+    prev_grey: Optional[np.ndarray] = None
     with torch.no_grad():
         for frame in frames_uint8:
             img = images_to_tensor(frame, cfg, bgr=bgr).to(next(model.parameters()).device)
             enc, hooks = model.encode(img)
             if prev_enc is None:
-                outputs.append(first_frame_output(model, enc, hooks))
+                out = first_frame_output(model, enc, hooks)
             else:
-                outputs.append(model.forward_tokens(enc, hooks, prev_enc))
+                out = model.forward_tokens(enc, hooks, prev_enc)
+            if refine is not None:
+                grey = _model_grey(frame, cfg, bgr)
+                if prev_enc is not None:
+                    out = _refined(out, grey, prev_grey, refine)
+                prev_grey = grey
+            outputs.append(out)
             prev_enc = enc
     return outputs
+
+
+def _model_grey(frame: np.ndarray, cfg: DVOConfig, bgr: bool) -> np.ndarray:
+    """The runtime's grey copy at the model's size: luma, then bilinear (align_corners=False) when
+    the frame is another size (the runtime blends the taps' luma: equal up to rounding)."""
+    from .pose_refine import grey_of
+    grey = grey_of(frame, bgr)
+    if grey.shape != (cfg.img_height, cfg.img_width):
+        t = torch.from_numpy(grey)[None, None]
+        grey = torch.nn.functional.interpolate(t, size=(cfg.img_height, cfg.img_width), mode="bilinear",
+                                               align_corners=False)[0, 0].numpy()
+    return grey
+
+
+def _refined(out: DVOOutput, grey: np.ndarray, prev_grey: np.ndarray, K) -> DVOOutput:
+    """out with its pose refined from the head's (pose6 -> matrix in double, as the runtime)."""
+    from .geometry import matrix_to_axis_angle
+    from .pose_refine import refine_pose, rodrigues
+    p6 = out.pose6[0].double().numpy()
+    T0 = np.eye(4)
+    T0[:3, :3], T0[:3, 3] = rodrigues(p6[:3]), p6[3:]
+    T = refine_pose(grey, prev_grey, out.depth[0, 0].numpy(), T0, K)
+    w = matrix_to_axis_angle(torch.from_numpy(T[None, :3, :3]))[0]
+    pose6 = torch.cat([w, torch.from_numpy(T[:3, 3])]).float()[None]
+    return out._replace(pose6=pose6, pose=torch.from_numpy(T).float()[None])

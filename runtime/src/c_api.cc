@@ -70,7 +70,7 @@ const char* dvo_status_name(dvo_status status) {
 
 const char* dvo_last_error(void) { return dvo::last_error(); }
 
-const char* dvo_version_string(void) { return "0.1.0"; }
+const char* dvo_version_string(void) { return "0.2.0"; }
 
 dvo_model_options dvo_model_default_options(void) {
   dvo_model_options o;
@@ -171,6 +171,7 @@ dvo_session_options dvo_session_default_options(void) {
   o.num_threads = 2;
   o.pixel_format = DVO_PIXEL_RGB8;
   o.self_check = 0;
+  o.pose_refine = 0;
   o.fx = o.fy = o.cx = o.cy = 0.0f;
   return o;
 }

@@ -13,7 +13,7 @@ namespace {
 constexpr int kMaxThreads = 64;
 constexpr int kMaxInputSide = 16384;
 
-enum Stage { kPreprocess, kEncoder, kDecoder, kDepthHead, kPoseHead };
+enum Stage { kPreprocess, kEncoder, kDecoder, kDepthHead, kPoseHead, kPoseRefine };
 
 class StageTimer {
  public:
@@ -31,8 +31,8 @@ class StageTimer {
   std::chrono::steady_clock::time_point start_;
 };
 
-// T_prev_cur from scaled axis-angle and translation (Rodrigues).
-void pose_matrix(const float pose6[6], float out[16]) {
+// [R | t] (3x4 row-major, double) of scaled axis-angle and translation (Rodrigues).
+void pose_matrix_3x4(const float pose6[6], double out[12]) {
   const double rx = pose6[0], ry = pose6[1], rz = pose6[2];
   const double theta = std::sqrt(rx * rx + ry * ry + rz * rz);
   // sin(t)/t and (1-cos(t))/t^2, by series near 0 where the closed forms lose precision.
@@ -43,12 +43,27 @@ void pose_matrix(const float pose6[6], float out[16]) {
     for (int j = 0; j < 3; ++j) {
       double kk = 0;
       for (int l = 0; l < 3; ++l) kk += K[i][l] * K[l][j];
-      out[4 * i + j] = static_cast<float>((i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk);
+      out[4 * i + j] = (i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk;
     }
     out[4 * i + 3] = pose6[3 + i];
   }
+}
+
+// T_prev_cur (4x4 row-major, float) of scaled axis-angle and translation.
+void pose_matrix(const float pose6[6], float out[16]) {
+  double T[12];
+  pose_matrix_3x4(pose6, T);
+  for (int i = 0; i < 12; ++i) out[i] = static_cast<float>(T[i]);
   out[12] = out[13] = out[14] = 0.0f;
   out[15] = 1.0f;
+}
+
+// The pose head's raw output in radians and model units.
+void scaled_pose6(const float* raw, const HParams& hp, float pose6[6]) {
+  for (int i = 0; i < 3; ++i) {
+    pose6[i] = hp.pose_rot_scale * raw[i];
+    pose6[3 + i] = hp.pose_trans_scale * raw[3 + i];
+  }
 }
 
 }  // namespace
@@ -70,18 +85,21 @@ dvo_status Session::check_options(const Model& model, const dvo_session_options&
   return DVO_OK;
 }
 
-dvo_status Session::check_self_check_options(const dvo_session_options& o) {
+dvo_status Session::check_geometry_options(const dvo_session_options& o) {
   if (o.self_check != 0 && o.self_check != 1)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check = %d, must be 0 (off) or 1", o.self_check);
-  if (!o.self_check) return DVO_OK;
+  if (o.pose_refine != 0 && o.pose_refine != 1)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "pose_refine = %d, must be 0 (off) or 1", o.pose_refine);
+  if (!o.self_check && !o.pose_refine) return DVO_OK;
+  const char* who = o.self_check ? "self_check" : "pose_refine";
   const float k[4] = {o.fx, o.fy, o.cx, o.cy};
   for (float v : k)
-    if (!std::isfinite(v))
-      return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check: the intrinsics fx fy cx cy must be finite");
+    if (!std::isfinite(v)) return fail(DVO_ERROR_INVALID_ARGUMENT, "%s: the intrinsics fx fy cx cy must be finite", who);
   if (!(o.fx > 0) || !(o.fy > 0))
     return fail(DVO_ERROR_INVALID_ARGUMENT,
-                "self_check = 1 needs the camera intrinsics: set fx, fy, cx, cy (pixels at the model's resolution; "
-                "0 = unknown, the self-check cannot run)");
+                "%s = 1 needs the camera intrinsics: set fx, fy, cx, cy (pixels at the model's resolution; "
+                "0 = unknown, it cannot run)",
+                who);
   return DVO_OK;
 }
 
@@ -99,6 +117,7 @@ void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
   }
   p_.depth = plan->add_persistent(std::size_t(hp.img_height) * hp.img_width * sizeof(float), "out.depth");
   p_.pose = plan->add_persistent((8 + std::size_t(hp.pose_hidden_dim)) * sizeof(float), "out.pose");
+  p_.pose_T = plan->add_persistent(12 * sizeof(double), "out.pose_T");
   kernel_scratch_bytes_ = align_up(model_->packed().max_scratch_bytes);
   p_.kernel_scratch = kernel_scratch_bytes_ == 0
                           ? Buffer{}
@@ -119,10 +138,12 @@ void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
     p_.enc_rope = tables(hp.enc_head_dim(), "rope.enc_cos", "rope.enc_sin");
     p_.dec_rope = tables(hp.dec_head_dim(), "rope.dec_cos", "rope.dec_sin");
   }
+  const std::size_t map_bytes = std::size_t(hp.img_height) * hp.img_width * sizeof(float);
+  if (options_.self_check || options_.pose_refine) {
+    p_.grey[0] = plan->add_persistent(map_bytes, "frame.grey.0");
+    p_.grey[1] = plan->add_persistent(map_bytes, "frame.grey.1");
+  }
   if (options_.self_check) {
-    const std::size_t map_bytes = std::size_t(hp.img_height) * hp.img_width * sizeof(float);
-    p_.sc_grey[0] = plan->add_persistent(map_bytes, "selfcheck.grey.0");
-    p_.sc_grey[1] = plan->add_persistent(map_bytes, "selfcheck.grey.1");
     p_.sc_prev_depth = plan->add_persistent(map_bytes, "selfcheck.prev_depth");
     p_.sc_confidence = plan->add_persistent(map_bytes, "out.confidence");
     p_.sc_score = plan->add_persistent(8 * sizeof(float), "out.quality");
@@ -172,17 +193,37 @@ void Session::run_program(ExecContext& ctx) {
     // its result is replaced by the identity there.
     StageTimer t(running, &stage_ms_[kPoseHead]);
     stages::pose_head(ctx, *model_, p_.enc_tokens[prev], p_.enc_tokens[cur_], p_.pose);
+    pose_to_matrix(ctx);
   }
-  if (options_.self_check) {
-    const float intrinsics[4] = {options_.fx, options_.fy, options_.cx, options_.cy};
-    stages::self_check(ctx, *model_, image_, intrinsics, !first_, p_.depth, p_.pose, p_.sc_grey[cur_],
-                       p_.sc_grey[prev], p_.sc_prev_depth, p_.sc_confidence, p_.sc_score);
+  const float intrinsics[4] = {options_.fx, options_.fy, options_.cx, options_.cy};
+  if (options_.self_check || options_.pose_refine) stages::grey_frame(ctx, *model_, image_, p_.grey[cur_]);
+  if (running) stage_ms_[kPoseRefine] = 0;
+  if (options_.pose_refine) {
+    StageTimer t(running && !first_, &stage_ms_[kPoseRefine]);
+    stages::pose_refine(ctx, *model_, intrinsics, !first_, p_.grey[cur_], p_.grey[prev], p_.depth, p_.pose_T);
   }
+  if (options_.self_check)
+    stages::self_check(ctx, *model_, intrinsics, !first_, p_.depth, p_.pose_T, p_.grey[cur_], p_.grey[prev],
+                       p_.sc_prev_depth, p_.sc_confidence, p_.sc_score);
+}
+
+void Session::pose_to_matrix(ExecContext& ctx) {
+  const HParams& hp = model_->hparams();
+  ctx.op({p_.pose, p_.pose_T}, [&] {
+    double* T = ctx.as<double>(p_.pose_T);
+    if (first_) {  // no previous frame: the identity
+      for (int i = 0; i < 12; ++i) T[i] = (i % 5 == 0) ? 1.0 : 0.0;
+      return;
+    }
+    float pose6[6];
+    scaled_pose6(ctx.f32(p_.pose), hp, pose6);
+    pose_matrix_3x4(pose6, T);
+  });
 }
 
 dvo_status Session::plan(const Model& model, const dvo_session_options& options, MemoryPlan* out) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
-  DVO_RETURN_IF_ERROR(check_self_check_options(options));
+  DVO_RETURN_IF_ERROR(check_geometry_options(options));
   Session s;
   s.model_ = &model;
   s.options_ = options;
@@ -200,7 +241,7 @@ Session::~Session() {
 
 dvo_status Session::init(const Model& model, const dvo_session_options& options) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
-  DVO_RETURN_IF_ERROR(check_self_check_options(options));
+  DVO_RETURN_IF_ERROR(check_geometry_options(options));
   model_ = &model;
   options_ = options;
   const HParams& hp = model.hparams();
@@ -288,14 +329,21 @@ dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result)
     result->quality = ctx.f32(p_.sc_score)[0];
     result->confidence = ctx.f32(p_.sc_confidence);
   }
-  if (!first_) {
-    const float* raw = ctx.f32(p_.pose);
+  if (!first_ && options_.pose_refine) {
+    // The refined pose: the matrix as computed, its axis-angle for pose6.
+    const double* T = ctx.as<double>(p_.pose_T);
+    double w[3];
+    kernels::ref::matrix_to_axis_angle(T, w);
     for (int i = 0; i < 3; ++i) {
-      result->pose6[i] = hp.pose_rot_scale * raw[i];
-      result->pose6[3 + i] = hp.pose_trans_scale * raw[3 + i];
+      result->pose6[i] = static_cast<float>(w[i]);
+      result->pose6[3 + i] = static_cast<float>(T[4 * i + 3]);
     }
+    for (int i = 0; i < 12; ++i) result->pose[i] = static_cast<float>(T[i]);
+    result->pose[15] = 1.0f;
+  } else {
+    if (!first_) scaled_pose6(ctx.f32(p_.pose), hp, result->pose6);
+    pose_matrix(result->pose6, result->pose);
   }
-  pose_matrix(result->pose6, result->pose);
 
   ++frames_;
   ++stream_frames_;
@@ -316,6 +364,7 @@ void Session::stats(dvo_session_stats* out) const {
   out->last_decoder_ms = stage_ms_[kDecoder];
   out->last_depth_head_ms = stage_ms_[kDepthHead];
   out->last_pose_head_ms = stage_ms_[kPoseHead];
+  out->last_pose_refine_ms = stage_ms_[kPoseRefine];
 }
 
 }  // namespace dvo

@@ -29,18 +29,24 @@ class Session {
     ops::Mat enc_tokens[2];
     ops::Mat dec_embed[2];
     Buffer depth, pose;
+    Buffer pose_T;  // the frame's T_prev_cur, [R | t] 3x4 double: the head's, then refined
     Buffer kernel_scratch;  // num_threads slices of kernel_scratch_bytes
     ops::RopeTables enc_rope, dec_rope;
-    // Self-check (options.self_check): grey copies of this and the previous frame (ping-pong with
-    // the token cache), the previous depth, the confidence map and the frame's score.
-    Buffer sc_grey[2], sc_prev_depth, sc_confidence, sc_score;
+    // Grey copies of this and the previous frame, ping-pong with the token cache (self_check or
+    // pose_refine).
+    Buffer grey[2];
+    // Self-check (options.self_check): the previous depth, the confidence map and the frame's score.
+    Buffer sc_prev_depth, sc_confidence, sc_score;
   };
 
   static dvo_status check_options(const Model& model, const dvo_session_options& o);
-  static dvo_status check_self_check_options(const dvo_session_options& o);
+  // self_check, pose_refine and the intrinsics they need.
+  static dvo_status check_geometry_options(const dvo_session_options& o);
   void declare_persistent(MemoryPlan* plan, int num_threads);
   // The frame program, for planning and for running (exec_context.h).
   void run_program(ExecContext& ctx);
+  // The pose head's raw output -> pose_T (the identity on a stream's first frame).
+  void pose_to_matrix(ExecContext& ctx);
   void fill_rope_tables();
 
   const Model* model_ = nullptr;
@@ -59,7 +65,7 @@ class Session {
   bool first_ = true;   // no previous frame yet
 
   uint64_t frames_ = 0, stream_frames_ = 0, encoder_runs_ = 0;
-  double stage_ms_[5] = {0, 0, 0, 0, 0};
+  double stage_ms_[6] = {0, 0, 0, 0, 0, 0};
 };
 
 }  // namespace dvo

@@ -69,7 +69,7 @@ expect("flop_breakdown.stream_frame.total > 0" _gf GREATER 0)
 get(_gp flop_breakdown peer_pair total)
 expect("flop_breakdown.peer_pair.total > stream_frame.total" _gp GREATER _gf)
 
-foreach(_s preprocess encoder decoder depth_head pose_head)
+foreach(_s preprocess encoder decoder depth_head pose_head pose_refine)
   get(_m stages ${_s} median)
   expect("stages.${_s}.median >= 0, got ${_m}" _m GREATER_EQUAL 0)
   get(_sg stages ${_s} gflop)

@@ -5,7 +5,7 @@
 // pixel bytes (repeated to fill the image; zeros when there are none). The session's input size
 // is width x height (0 = the model's own); each of `frames` frames pushes the image, shifted by one
 // byte per frame. Flags: 1 reset before the last frame, 2 offer a frame of another size first,
-// 4 a stride one byte short.
+// 4 a stride one byte short, 8 the photometric pose refinement on.
 // Oracle: a refused frame must be refused with INVALID_ARGUMENT (and change nothing: the next
 // good frame's output equals that of a stream where it was never offered); an accepted frame must
 // give finite depth within [min_depth, max_depth] and a finite pose. Plus ASan and UBSan.
@@ -103,6 +103,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   o.pixel_format = bgr ? DVO_PIXEL_BGR8 : DVO_PIXEL_RGB8;
   o.input_width = w;
   o.input_height = h;
+  if (flags & 8) {  // the photometric pose refinement on the fuzzed frames (docs/API.md)
+    o.pose_refine = 1;
+    o.fx = o.fy = 0.8f * info.width;
+    o.cx = 0.5f * info.width - 0.5f;
+    o.cy = 0.5f * info.height - 0.5f;
+  }
   dvo_session* s = nullptr;
   const dvo_status created = dvo_session_create(m, &o, &s);
   const bool valid_size = (w == 0 && h == 0) || (w > 0 && h > 0 && w <= 16384 && h <= 16384);

@@ -12,7 +12,7 @@ Writes OUT_DIR/model_open/ and OUT_DIR/push_frame/, and the micro models to test
   fuzzing found (regress-*). The golden models themselves (300-390 KB) are seeds of the long runs
   (scripts/ci_fuzz.sh --long), not of the committed corpus.
 * push_frame: inputs in fuzz_push_frame.cc's layout (header, then pixel bytes) for model-size,
-  resized, padded and refused frames.
+  resized, padded and refused frames, with and without the pose refinement.
 
 The committed corpus (tests/fuzz/corpus/) is these seeds and what fuzzing found, minimised with
 libFuzzer's -merge=1 (scripts/ci_fuzz.sh --merge).
@@ -169,6 +169,8 @@ def main(argv) -> int:
         ("tall", push_frame_input(3, 2, 700, False, 3, 1, 0, bytes(range(256)))),
         ("refused", push_frame_input(0, 112, 80, False, 0, 2, 4, b"\x10" * 64)),
         ("empty-pixels", push_frame_input(1, 113, 81, True, 0, 2, 3, b"")),
+        ("pose-refine", push_frame_input(0, 112, 80, False, 0, 3, 8, bytes(rng.randrange(256) for _ in range(3000)))),
+        ("pose-refine-resized", push_frame_input(1, 37, 23, True, 2, 3, 9, bytes(rng.randrange(256) for _ in range(500)))),
     ]
     for name, data in seeds:
         with open(os.path.join(frame_dir, name), "wb") as f:

@@ -54,6 +54,7 @@ class SessionOptions(C.Structure):
         ("num_threads", C.c_int), ("input_width", C.c_int), ("input_height", C.c_int),
         ("pixel_format", C.c_int), ("arena", C.c_void_p), ("arena_size", C.c_size_t),
         ("self_check", C.c_int), ("fx", C.c_float), ("fy", C.c_float), ("cx", C.c_float), ("cy", C.c_float),
+        ("pose_refine", C.c_int),
     ]
 
 
@@ -139,12 +140,16 @@ class Model:
 
 
 class Session:
-    def __init__(self, model: Model, num_threads: int = 2):
+    def __init__(self, model: Model, num_threads: int = 2, pose_refine_intrinsics=None):
+        """pose_refine_intrinsics (fx, fy, cx, cy) at the model's resolution turns pose_refine on."""
         self.model = model
         self.lib = model.lib
         self.handle = C.c_void_p()
         opt = self.lib.dvo_session_default_options()
         opt.num_threads = num_threads
+        if pose_refine_intrinsics is not None:
+            opt.pose_refine = 1
+            opt.fx, opt.fy, opt.cx, opt.cy = (float(v) for v in pose_refine_intrinsics)
         _check(self.lib, "dvo_session_create",
                self.lib.dvo_session_create(model.handle, C.byref(opt), C.byref(self.handle)))
 

@@ -40,7 +40,7 @@ extern "C" {
 #endif
 
 #define DVO_VERSION_MAJOR 0
-#define DVO_VERSION_MINOR 1
+#define DVO_VERSION_MINOR 2
 #define DVO_VERSION_PATCH 0
 
 /* The .dvo format version this runtime writes and reads (newer minors read, newer majors refused). */
@@ -152,7 +152,13 @@ typedef struct dvo_session_options {
   int self_check;
   float fx, fy, cx, cy;            /* pinhole intrinsics in pixels at the MODEL's resolution
                                       (dvo_model_info width x height, pixel centres at integer
-                                      coordinates); 0 = unknown: self_check = 1 is then refused */
+                                      coordinates); 0 = unknown: self_check = 1 and
+                                      pose_refine = 1 are then refused */
+  /* Photometric pose refinement (docs/API.md): 1 corrects the pose head's T_prev_cur by
+   * Gauss-Newton on the grey-level difference between the frame and the previous frame warped
+   * through the frame's depth (direct visual odometry on the network's depth, two pyramid levels,
+   * 3 steps each). Not in the paper; default 0 (the model's own pose). Needs the intrinsics. */
+  int pose_refine;
 } dvo_session_options;
 
 DVO_API dvo_session_options dvo_session_default_options(void);
@@ -211,6 +217,7 @@ typedef struct dvo_session_stats {
   int num_threads;
   /* wall time of the last frame per stage, milliseconds */
   double last_preprocess_ms, last_encoder_ms, last_decoder_ms, last_depth_head_ms, last_pose_head_ms;
+  double last_pose_refine_ms; /* 0 with pose_refine off and on a stream's first frame */
 } dvo_session_stats;
 
 DVO_API dvo_status dvo_session_get_stats(const dvo_session* session, dvo_session_stats* out_stats);

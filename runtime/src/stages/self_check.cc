@@ -1,5 +1,5 @@
 // The run-time self-check (docs/EVALUATION.md): the paper's consistency terms evaluated without
-// gradients after every frame. The previous frame (its grey copy and its depth, both kept in the
+// gradients after every frame; and the frames' grey copies it and the pose refinement read. The previous frame (its grey copy and its depth, both kept in the
 // arena) is warped into the current view with the current depth and T_prev_cur; the photometric
 // error and the geometric inconsistency D_diff give a per-pixel confidence m_s = 1 - D_diff and a
 // per-frame quality score. Kernels: kernels/reference/selfcheck.cc.
@@ -7,24 +7,26 @@
 
 namespace dvo::stages {
 
-void self_check(ExecContext& ctx, const Model& m, const ImageInput& image, const float intrinsics[4], bool have_prev,
-                Buffer depth, Buffer pose, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence,
-                Buffer score) {
+void grey_frame(ExecContext& ctx, const Model& m, const ImageInput& image, Buffer grey) {
+  const HParams& hp = m.hparams();
+  ctx.op({grey}, [&] {
+    float* g = ctx.f32(grey);
+    ctx.pool().parallel_for(hp.img_height, 8, [&](int b, int e, int) {
+      kernels::ref::image_to_grey(image.data, image.width, image.height, image.stride, image.bgr, g, hp.img_width,
+                                  hp.img_height, b, e);
+    });
+  });
+}
+
+void self_check(ExecContext& ctx, const Model& m, const float intrinsics[4], bool have_prev, Buffer depth,
+                Buffer pose_T, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence, Buffer score) {
   namespace k = kernels::ref;
   const HParams& hp = m.hparams();
   const int w = hp.img_width, h = hp.img_height;
 
-  // 1. The current frame's grey copy at the model's resolution (the next frame's previous image).
-  ctx.op({grey_cur}, [&] {
-    float* g = ctx.f32(grey_cur);
-    ctx.pool().parallel_for(h, 8, [&](int b, int e, int) {
-      k::image_to_grey(image.data, image.width, image.height, image.stride, image.bgr, g, w, h, b, e);
-    });
-  });
-
-  // 2. The warp: per-pixel confidence and per-row sums (doubles, reduced in row order below).
+  // 1. The warp: per-pixel confidence and per-row sums (doubles, reduced in row order below).
   const Buffer row_stats = ctx.scratch(std::size_t(h) * k::kSelfCheckRowStats * 2, "selfcheck.row_stats");
-  ctx.op({depth, pose, grey_cur, grey_prev, prev_depth, confidence, row_stats}, [&] {
+  ctx.op({depth, pose_T, grey_cur, grey_prev, prev_depth, confidence, row_stats}, [&] {
     float* conf = ctx.f32(confidence);
     double* stats = ctx.as<double>(row_stats);
     if (!have_prev) {  // first frame of a stream: nothing to check against
@@ -43,20 +45,15 @@ void self_check(ExecContext& ctx, const Model& m, const ImageInput& image, const
     a.fy = intrinsics[1];
     a.cx = intrinsics[2];
     a.cy = intrinsics[3];
-    // The pose head's raw output, scaled as push_frame scales it for the result.
-    const float* raw = ctx.f32(pose);
-    float pose6[6];
-    for (int i = 0; i < 3; ++i) {
-      pose6[i] = hp.pose_rot_scale * raw[i];
-      pose6[3 + i] = hp.pose_trans_scale * raw[3 + i];
-    }
-    k::pose6_to_matrix(pose6, a.pose);
+    // The frame's T_prev_cur (the pose head's, refined when pose_refine is on).
+    const double* T = ctx.as<double>(pose_T);
+    for (int i = 0; i < 12; ++i) a.pose[i] = static_cast<float>(T[i]);
     a.confidence = conf;
     a.row_stats = stats;
     ctx.pool().parallel_for(h, 4, [&](int b, int e, int) { k::self_check_rows(a, b, e); });
   });
 
-  // 3. The frame's score: [quality, valid_fraction, photometric, ddiff, consistent_fraction];
+  // 2. The frame's score: [quality, valid_fraction, photometric, ddiff, consistent_fraction];
   // quality -1 on the first frame.
   ctx.op({row_stats, score}, [&] {
     float* s = ctx.f32(score);
@@ -68,7 +65,7 @@ void self_check(ExecContext& ctx, const Model& m, const ImageInput& image, const
     s[4] = r.consistent_fraction;
   });
 
-  // 4. Keep this frame's depth for the next frame's check.
+  // 3. Keep this frame's depth for the next frame's check.
   ctx.op({depth, prev_depth}, [&] {
     const float* src = ctx.f32(depth);
     std::copy(src, src + std::size_t(w) * h, ctx.f32(prev_depth));

@@ -45,11 +45,20 @@ void dpt_depth_head(ExecContext& ctx, const Model& m, const Hooks& hooks, Buffer
 void pose_head(ExecContext& ctx, const Model& m, const ops::Mat& enc_prev, const ops::Mat& enc_cur,
                Buffer pose6);
 
-// The self-check (docs/EVALUATION.md): this frame's grey copy into grey_cur, the previous frame
-// (grey_prev, prev_depth) warped by the current depth and raw pose into confidence [H][W] and score
-// [quality, valid, photometric, D_diff, consistent]; then depth is kept in prev_depth.
-void self_check(ExecContext& ctx, const Model& m, const ImageInput& image, const float intrinsics[4], bool have_prev,
-                Buffer depth, Buffer pose, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence,
-                Buffer score);
+// The frame's grey copy [H][W] at the model's resolution (read by the self-check and the pose
+// refinement; the next frame's previous image).
+void grey_frame(ExecContext& ctx, const Model& m, const ImageInput& image, Buffer grey);
+
+// Photometric pose refinement (options.pose_refine): pose_T (T_prev_cur, [R | t] 3x4 row-major,
+// double) corrected in place by Gauss-Newton on grey_cur against grey_prev warped through depth;
+// untouched on the first frame of a stream.
+void pose_refine(ExecContext& ctx, const Model& m, const float intrinsics[4], bool have_prev, Buffer grey_cur,
+                 Buffer grey_prev, Buffer depth, Buffer pose_T);
+
+// The self-check (docs/EVALUATION.md): the previous frame (grey_prev, prev_depth) warped by the
+// current depth and pose_T into confidence [H][W] and score [quality, valid, photometric, D_diff,
+// consistent]; then depth is kept in prev_depth.
+void self_check(ExecContext& ctx, const Model& m, const float intrinsics[4], bool have_prev, Buffer depth,
+                Buffer pose_T, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence, Buffer score);
 
 }  // namespace dvo::stages

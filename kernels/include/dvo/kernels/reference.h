@@ -219,3 +219,69 @@ struct SelfCheckScore {
 SelfCheckScore self_check_reduce(const double* row_stats, int width, int height);
 
 }  // namespace dvo::kernels::ref
+
+// ---- photometric pose refinement (runtime/src/stages/pose_refine.cc, docs/API.md) --------------
+// Gauss-Newton on the grey-level difference between the current frame and the previous frame
+// warped into it through the current depth, started from the pose head's T_prev_cur. Not in the
+// paper: direct visual odometry on the network's depth (models/crocodvo/pose_refine.py is the
+// reference these compute in the same order, per-pixel work in double).
+namespace dvo::kernels::ref {
+
+constexpr int kPoseRefineLevels = 2;         // full resolution and one 2x2-averaged level
+constexpr int kPoseRefineIterations = 3;     // Gauss-Newton steps per level
+constexpr double kPoseRefineHuber = 0.05;    // grey levels in [0, 1]
+constexpr double kPoseRefineDamping = 1e-3;  // Levenberg: H + damping * diag(H)
+constexpr double kPoseRefineMinValid = 0.25; // a level seeing fewer pixels than this share is skipped
+// Per row: the 21 entries of H's upper triangle (row-major), the 6 of the gradient, the Huber cost
+// and the valid pixel count.
+constexpr int kPoseRefineRowStats = 29;
+
+// dst[(h/2)][(w/2)] = 2x2 box average of src[h][w] (odd last row / column dropped), rows
+// [y_begin, y_end) of dst; float, summed as ((a + b) + (c + d)) * 0.25.
+void downsample2x2(const float* src, int width, int height, float* dst, int y_begin, int y_end);
+
+// Central differences 0.5 (I[x+1] - I[x-1]) and 0.5 (I[y+1] - I[y-1]), neighbours clamped at the
+// border; rows [y_begin, y_end).
+void image_gradients(const float* image, int width, int height, float* grad_x, float* grad_y, int y_begin,
+                     int y_end);
+
+// One level's normal equations at `pose` (T_prev_cur, [R | t] row-major, double) for the left
+// update (w, v): T <- [exp(w) R | exp(w) t + v]. Per pixel of the current frame with depth d:
+// P = R d K^-1 (x, y, 1) + t, valid when P.z > kSelfCheckMinZ and its projection (u, v) lies in
+// [0, w-1] x [0, h-1]; r = prev_grey(u, v) - grey(x, y) (bilinear, double), Huber weight and cost
+// (kPoseRefineHuber), J = (P x g, g) with g = dr/dP from the sampled previous-frame gradients.
+struct PoseRefineArgs {
+  const float* grey = nullptr;       // current frame [height][width]
+  const float* prev_grey = nullptr;  // previous frame
+  const float* prev_grad_x = nullptr;
+  const float* prev_grad_y = nullptr;
+  const float* depth = nullptr;      // current depth
+  int width = 0, height = 0;
+  double fx = 0, fy = 0, cx = 0, cy = 0;  // at this level's resolution
+  double pose[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+  double* row_stats = nullptr;  // [height][kPoseRefineRowStats]
+};
+void pose_refine_rows(const PoseRefineArgs& args, int y_begin, int y_end);
+
+// The rows' sums in row order: H [6][6] (symmetric), gradient [6], cost, valid pixels.
+struct PoseRefineSums {
+  double H[36] = {0};
+  double g[6] = {0};
+  double cost = 0, valid = 0;
+};
+PoseRefineSums pose_refine_reduce(const double* row_stats, int height);
+
+// The damped Gauss-Newton step -(H + damping diag H)^-1 g (Cholesky); false when the system is
+// not positive definite (the pose is then kept).
+bool pose_refine_step(const PoseRefineSums& sums, double step[6]);
+
+// pose <- [exp(w) R | exp(w) t + v] for step = (w, v) (Rodrigues as pose6_to_matrix).
+void pose_refine_apply(const double step[6], double pose[12]);
+
+}  // namespace dvo::kernels::ref
+
+namespace dvo::kernels::ref {
+// Axis-angle of a rotation ([R | t] row-major, the rotation part): the inverse of pose6_to_matrix
+// for angles below pi (w = vee(R - R^T) / 2 scaled by theta / sin theta, theta = atan2(|w|, (tr R - 1) / 2)).
+void matrix_to_axis_angle(const double pose[12], double axis_angle[3]);
+}  // namespace dvo::kernels::ref

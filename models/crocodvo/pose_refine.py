@@ -1,0 +1,171 @@
+"""Photometric pose refinement: the reference of the runtime's pose_refine stage.
+
+Not in the paper. The pose head reads the two frames' encoder tokens, pooled over patches, and
+on the CPU-trained model learns the rotation but not the translation (docs/TRAINING.md, "The pose
+head is the limit of the odometry"). This stage takes the head's T_prev_cur as the start and
+corrects it the way direct visual odometry does: Gauss-Newton on the grey-level difference
+between the current frame and the previous frame warped into it through the current depth,
+
+    r(p) = I_prev(proj(T X(p))) - I_cur(p),   X(p) = D_cur(p) K^-1 (x, y, 1),
+
+Huber-weighted, coarse to fine over a two-level pyramid (2x2 box averages), the update applied
+on the left: T <- [exp(w) R | exp(w) t + v]. Each level evaluates the cost before every step
+and keeps the best pose; a step that raises the mean cost ends the level. The translation is in
+the depth's units, as the head's is. The C++ kernels (kernels/reference/pose_refine.cc) compute
+the same in the same order: per-pixel work in double, per-row sums reduced in row order.
+
+Runtime option `dvo_session_options.pose_refine` (docs/API.md); `run_stream(refine=...)` and
+`scripts/eval_model.py --pose-refine` here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+
+LEVELS = 2           # full resolution and one 2x2-averaged level
+ITERATIONS = 3       # Gauss-Newton steps per level (each preceded by a cost evaluation)
+HUBER = 0.05         # grey levels in [0, 1]
+DAMPING = 1e-3       # Levenberg: H + DAMPING * diag(H)
+MIN_VALID = 0.25     # a level with fewer valid pixels than this share leaves the pose as it is
+MIN_Z = 1e-6         # as the self-check: points this close to the previous camera are not projected
+
+# Rec. 601 luma with the 1/255 folded in, in float32 as kernels/reference/selfcheck.cc computes it.
+_LUMA = (np.float32(0.299) / np.float32(255.0), np.float32(0.587) / np.float32(255.0),
+         np.float32(0.114) / np.float32(255.0))
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels at the model's resolution (pixel centres at integers)."""
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def halved(self) -> "Intrinsics":
+        return Intrinsics(self.fx / 2, self.fy / 2, (self.cx + 0.5) / 2 - 0.5, (self.cy + 0.5) / 2 - 0.5)
+
+
+def grey_of(frame_uint8: np.ndarray, bgr: bool = False) -> np.ndarray:
+    """[H, W] float32 luma in [0, 1] of an 8-bit RGB (BGR) frame, as the runtime computes it for a
+    frame already at the model's size."""
+    f = frame_uint8.astype(np.float32)
+    r, b = (f[..., 2], f[..., 0]) if bgr else (f[..., 0], f[..., 2])
+    return _LUMA[0] * r + _LUMA[1] * f[..., 1] + _LUMA[2] * b
+
+
+def downsample2(img: np.ndarray) -> np.ndarray:
+    """2x2 box average, odd last row / column dropped; float32 like the runtime's pyramid."""
+    h, w = img.shape[0] // 2, img.shape[1] // 2
+    a = img[:2 * h, :2 * w].astype(np.float32)
+    return ((a[0::2, 0::2] + a[0::2, 1::2]) + (a[1::2, 0::2] + a[1::2, 1::2])) * np.float32(0.25)
+
+
+def gradients(img: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Central differences 0.5 (I[x+1] - I[x-1]), neighbours clamped at the border (float32)."""
+    p = np.pad(img.astype(np.float32), 1, mode="edge")
+    gx = (p[1:-1, 2:] - p[1:-1, :-2]) * np.float32(0.5)
+    gy = (p[2:, 1:-1] - p[:-2, 1:-1]) * np.float32(0.5)
+    return gx, gy
+
+
+def _bilinear(maps, x, y):
+    """Samples of each map at (x, y) (float64), pixel centres at integers; positions inside
+    [0, w-1] x [0, h-1] only (the caller masks)."""
+    h, w = maps[0].shape
+    x0 = np.minimum(np.floor(x).astype(np.int64), max(w - 2, 0))
+    y0 = np.minimum(np.floor(y).astype(np.int64), max(h - 2, 0))
+    x1 = np.minimum(x0 + 1, w - 1)
+    y1 = np.minimum(y0 + 1, h - 1)
+    ax, ay = x - x0, y - y0
+    out = []
+    for m in maps:
+        m = m.astype(np.float64)
+        top = m[y0, x0] * (1 - ax) + m[y0, x1] * ax
+        bottom = m[y1, x0] * (1 - ax) + m[y1, x1] * ax
+        out.append(top * (1 - ay) + bottom * ay)
+    return out
+
+
+def rodrigues(w: np.ndarray) -> np.ndarray:
+    """[3, 3] rotation of axis-angle w (float64; the series below 1e-4 rad, as the runtime)."""
+    theta = float(np.linalg.norm(w))
+    a = 1.0 - theta * theta / 6.0 if theta < 1e-4 else np.sin(theta) / theta
+    b = 0.5 - theta * theta / 24.0 if theta < 1e-4 else (1.0 - np.cos(theta)) / (theta * theta)
+    k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def normal_equations(grey_cur, grey_prev, gx, gy, depth, K: Intrinsics, T: np.ndarray):
+    """At pose T ([3, 4] or [4, 4] T_prev_cur): (H [6, 6], g [6], cost sum, valid count) over the
+    current frame's pixels, the parameters (w, v) of the left update."""
+    h, w = grey_cur.shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    d = depth.astype(np.float64)
+    X = np.stack([d * (xs - K.cx) / K.fx, d * (ys - K.cy) / K.fy, d], -1)
+    P = X @ T[:3, :3].T + T[:3, 3]
+    z = P[..., 2]
+    zs = np.where(z > MIN_Z, z, 1.0)
+    u = K.fx * P[..., 0] / zs + K.cx
+    v = K.fy * P[..., 1] / zs + K.cy
+    valid = (z > MIN_Z) & (u >= 0) & (v >= 0) & (u <= w - 1) & (v <= h - 1)
+    P, u, v, zs = P[valid], u[valid], v[valid], zs[valid]
+    i_prev, ix, iy = _bilinear((grey_prev, gx, gy), u, v)
+    r = i_prev - grey_cur[valid].astype(np.float64)
+    ar = np.abs(r)
+    wgt = np.where(ar <= HUBER, 1.0, HUBER / np.maximum(ar, 1e-300))
+    cost = np.where(ar <= HUBER, 0.5 * r * r, HUBER * (ar - 0.5 * HUBER))
+    # dr/dP = (a, b, c); dr/dv = dr/dP; dr/dw = P x dr/dP (left update P' = P + w x P + v).
+    a = ix * K.fx / zs
+    b = iy * K.fy / zs
+    c = -(a * P[:, 0] + b * P[:, 1]) / zs
+    g = np.stack([a, b, c], 1)
+    J = np.concatenate([np.cross(P, g), g], 1)
+    H = (J * wgt[:, None]).T @ J
+    grad = (J * (wgt * r)[:, None]).sum(0)
+    return H, grad, float(cost.sum()), int(valid.sum())
+
+
+def _solve(H: np.ndarray, g: np.ndarray) -> Optional[np.ndarray]:
+    A = H + DAMPING * np.diag(np.diag(H))
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return None
+    return -np.linalg.solve(L.T, np.linalg.solve(L, g))
+
+
+def refine_pose(grey_cur: np.ndarray, grey_prev: np.ndarray, depth_cur: np.ndarray, T_init: np.ndarray,
+                K: Intrinsics) -> np.ndarray:
+    """T_prev_cur [4, 4] (float64) refined from T_init; grey [H, W] in [0, 1], depth [H, W] > 0,
+    K at that resolution."""
+    T = np.array(T_init, dtype=np.float64).reshape(4, 4).copy()
+    pyramid = [(np.asarray(grey_cur, np.float32), np.asarray(grey_prev, np.float32),
+                np.asarray(depth_cur, np.float32), K)]
+    for _ in range(LEVELS - 1):
+        gc, gp, d, k = pyramid[-1]
+        pyramid.append((downsample2(gc), downsample2(gp), downsample2(d), k.halved()))
+    for gc, gp, d, k in reversed(pyramid):
+        gx, gy = gradients(gp)
+        best_T, best_cost = T.copy(), np.inf
+        for it in range(ITERATIONS + 1):
+            H, g, cost, n = normal_equations(gc, gp, gx, gy, d, k, T)
+            if n < MIN_VALID * gc.size:
+                break
+            mean = cost / n
+            if mean > best_cost:
+                break
+            best_T, best_cost = T.copy(), mean
+            if it == ITERATIONS:
+                break
+            step = _solve(H, g)
+            if step is None:
+                break
+            R = rodrigues(step[:3])
+            T = T.copy()
+            T[:3, :3] = R @ T[:3, :3]
+            T[:3, 3] = R @ T[:3, 3] + step[3:]
+        T = best_T
+    return T
