@@ -368,6 +368,29 @@ TEST(PoseRefineSession, OffByDefaultOnKeepsTheDepthAndMovesThePose) {
   EXPECT_EQ(st.last_pose_refine_ms, 0.0);
 }
 
+TEST(PoseRefineSession, HostileFramesGiveFinitePoses) {
+  // Flat, saturated, noise and a one-pixel checkerboard: no texture, no gradient, aliasing. The
+  // refinement must keep the pose finite (a singular system keeps the head's pose).
+  Fixture fx;
+  const dvo_session_options o = fx.on(1);
+  SessionHandle s;
+  ASSERT_EQ(dvo_session_create(fx.model.m, &o, &s.s), DVO_OK);
+  const std::size_t n = std::size_t(fx.w) * fx.h * 3;
+  std::mt19937 rng(17);
+  std::vector<std::vector<uint8_t>> frames = {std::vector<uint8_t>(n, 0), std::vector<uint8_t>(n, 255),
+                                              std::vector<uint8_t>(n), std::vector<uint8_t>(n),
+                                              std::vector<uint8_t>(n, 0)};
+  for (uint8_t& v : frames[2]) v = static_cast<uint8_t>(rng());
+  for (std::size_t i = 0; i < n; ++i) frames[3][i] = ((i / 3) % fx.w + (i / 3) / fx.w) % 2 ? 255 : 0;
+  for (const auto& f : frames) {
+    const dvo_image img = image_of(f, fx.w, fx.h);
+    dvo_frame_result r;
+    ASSERT_EQ(dvo_session_push_frame(s.s, &img, &r), DVO_OK);
+    for (float v : r.pose) ASSERT_TRUE(std::isfinite(v));
+    for (float v : r.pose6) ASSERT_TRUE(std::isfinite(v));
+  }
+}
+
 TEST(PoseRefineSession, RefusesBadOptionsClearly) {
   Fixture fx;
   SessionHandle s;
