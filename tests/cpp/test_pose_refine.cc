@@ -216,7 +216,8 @@ TEST(PoseRefineKernel, TheTruthIsAFixedPoint) {
 TEST(PoseRefineKernel, PyramidAndGradientsOnOddSizes) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<float> u(0.05f, 1.0f);
-  for (auto [w, h] : {std::pair{37, 23}, {16, 9}, {5, 4}}) {
+  for (const auto& size : {std::pair{37, 23}, {16, 9}, {5, 4}}) {
+    const int w = size.first, h = size.second;  // named: lambdas below capture them
     std::vector<float> img(std::size_t(w) * h);
     for (float& v : img) v = u(rng);
     std::vector<float> half(std::size_t(w / 2) * (h / 2), -1.0f), gx(img.size(), -9.0f), gy(img.size(), -9.0f);
