@@ -169,3 +169,30 @@ def refine_pose(grey_cur: np.ndarray, grey_prev: np.ndarray, depth_cur: np.ndarr
             T[:3, 3] = R @ T[:3, 3] + step[3:]
         T = best_T
     return T
+
+
+def grey_of_tensor(images) -> np.ndarray:
+    """[B, H, W] float32 luma of [B, 3, H, W] RGB tensors in [0, 1] (the trainer's images)."""
+    x = images.detach().cpu().numpy().astype(np.float32)
+    return (np.float32(0.299) * x[:, 0] + np.float32(0.587) * x[:, 1]) + np.float32(0.114) * x[:, 2]
+
+
+def refine_prior_poses(cur, prev, depth_cur, K, T_prior):
+    """The trainer's online E-step (TrainConfig.pose_refine_start; docs/TRAINING.md): each pair's
+    prior T_prev_cur [B, 4, 4] refined on the network's current depth [B, 1, H, W] (detached)
+    between the images cur / prev [B, 3, H, W] in [0, 1] with K [B, 3, 3], then given back the
+    prior's translation length: the prior keeps the scale (the refinement's length drifts with the
+    depth's scale as the two co-adapt), the refinement gives the rotation and the direction."""
+    import torch
+    g_cur, g_prev = grey_of_tensor(cur), grey_of_tensor(prev)
+    d = depth_cur.detach().cpu().numpy()[:, 0].astype(np.float32)
+    out = []
+    for b in range(len(T_prior)):
+        k = K[b].detach().cpu().double().numpy()
+        T0 = T_prior[b].detach().cpu().double().numpy()
+        T = refine_pose(g_cur[b], g_prev[b], d[b], T0, Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
+        n0, n1 = np.linalg.norm(T0[:3, 3]), np.linalg.norm(T[:3, 3])
+        if n1 > 0:
+            T[:3, 3] *= n0 / n1
+        out.append(torch.from_numpy(T).to(T_prior.dtype))
+    return torch.stack(out).to(T_prior.device)

@@ -114,6 +114,10 @@ class TrainConfig:
     pose_prior: Optional[str] = None
     pose_prior_steps: Optional[int] = None
     pose_prior_weight: float = 0.1
+    # Online E-step (not in the paper; docs/TRAINING.md): from this step on, each pair's prior pose
+    # is refined by photometric Gauss-Newton on the network's current depth (crocodvo.pose_refine,
+    # the runtime's pose_refine), keeping the prior's translation length. None: the prior as it is.
+    pose_refine_start: Optional[int] = None
     # False: the network's pose is computed from detached encoder tokens, so the pose regression
     # (and, once the prior ends, the photometric loss through the pose) trains the pose head only
     # and the encoder learns from the depth alone. Measured on the CPU recipe (docs/TRAINING.md,
@@ -451,6 +455,8 @@ class Trainer:
         self.step = 0
         self.weights = tcfg.loss_weights()
         self.pose_prior = None
+        if tcfg.pose_refine_start is not None and not tcfg.pose_prior:
+            raise ValueError("pose_refine_start refines the pose prior's poses: it needs pose_prior")
         if tcfg.pose_prior:
             from .align import PosePrior
             self.pose_prior = PosePrior.load(tcfg.pose_prior)
@@ -540,6 +546,9 @@ class Trainer:
         sigma = blur_sigma_at(self.tcfg, self.step)
         img_cur, img_prev = gaussian_blur(cur, sigma), gaussian_blur(prev, sigma)
         prior = self._prior_poses(batch)
+        if prior is not None and self.tcfg.pose_refine_start is not None and self.step >= self.tcfg.pose_refine_start:
+            from .pose_refine import refine_prior_poses
+            prior = refine_prior_poses(cur, prev, out_cur.depth, K, prior)
         if prior is None:
             terms = model_pair_loss(out_cur, out_prev, img_cur, img_prev, K, self.weights)
         else:

@@ -349,3 +349,23 @@ def test_pose_gradient_reaches_the_encoder_only_when_asked(tmp_path, prior_data,
     with torch.no_grad():
         ref = tr.model(cur, prev)
     assert torch.allclose(ref.pose6, out_cur.pose6, atol=1e-6) and torch.allclose(ref.pose, out_cur.pose, atol=1e-6)
+
+
+def test_online_refinement_warps_with_the_refined_pose_at_the_priors_length(tmp_path, prior_data, monkeypatch):
+    from crocodvo import pose_refine
+    calls = []
+    original = pose_refine.refine_prior_poses
+
+    def spy(cur, prev, depth, K, T_prior):
+        out = original(cur, prev, depth, K, T_prior)
+        calls.append((T_prior.clone(), out.clone()))
+        return out
+
+    monkeypatch.setattr(pose_refine, "refine_prior_poses", spy)
+    Trainer(_cfg(tmp_path / "a", prior_data, max_steps=3, pose_refine_start=1), quiet=True).train()
+    assert len(calls) == 2  # steps 1 and 2, not step 0
+    for before, after in calls:
+        assert not torch.allclose(before, after)
+        assert torch.allclose(before[:, :3, 3].norm(dim=1), after[:, :3, 3].norm(dim=1), rtol=1e-5)
+    with pytest.raises(ValueError, match="needs pose_prior"):
+        Trainer(_cfg(tmp_path / "b", prior_data, pose_prior=None, pose_refine_start=0), quiet=True)

@@ -149,3 +149,31 @@ def test_refined_trajectory_is_far_closer_to_the_truth():
     rot = {name: np.mean([rotation_error_deg(o.pose, relative_pose(gt[i], gt[i + 1])) for i, o in enumerate(outs[1:])])
            for name, outs in (("refined", refined), ("head", head))}
     assert rot["refined"] < 0.5 * rot["head"], rot
+
+
+def test_trainer_refinement_keeps_the_length_and_finds_the_rotation():
+    """refine_prior_poses (the trainer's online E-step) on sample-stream pairs with the true depth:
+    a prior 0.6 deg and 25 deg of direction off, 1.3x too long, comes back at its own length with
+    the rotation and the direction found."""
+    import torch
+    from crocodvo.data.common import relative_pose
+    from crocodvo.pose_refine import refine_prior_poses, rodrigues
+    seq, frames, depths, poses = sample_sequence()
+    idx = [3, 9, 15, 21]
+    cur = torch.stack([torch.from_numpy(frames[i]).permute(2, 0, 1).float() / 255 for i in idx])
+    prev = torch.stack([torch.from_numpy(frames[i - 1]).permute(2, 0, 1).float() / 255 for i in idx])
+    depth = torch.stack([torch.from_numpy(depths[i])[None] for i in idx])
+    fx, fy, cx, cy = seq.intrinsics
+    K = torch.tensor([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]).expand(len(idx), 3, 3)
+    truth = np.stack([relative_pose(poses[i - 1], poses[i]) for i in idx])
+    prior = truth.copy()
+    for T in prior:
+        T[:3, :3] = rodrigues(np.radians([0.0, 0.6, 0.0])) @ T[:3, :3]
+        T[:3, 3] = 1.3 * (rodrigues(np.radians([25.0, 0.0, 0.0])) @ T[:3, 3])
+    out = refine_prior_poses(cur, prev, depth, K, torch.from_numpy(prior).float()).double().numpy()
+    for T, P, G in zip(out, prior, truth):
+        assert np.isclose(np.linalg.norm(T[:3, 3]), np.linalg.norm(P[:3, 3]), rtol=1e-6)
+        assert rotation_error_deg(P, G) > 0.5
+        assert rotation_error_deg(T, G) < 0.15
+        cos = T[:3, 3] @ G[:3, 3] / np.linalg.norm(T[:3, 3]) / np.linalg.norm(G[:3, 3])
+        assert np.degrees(np.arccos(min(1.0, cos))) < 10.0
