@@ -179,10 +179,6 @@ void pose_refine_apply(const double step[6], double pose[12]) {
   for (int k = 0; k < 12; ++k) pose[k] = out[k];
 }
 
-}  // namespace dvo::kernels::ref
-
-namespace dvo::kernels::ref {
-
 void matrix_to_axis_angle(const double T[12], double out[3]) {
   const double w[3] = {0.5 * (T[9] - T[6]), 0.5 * (T[2] - T[8]), 0.5 * (T[4] - T[1])};
   const double s = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
