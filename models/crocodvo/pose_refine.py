@@ -12,7 +12,8 @@ Huber-weighted, coarse to fine over a two-level pyramid (2x2 box averages), the 
 on the left: T <- [exp(w) R | exp(w) t + v]. Each level evaluates the cost before every step
 and keeps the best pose; a step that raises the mean cost ends the level. The translation is in
 the depth's units, as the head's is. The C++ kernels (kernels/reference/pose_refine.cc) compute
-the same in the same order: per-pixel work in double, per-row sums reduced in row order.
+the same steps, per pixel in double as here; their sums run in row order and they multiply by
+reciprocals, so the two agree to rounding (tests/python/test_pose_refine.py: within 1e-4).
 
 Runtime option `dvo_session_options.pose_refine` (docs/API.md); `run_stream(refine=...)` and
 `scripts/eval_model.py --pose-refine` here.
