@@ -156,23 +156,13 @@ bool pose_refine_step(const PoseRefineSums& s, double step[6]) {
 }
 
 void pose_refine_apply(const double step[6], double pose[12]) {
-  const double rx = step[0], ry = step[1], rz = step[2];
-  const double theta = std::sqrt(rx * rx + ry * ry + rz * rz);
-  const double a = theta < 1e-4 ? 1.0 - theta * theta / 6.0 : std::sin(theta) / theta;
-  const double b = theta < 1e-4 ? 0.5 - theta * theta / 24.0 : (1.0 - std::cos(theta)) / (theta * theta);
-  const double K[3][3] = {{0, -rz, ry}, {rz, 0, -rx}, {-ry, rx, 0}};
-  double R[3][3];
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) {
-      double kk = 0;
-      for (int l = 0; l < 3; ++l) kk += K[i][l] * K[l][j];
-      R[i][j] = (i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk;
-    }
+  double R[9];
+  axis_angle_to_rotation(step[0], step[1], step[2], R);
   double out[12];
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 4; ++j) {
       double v = 0;
-      for (int l = 0; l < 3; ++l) v += R[i][l] * pose[4 * l + j];
+      for (int l = 0; l < 3; ++l) v += R[3 * i + l] * pose[4 * l + j];
       out[4 * i + j] = v + (j == 3 ? step[3 + i] : 0.0);
     }
   }

@@ -65,18 +65,25 @@ bool sample_bilinear(const float* map, int width, int height, float x, float y, 
   return true;
 }
 
-void pose6_to_matrix(const float pose6[6], float out[12]) {
-  const double rx = pose6[0], ry = pose6[1], rz = pose6[2];
+void axis_angle_to_rotation(double rx, double ry, double rz, double R[9]) {
   const double theta = std::sqrt(rx * rx + ry * ry + rz * rz);
+  // sin(t)/t and (1-cos(t))/t^2, by series near 0 where the closed forms lose precision.
   const double a = theta < 1e-4 ? 1.0 - theta * theta / 6.0 : std::sin(theta) / theta;
   const double b = theta < 1e-4 ? 0.5 - theta * theta / 24.0 : (1.0 - std::cos(theta)) / (theta * theta);
   const double K[3][3] = {{0, -rz, ry}, {rz, 0, -rx}, {-ry, rx, 0}};
-  for (int i = 0; i < 3; ++i) {
+  for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) {
       double kk = 0;
       for (int l = 0; l < 3; ++l) kk += K[i][l] * K[l][j];
-      out[4 * i + j] = static_cast<float>((i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk);
+      R[3 * i + j] = (i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk;
     }
+}
+
+void pose6_to_matrix(const float pose6[6], float out[12]) {
+  double R[9];
+  axis_angle_to_rotation(pose6[0], pose6[1], pose6[2], R);
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) out[4 * i + j] = static_cast<float>(R[3 * i + j]);
     out[4 * i + 3] = pose6[3 + i];
   }
 }

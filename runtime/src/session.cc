@@ -33,18 +33,10 @@ class StageTimer {
 
 // [R | t] (3x4 row-major, double) of scaled axis-angle and translation (Rodrigues).
 void pose_matrix_3x4(const float pose6[6], double out[12]) {
-  const double rx = pose6[0], ry = pose6[1], rz = pose6[2];
-  const double theta = std::sqrt(rx * rx + ry * ry + rz * rz);
-  // sin(t)/t and (1-cos(t))/t^2, by series near 0 where the closed forms lose precision.
-  const double a = theta < 1e-4 ? 1.0 - theta * theta / 6.0 : std::sin(theta) / theta;
-  const double b = theta < 1e-4 ? 0.5 - theta * theta / 24.0 : (1.0 - std::cos(theta)) / (theta * theta);
-  const double K[3][3] = {{0, -rz, ry}, {rz, 0, -rx}, {-ry, rx, 0}};
+  double R[9];
+  kernels::ref::axis_angle_to_rotation(pose6[0], pose6[1], pose6[2], R);
   for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) {
-      double kk = 0;
-      for (int l = 0; l < 3; ++l) kk += K[i][l] * K[l][j];
-      out[4 * i + j] = (i == j ? 1.0 : 0.0) + a * K[i][j] + b * kk;
-    }
+    for (int j = 0; j < 3; ++j) out[4 * i + j] = R[3 * i + j];
     out[4 * i + 3] = pose6[3 + i];
   }
 }

@@ -181,8 +181,12 @@ void image_to_grey(const uint8_t* image, int width, int height, std::ptrdiff_t s
 // *out untouched) outside [0, width-1] x [0, height-1] or for a NaN position.
 bool sample_bilinear(const float* map, int width, int height, float x, float y, float* out);
 
+// Rotation R [3][3] row-major of axis-angle (rx, ry, rz): Rodrigues in double, the series below
+// |r| = 1e-4. The one implementation the session, the self-check and the pose refinement share.
+void axis_angle_to_rotation(double rx, double ry, double rz, double R[9]);
+
 // Rigid transform [R | t] (3x4 row-major) of axis-angle rx ry rz and translation tx ty tz
-// (Rodrigues, in double, series below |r| = 1e-4: the session's pose_matrix).
+// (axis_angle_to_rotation, rounded to float: the session's pose_matrix).
 void pose6_to_matrix(const float pose6[6], float out[12]);
 
 // Per pixel p = (x, y) of the current frame with depth d > 0: X = d K^-1 (x, y, 1),
