@@ -93,7 +93,7 @@ const detail::ConvImpl* conv_or_reference(Family f, WeightType t) {
 std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
 
 const FloatOps kReferenceFloatOps = {"reference", ref::attention_f32, reference_attention_scratch_floats,
-                                     ref::layer_norm_f32, ref::gelu_f32};
+                                     ref::layer_norm_f32, ref::gelu_f32, ref::pose_refine_rows};
 
 }  // namespace
 

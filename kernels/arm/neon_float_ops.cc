@@ -9,6 +9,7 @@
 #include <cstring>
 
 #include "dvo/kernels/float_ops.h"
+#include "internal/impl.h"
 
 namespace dvo::kernels::detail {
 namespace {
@@ -220,6 +221,7 @@ void gelu(float* x, std::size_t n) {
 
 }  // namespace
 
-extern const FloatOps kArmNeonFloatOps = {"arm_neon", attention, attention_scratch_floats, layer_norm, gelu};
+extern const FloatOps kArmNeonFloatOps = {"arm_neon", attention, attention_scratch_floats, layer_norm, gelu,
+                                           arm_neon_pose_refine_rows};
 
 }  // namespace dvo::kernels::detail

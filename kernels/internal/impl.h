@@ -46,7 +46,10 @@ const FloatOps* x86_vnni_float_ops();               // kernels/x86/vnni_float_op
 void x86_avx2_layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y,
                          int ldy, int dim, int row_begin, int row_end);
 void x86_avx2_gelu(float* x, std::size_t n);
+// The AVX2 pose refinement rows, shared by both x86 tables (kernels/x86/avx2_pose_refine.cc).
+void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);
 const FloatOps* arm_neon_float_ops();               // kernels/arm/neon_float_ops.cc
+void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);  // arm/neon_pose_refine.cc
 
 // Dynamic per-row int8 quantisation shared by every family, so all int8 kernels see the same
 // integers (and agree bit for bit with the reference):

@@ -1,4 +1,5 @@
-// AVX2 + FMA float ops (float_ops.h) for both x86 families: attention, LayerNorm, GELU.
+// AVX2 + FMA float ops (float_ops.h) for both x86 families: attention, LayerNorm, GELU (the pose
+// refinement's rows: avx2_pose_refine.cc).
 //
 // Attention, per (head, query range): the head's keys are transposed once into scratch
 // (kt[d][t], keys padded to a multiple of 16 with zeros) so that scores are a register-tiled
@@ -242,6 +243,6 @@ void x86_avx2_gelu(float* x, std::size_t n) {
 }
 
 extern const FloatOps kX86Avx2FloatOps = {"x86_avx2", attention, attention_scratch_floats, x86_avx2_layer_norm,
-                                          x86_avx2_gelu};
+                                          x86_avx2_gelu, x86_avx2_pose_refine_rows};
 
 }  // namespace dvo::kernels::detail

@@ -13,7 +13,9 @@ on the left: T <- [exp(w) R | exp(w) t + v]. Each level evaluates the cost befor
 and keeps the best pose; a step that raises the mean cost ends the level. The translation is in
 the depth's units, as the head's is. The C++ kernels (kernels/reference/pose_refine.cc) compute
 the same steps, per pixel in double as here; their sums run in row order and they multiply by
-reciprocals, so the two agree to rounding (tests/python/test_pose_refine.py: within 1e-4).
+reciprocals (the AVX2 and NEON rows, kernels/x86/avx2_pose_refine.cc and
+kernels/arm/neon_pose_refine.cc, also sum in vector lanes), so the two agree to rounding
+(tests/python/test_pose_refine.py: within 1e-4).
 
 Runtime option `dvo_session_options.pose_refine` (docs/API.md); `run_stream(refine=...)` and
 `scripts/eval_model.py --pose-refine` here.

@@ -1,5 +1,5 @@
 // Tests of the families' float ops (kernels/include/dvo/kernels/float_ops.h) against the reference
-// kernels (kernels/reference/): attention, LayerNorm, GELU, on random non-zero data with odd sizes.
+// kernels (kernels/reference/): attention, LayerNorm, GELU, the pose refinement's rows, on random non-zero data with odd sizes.
 //
 // Bounds (float_ops.h, docs/KERNELS.md "Float ops"):
 //   LayerNorm  bit-identical to the reference.
@@ -10,6 +10,8 @@
 //              key moves the output by about max|v| / n_keys (>= 1e-3 here), far outside.
 //   GELU       |y - ref| <= 1e-6 * max(1, |x|): erf by A&S 7.1.26 (|error| <= 1.5e-7) plus float
 //              rounding of x/2 (1 + erf).
+//   pose_refine_rows  each pixel's terms as the reference's, the row's sums in another order:
+//              within 1e-12 of the Cauchy-Schwarz scale of each sum (the test's comment).
 // Each family also computes a row from its own query only: any split of the query rows gives
 // identical bits, and out may alias q.
 #include <gtest/gtest.h>
@@ -230,6 +232,113 @@ TEST_P(FloatOpsTest, GeluMatchesReference) {
       ASSERT_LE(err, tol) << "x = " << x[i] << ": " << got[i] << " vs " << want[i];
     }
     if (n == x.size()) std::printf("[ gelu ] worst error / bound = %.3f over %zu inputs\n", worst, n);
+  }
+}
+
+// A random pair for the pose refinement's rows: grey levels, the previous frame's gradients, a
+// depth with near and far points, and a pose that moves some points out of the previous frame and
+// some behind the camera, so every branch of the kernel is taken.
+struct RefineCase {
+  int w, h;
+  std::vector<float> grey, prev_grey, gx, gy, depth;
+  double pose[12];
+};
+
+RefineCase make_refine_case(int w, int h, unsigned seed) {
+  std::mt19937 rng(seed);
+  RefineCase c{w, h, random_vec(std::size_t(w) * h, rng, 0.05f, 0.95f), random_vec(std::size_t(w) * h, rng, 0.05f, 0.95f),
+               {}, {}, random_vec(std::size_t(w) * h, rng, 0.2f, 5.0f), {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}};
+  c.gx.resize(c.grey.size());
+  c.gy.resize(c.grey.size());
+  dk::ref::image_gradients(c.prev_grey.data(), w, h, c.gx.data(), c.gy.data(), 0, h);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  // A rotation of up to ~3 deg and a translation that pulls near points (depth < 0.3) behind.
+  const double step[6] = {0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng), 0.1 * u(rng), 0.1 * u(rng), -0.3};
+  dk::ref::pose_refine_apply(step, c.pose);
+  return c;
+}
+
+std::vector<double> run_refine_rows(const dk::FloatOps& ops, const RefineCase& c, bool cost_only, int split) {
+  std::vector<double> stats(std::size_t(c.h) * dk::ref::kPoseRefineRowStats, std::nan(""));
+  dk::ref::PoseRefineArgs a;
+  a.grey = c.grey.data();
+  a.prev_grey = c.prev_grey.data();
+  a.prev_grad_x = c.gx.data();
+  a.prev_grad_y = c.gy.data();
+  a.depth = c.depth.data();
+  a.width = c.w;
+  a.height = c.h;
+  a.fx = 0.7 * c.w;
+  a.fy = 0.7 * c.w;
+  a.cx = 0.5 * (c.w - 1);
+  a.cy = 0.5 * (c.h - 1);
+  std::memcpy(a.pose, c.pose, sizeof(a.pose));
+  a.row_stats = stats.data();
+  a.cost_only = cost_only;
+  ops.pose_refine_rows(a, split, c.h);
+  ops.pose_refine_rows(a, 0, split);
+  return stats;
+}
+
+constexpr int kRefineSizes[][2] = {{2, 2}, {3, 2}, {5, 3}, {4, 4}, {9, 7}, {37, 23}, {81, 64}, {160, 128}};
+
+TEST_P(FloatOpsTest, PoseRefineRowsMatchReference) {
+  // Sums of w J_i J_j, w J_i r and the Huber cost in another order: by Cauchy-Schwarz (w >= 0,
+  // w r^2 <= 2 cost) each is within n * eps of sqrt(H_ii H_jj), sqrt(2 cost H_ii) or itself, for
+  // n <= 160 pixels a row about 2e-14; 1e-12 of that scale leaves 50x for the FMA's roundings. A
+  // pixel dropped, doubled or sampled one tap off moves a sum by a whole term, far outside.
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  constexpr int S = dk::ref::kPoseRefineRowStats;
+  for (const auto& size : kRefineSizes) {
+    const RefineCase c = make_refine_case(size[0], size[1], 100 + size[0]);
+    const std::vector<double> want = run_refine_rows(ref, c, false, 0);
+    const std::vector<double> got = run_refine_rows(ops(), c, false, c.h / 2);
+    double valid = 0;
+    for (int y = 0; y < c.h; ++y) {
+      const double* w = &want[std::size_t(y) * S];
+      const double* g = &got[std::size_t(y) * S];
+      double diag[6];
+      for (int i = 0, k = 0; i < 6; ++i)
+        for (int j = i; j < 6; ++j, ++k)
+          if (j == i) diag[i] = w[k];
+      ASSERT_EQ(g[28], w[28]) << c.w << "x" << c.h << " row " << y << ": valid count";
+      ASSERT_NEAR(g[27], w[27], 1e-12 * w[27]) << c.w << "x" << c.h << " row " << y << ": cost";
+      for (int i = 0, k = 0; i < 6; ++i) {
+        for (int j = i; j < 6; ++j, ++k)
+          ASSERT_NEAR(g[k], w[k], 1e-12 * std::sqrt(diag[i] * diag[j]) + 1e-300)
+              << c.w << "x" << c.h << " row " << y << " H " << i << j;
+        ASSERT_NEAR(g[21 + i], w[21 + i], 1e-12 * std::sqrt(2 * w[27] * diag[i]) + 1e-300)
+            << c.w << "x" << c.h << " row " << y << " g " << i;
+      }
+      valid += w[28];
+    }
+    if (c.w * c.h >= 100) {  // both sides of every validity test were taken
+      EXPECT_GT(valid, 0.3 * c.w * c.h) << c.w << "x" << c.h;
+      EXPECT_LT(valid, c.w * c.h) << c.w << "x" << c.h;
+    }
+  }
+}
+
+TEST_P(FloatOpsTest, PoseRefineRowsSplitsAndCostOnly) {
+  // A row's sums depend on that row only (any row split, any thread: the same bits), and the
+  // cost-only pass gives the full pass's cost and count bit for bit with H and g zero.
+  constexpr int S = dk::ref::kPoseRefineRowStats;
+  for (const auto& size : kRefineSizes) {
+    const RefineCase c = make_refine_case(size[0], size[1], 200 + size[1]);
+    const std::vector<double> whole = run_refine_rows(ops(), c, false, 0);
+    for (int split : {1, c.h / 3, c.h - 1}) {
+      const std::vector<double> parts = run_refine_rows(ops(), c, false, split);
+      ASSERT_EQ(0, std::memcmp(whole.data(), parts.data(), whole.size() * sizeof(double))) << c.w << "x" << c.h;
+    }
+    for (const dk::FloatOps* table : {&ops(), &dk::float_ops(Family::kReference)}) {
+      const std::vector<double> full = run_refine_rows(*table, c, false, 0);
+      const std::vector<double> cost = run_refine_rows(*table, c, true, c.h / 2);
+      for (int y = 0; y < c.h; ++y) {
+        for (int k = 0; k < 27; ++k) ASSERT_EQ(cost[std::size_t(y) * S + k], 0.0) << table->name << " row " << y;
+        ASSERT_EQ(cost[std::size_t(y) * S + 27], full[std::size_t(y) * S + 27]) << table->name << " row " << y;
+        ASSERT_EQ(cost[std::size_t(y) * S + 28], full[std::size_t(y) * S + 28]) << table->name << " row " << y;
+      }
+    }
   }
 }
 

@@ -36,9 +36,11 @@ void refine_level(ExecContext& ctx, const Level& l, Buffer row_stats, double pos
   const double min_valid = k::kPoseRefineMinValid * l.width * l.height;
   double best[12], best_cost = 0;
   bool have_best = false;
+  const auto rows = ctx.float_ops().pose_refine_rows;
   for (int it = 0; it <= k::kPoseRefineIterations; ++it) {
     for (int i = 0; i < 12; ++i) a.pose[i] = pose[i];
-    ctx.pool().parallel_for(l.height, 4, [&](int b, int e, int) { k::pose_refine_rows(a, b, e); });
+    a.cost_only = it == k::kPoseRefineIterations;  // the last pass only decides whether its pose is kept
+    ctx.pool().parallel_for(l.height, 4, [&](int b, int e, int) { rows(a, b, e); });
     const k::PoseRefineSums s = k::pose_refine_reduce(a.row_stats, l.height);
     if (s.valid < min_valid) break;
     const double cost = s.cost / s.valid;

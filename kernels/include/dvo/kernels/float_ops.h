@@ -1,5 +1,5 @@
 // The float ops around the GEMMs that a kernel family may speed up: attention (with its softmax),
-// LayerNorm and GELU. One table per family; the runtime takes the table of the family its model
+// LayerNorm and GELU; and the rows of the pose refinement's normal equations. One table per family; the runtime takes the table of the family its model
 // was opened with (Model::float_ops()), so pinning a family (DVO_KERNELS) pins these ops as well.
 //
 // Contracts: the reference functions in reference.h. Differences a family may have against them
@@ -8,6 +8,9 @@
 //   attention   float scores and softmax in another summation order, exp by a polynomial
 //               (<= 2 ulp): |out - ref| <= 2e-5 * max |v| for unit-scale q and k
 //   gelu        erf by Abramowitz-Stegun 7.1.26 (|error| <= 1.5e-7): |y - ref| <= 1e-6 * max(1, |x|)
+//   pose_refine_rows  each pixel's terms bit-identical, a row's sums in another order (lane sums):
+//               the valid count exact, the cost within 1e-12 relative, H_ij within
+//               1e-12 sqrt(H_ii H_jj) and g_i within 1e-12 sqrt(2 cost H_ii)
 // Every family's result for a row depends only on that row's inputs, never on the row range or
 // the thread, so 1 and N threads give identical bits.
 #pragma once
@@ -29,6 +32,8 @@ struct FloatOps {
   void (*layer_norm)(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y, int ldy,
                      int dim, int row_begin, int row_end);
   void (*gelu)(float* x, std::size_t n);
+  // As ref::pose_refine_rows.
+  void (*pose_refine_rows)(const ref::PoseRefineArgs& args, int y_begin, int y_end);
 };
 
 // The family's table; the reference table for a family without its own (or not in this build).

@@ -264,6 +264,7 @@ struct PoseRefineArgs {
   double fx = 0, fy = 0, cx = 0, cy = 0;  // at this level's resolution
   double pose[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
   double* row_stats = nullptr;  // [height][kPoseRefineRowStats]
+  bool cost_only = false;       // only the cost and the valid count (H and g left zero): a level's last pass
 };
 void pose_refine_rows(const PoseRefineArgs& args, int y_begin, int y_end);
 
