@@ -1,10 +1,16 @@
 #!/usr/bin/env -S /usr/bin/python3
-"""Evaluate a CroCo-DVO training checkpoint on a held-out sequence (median-scaled depth
+"""Evaluate a CroCo-DVO training checkpoint on held-out sequences (median-scaled depth
 metrics, ATE after Sim(3) alignment) against the baselines; plot training curves.
 
-    scripts/eval_model.py --checkpoint run/checkpoint.pth --sequence DIR [--dataset synthetic]
+    scripts/eval_model.py --checkpoint run/checkpoint.pth --sequence DIR [DIR ...] [--dataset synthetic]
         [--max-frames 90] [--stride 1] [--untrained] [--pose-refine] [--json report.json]
     scripts/eval_model.py --plot-metrics run/metrics.jsonl --plot-dir docs/img [--prefix NAME]
+
+With one sequence the report is that sequence's; with several it is {"sequences": [one report
+each], "summary": ...}: the means over the sequences of AbsRel, of its ratio to the best constant
+(and to the untrained model with --untrained), of the ATE and of zero motion's. One 90-frame
+sequence is one room: between rooms the ratio to the best constant moves by 0.1 or more
+(docs/TRAINING.md, "How much one held-out sequence says").
 
 --untrained also evaluates the model the checkpoint's run started from (its train_config,
 rebuilt with the same seed). The report always has the constant-depth baselines (the
@@ -60,6 +66,27 @@ def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=
     return report
 
 
+def summarize(reports):
+    """Means over several sequences' reports (each as evaluate() returns it)."""
+    def mean(values):
+        values = list(values)
+        return sum(values) / len(values)
+    t = [r["trained"] for r in reports]
+    b = [r["baselines"] for r in reports]
+    out = {"sequences": len(reports),
+           "abs_rel": mean(x["abs_rel"] for x in t),
+           "abs_rel_best_constant": mean(x["abs_rel_best_constant"] for x in b),
+           "abs_rel_over_best_constant": mean(x["abs_rel"] / y["abs_rel_best_constant"] for x, y in zip(t, b)),
+           "ate_rmse": mean(x["ate_rmse"] for x in t),
+           "ate_rmse_zero_motion": mean(y["ate_rmse_zero_motion"] for y in b)}
+    if all("untrained" in r for r in reports):
+        out["abs_rel_untrained"] = mean(r["untrained"]["abs_rel"] for r in reports)
+        out["abs_rel_over_untrained"] = mean(x["abs_rel"] / r["untrained"]["abs_rel"] for x, r in zip(t, reports))
+    if all("trained_pose_refine" in r for r in reports):
+        out["ate_rmse_pose_refine"] = mean(r["trained_pose_refine"]["ate_rmse"] for r in reports)
+    return out
+
+
 def plot(metrics_path, out_dir, prefix="training"):
     import numpy as np
     from crocodvo import pngio
@@ -104,7 +131,7 @@ def plot(metrics_path, out_dir, prefix="training"):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint")
-    p.add_argument("--sequence", help="a sequence folder (TUM layout for synthetic/tum/bonn)")
+    p.add_argument("--sequence", nargs="+", help="sequence folders (TUM layout for synthetic/tum/bonn)")
     p.add_argument("--dataset", default="synthetic")
     p.add_argument("--max-frames", type=int)
     p.add_argument("--stride", type=int, default=1)
@@ -125,8 +152,9 @@ def main(argv=None) -> int:
     if a.checkpoint:
         if not a.sequence:
             p.error("--checkpoint needs --sequence")
-        rep = evaluate(a.checkpoint, a.sequence, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
-                       a.pose_refine)
+        reps = [evaluate(a.checkpoint, seq, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
+                         a.pose_refine) for seq in a.sequence]
+        rep = reps[0] if len(reps) == 1 else {"sequences": reps, "summary": summarize(reps)}
         text = json.dumps(rep, indent=1)
         if a.json:
             with open(a.json, "w") as f:

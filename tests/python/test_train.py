@@ -212,3 +212,29 @@ def test_cli_print_config_and_run(tmp_path, tiny_data, capsys):
     assert rc == 0
     assert json.loads(capsys.readouterr().out)["step"] == 1
     assert model_from_training_checkpoint(tmp_path / "checkpoint.pth").cfg.depth_head == "linear"
+
+
+def test_eval_model_over_several_sequences(tmp_path, tiny_data):
+    # scripts/eval_model.py with two sequences: each report is the one-sequence report, and the
+    # summary is their mean (ratios averaged per sequence, not ratios of means).
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("eval_model", os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "scripts", "eval_model.py"))
+    em = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(em)
+    Trainer(_cfg(tmp_path, tiny_data, max_steps=1), quiet=True).train()
+    ck = str(tmp_path / "checkpoint.pth")
+    seqs = [str(tiny_data / "val" / "seq1"), str(tiny_data / "data" / "seq0")]
+    out = tmp_path / "report.json"
+    assert em.main(["--checkpoint", ck, "--sequence", *seqs, "--untrained", "--json", str(out)]) == 0
+    rep = json.load(open(out))
+    singles = [em.evaluate(ck, s, untrained=True) for s in seqs]
+    assert [r["trained"]["abs_rel"] for r in rep["sequences"]] == [r["trained"]["abs_rel"] for r in singles]
+    s = rep["summary"]
+    a = [r["trained"]["abs_rel"] for r in singles]
+    c = [r["baselines"]["abs_rel_best_constant"] for r in singles]
+    u = [r["untrained"]["abs_rel"] for r in singles]
+    assert a[0] != a[1] and s["sequences"] == 2
+    assert s["abs_rel"] == pytest.approx((a[0] + a[1]) / 2, rel=1e-12)
+    assert s["abs_rel_over_best_constant"] == pytest.approx((a[0] / c[0] + a[1] / c[1]) / 2, rel=1e-12)
+    assert s["abs_rel_over_untrained"] == pytest.approx((a[0] / u[0] + a[1] / u[1]) / 2, rel=1e-12)
+    assert s["ate_rmse"] == pytest.approx(sum(r["trained"]["ate_rmse"] for r in singles) / 2, rel=1e-12)
