@@ -126,6 +126,7 @@ std::string param_name(const ::testing::TestParamInfo<Family>& info) { return dk
 TEST_P(FloatOpsTest, HasItsOwnTable) {
   // A family that runs here must not silently fall back to the reference float ops.
   EXPECT_STRNE(ops().name, "reference") << dk::family_name(GetParam());
+  EXPECT_NE(ops().pose_refine_rows, &dk::ref::pose_refine_rows) << dk::family_name(GetParam());
   EXPECT_STREQ(dk::float_ops(Family::kReference).name, "reference");
 }
 
