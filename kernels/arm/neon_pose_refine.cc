@@ -60,7 +60,8 @@ void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
   const float64x2_t fx = vdupq_n_f64(a.fx), fy = vdupq_n_f64(a.fy), cx = vdupq_n_f64(a.cx), cy = vdupq_n_f64(a.cy);
   const float64x2_t vinv_fx = vdupq_n_f64(inv_fx), zero = vdupq_n_f64(0.0), one = vdupq_n_f64(1.0),
                     half = vdupq_n_f64(0.5);
-  const float64x2_t min_z = vdupq_n_f64(ref::kSelfCheckMinZ), u_max = vdupq_n_f64(W - 1.0), v_max = vdupq_n_f64(H - 1.0);
+  const float64x2_t min_z = vdupq_n_f64(ref::kSelfCheckMinZ);
+  const float64x2_t u_max = vdupq_n_f64(W - 1.0), v_max = vdupq_n_f64(H - 1.0);
   const float64x2_t huber = vdupq_n_f64(ref::kPoseRefineHuber), half_huber = vdupq_n_f64(0.5 * ref::kPoseRefineHuber);
 
   for (int y = y_begin; y < y_end; ++y) {

@@ -58,7 +58,8 @@ void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
   const __m256d min_z = _mm256_set1_pd(ref::kSelfCheckMinZ), u_max = _mm256_set1_pd(W - 1.0),
                 v_max = _mm256_set1_pd(H - 1.0);
   const __m256d huber = _mm256_set1_pd(ref::kPoseRefineHuber), half_huber = _mm256_set1_pd(0.5 * ref::kPoseRefineHuber);
-  const __m256d sign_bit = _mm256_set1_pd(-0.0), abs_mask = _mm256_andnot_pd(sign_bit, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
+  const __m256d sign_bit = _mm256_set1_pd(-0.0);
+  const __m256d abs_mask = _mm256_andnot_pd(sign_bit, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)));
   const __m128i x_last = _mm_set1_epi32(W - 2), y_last = _mm_set1_epi32(H - 2), row_len = _mm_set1_epi32(W);
   const __m256d lane_offsets = _mm256_setr_pd(0, 1, 2, 3);
 
@@ -86,8 +87,10 @@ void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
       const __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(fy, py), iz), cy);
       // Ordered compares: a NaN anywhere leaves the lane out, as the reference's !(...) tests do.
       __m256d valid = _mm256_and_pd(in_row, _mm256_cmp_pd(pz, min_z, _CMP_GT_OQ));
-      valid = _mm256_and_pd(valid, _mm256_and_pd(_mm256_cmp_pd(u, zero, _CMP_GE_OQ), _mm256_cmp_pd(v, zero, _CMP_GE_OQ)));
-      valid = _mm256_and_pd(valid, _mm256_and_pd(_mm256_cmp_pd(u, u_max, _CMP_LE_OQ), _mm256_cmp_pd(v, v_max, _CMP_LE_OQ)));
+      valid = _mm256_and_pd(valid, _mm256_cmp_pd(u, zero, _CMP_GE_OQ));
+      valid = _mm256_and_pd(valid, _mm256_cmp_pd(v, zero, _CMP_GE_OQ));
+      valid = _mm256_and_pd(valid, _mm256_cmp_pd(u, u_max, _CMP_LE_OQ));
+      valid = _mm256_and_pd(valid, _mm256_cmp_pd(v, v_max, _CMP_LE_OQ));
       if (_mm256_movemask_pd(valid) == 0) continue;
       const __m256d us = _mm256_and_pd(u, valid), vs = _mm256_and_pd(v, valid);  // invalid lanes sample (0, 0)
       const __m128i x0 = _mm_min_epi32(_mm256_cvttpd_epi32(us), x_last);

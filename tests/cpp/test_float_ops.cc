@@ -1,5 +1,6 @@
 // Tests of the families' float ops (kernels/include/dvo/kernels/float_ops.h) against the reference
-// kernels (kernels/reference/): attention, LayerNorm, GELU, the pose refinement's rows, on random non-zero data with odd sizes.
+// kernels (kernels/reference/): attention, LayerNorm, GELU, the pose refinement's rows, on random
+// non-zero data with odd sizes.
 //
 // Bounds (float_ops.h, docs/KERNELS.md "Float ops"):
 //   LayerNorm  bit-identical to the reference.
@@ -247,8 +248,9 @@ struct RefineCase {
 
 RefineCase make_refine_case(int w, int h, unsigned seed) {
   std::mt19937 rng(seed);
-  RefineCase c{w, h, random_vec(std::size_t(w) * h, rng, 0.05f, 0.95f), random_vec(std::size_t(w) * h, rng, 0.05f, 0.95f),
-               {}, {}, random_vec(std::size_t(w) * h, rng, 0.2f, 5.0f), {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}};
+  const std::size_t n = std::size_t(w) * h;
+  RefineCase c{w, h, random_vec(n, rng, 0.05f, 0.95f), random_vec(n, rng, 0.05f, 0.95f), {}, {},
+               random_vec(n, rng, 0.2f, 5.0f), {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}};
   c.gx.resize(c.grey.size());
   c.gy.resize(c.grey.size());
   dk::ref::image_gradients(c.prev_grey.data(), w, h, c.gx.data(), c.gy.data(), 0, h);
@@ -298,10 +300,8 @@ TEST_P(FloatOpsTest, PoseRefineRowsMatchReference) {
     for (int y = 0; y < c.h; ++y) {
       const double* w = &want[std::size_t(y) * S];
       const double* g = &got[std::size_t(y) * S];
-      double diag[6];
-      for (int i = 0, k = 0; i < 6; ++i)
-        for (int j = i; j < 6; ++j, ++k)
-          if (j == i) diag[i] = w[k];
+      double diag[6];  // H_ii: the upper triangle's rows start at 0, 6, 11, 15, 18, 20
+      for (int i = 0, start = 0; i < 6; start += 6 - i, ++i) diag[i] = w[start];
       ASSERT_EQ(g[28], w[28]) << c.w << "x" << c.h << " row " << y << ": valid count";
       ASSERT_NEAR(g[27], w[27], 1e-12 * w[27]) << c.w << "x" << c.h << " row " << y << ": cost";
       for (int i = 0, k = 0; i < 6; ++i) {

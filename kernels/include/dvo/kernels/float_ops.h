@@ -1,6 +1,6 @@
 // The float ops around the GEMMs that a kernel family may speed up: attention (with its softmax),
-// LayerNorm and GELU; and the rows of the pose refinement's normal equations. One table per family; the runtime takes the table of the family its model
-// was opened with (Model::float_ops()), so pinning a family (DVO_KERNELS) pins these ops as well.
+// LayerNorm and GELU; and the rows of the pose refinement's normal equations. One table per
+// family; the runtime takes the table of the family its model was opened with (Model::float_ops()), so pinning a family (DVO_KERNELS) pins these ops as well.
 //
 // Contracts: the reference functions in reference.h. Differences a family may have against them
 // (docs/KERNELS.md, "Float ops"):
