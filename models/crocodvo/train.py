@@ -25,6 +25,7 @@ metrics.jsonl (one JSON object per line: {"type": "train", ...} every log_every 
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 import json
@@ -124,6 +125,12 @@ class TrainConfig:
     # "The pose prior's translation"): a little better depth, but the head alone does not learn
     # the motion, so the bundled recipe keeps the default.
     pose_grad_to_encoder: bool = True
+    # Weight averaging (not in the paper): an exponential moving average of the weights, updated
+    # after every step with decay min(ema_decay, (1 + step) / (10 + step)). The average is what
+    # the evaluations measure and what the checkpoint's 'model' holds (so the converter and the
+    # evaluation scripts read it); the trained weights go to 'train_weights' for resuming.
+    # None: off (the checkpoint's 'model' is the trained weights).
+    ema_decay: Optional[float] = None
     # bookkeeping
     seed: int = 0
     out_dir: str = "runs/crocodvo"
@@ -433,6 +440,11 @@ class Trainer:
         groups = _param_groups(self.model, tcfg.weight_decay, tcfg.pose_head_lr_mult)
         self.optimizer = torch.optim.AdamW(groups, lr=tcfg.lr, betas=tuple(tcfg.betas))
         self.pair = PairForward(self.model, detach_pose_tokens=not tcfg.pose_grad_to_encoder)
+        if tcfg.ema_decay is not None and not 0.0 < tcfg.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in (0, 1), got {tcfg.ema_decay}")
+        self.ema_model = copy.deepcopy(self.model).eval() if tcfg.ema_decay is not None else None
+        if self.ema_model is not None:
+            self.ema_model.requires_grad_(False)
         if self.dist.distributed:
             # DPT(E) leaves the decoder without gradient: DDP must be told.
             unused = not self.model.needs_decoder and any(n.startswith("dec") for n in self.trainable)
@@ -513,10 +525,11 @@ class Trainer:
         path = path or os.path.join(self.tcfg.out_dir, "checkpoint.pth")
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         tmp = path + ".tmp"
-        save_training_checkpoint(tmp, self.model, self.cfg, optimizer=self.optimizer.state_dict(),
+        extra = {} if self.ema_model is None else {"train_weights": self.model.state_dict()}
+        save_training_checkpoint(tmp, self.deployed_model, self.cfg, optimizer=self.optimizer.state_dict(),
                                  step=self.step, epoch=self.step // self.steps_per_epoch,
                                  rng=_rng_state(), train_config=self.tcfg.to_dict(),
-                                 trainable=self.trainable)
+                                 trainable=self.trainable, **extra)
         os.replace(tmp, path)
         return path
 
@@ -524,6 +537,12 @@ class Trainer:
         cfg, state, ckpt = load_training_checkpoint(path)
         if cfg != self.cfg:
             raise ValueError(f"{path}: its dvo_config differs from this run's model config")
+        if self.ema_model is not None:
+            if "train_weights" not in ckpt:
+                raise ValueError(f"{path}: saved without ema_decay, so it has no trained weights beside "
+                                 "an average; resume it without ema_decay")
+            self.ema_model.load_state_dict(state, strict=True)
+            state = ckpt["train_weights"]
         self.model.load_state_dict(state, strict=True)
         if "optimizer" in ckpt:
             self.optimizer.load_state_dict(ckpt["optimizer"])
@@ -564,6 +583,7 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_([p for p in self.model.parameters() if p.requires_grad],
                                            self.tcfg.grad_clip)
         self.optimizer.step()
+        self._update_ema()
         self.step += 1
         stats = {k: float(v.detach()) for k, v in terms.items()}
         with torch.no_grad():
@@ -573,6 +593,24 @@ class Trainer:
         stats["lr"] = lr
         stats["blur_sigma"] = sigma
         return stats
+
+    @property
+    def deployed_model(self) -> CroCoDVO:
+        """The weights that are evaluated and saved as 'model': the average when there is one."""
+        return self.model if self.ema_model is None else self.ema_model
+
+    @torch.no_grad()
+    def _update_ema(self) -> None:
+        if self.ema_model is None:
+            return
+        # The short-horizon start keeps the random initialisation from lingering in the average.
+        decay = min(self.tcfg.ema_decay, (1.0 + self.step) / (10.0 + self.step))
+        trained = self.model.state_dict()
+        for name, avg in self.ema_model.state_dict().items():
+            if avg.dtype.is_floating_point:
+                avg.mul_(decay).add_(trained[name], alpha=1.0 - decay)
+            else:
+                avg.copy_(trained[name])
 
     def _prior_poses(self, batch) -> Optional[torch.Tensor]:
         """The prior's T_prev_cur for the batch while the bootstrap lasts, else None."""
@@ -596,7 +634,7 @@ class Trainer:
         from .eval_metrics import evaluate_sequence
         frames, depths, poses = self.eval_data
         cap = self.tcfg.eval_max_depth or self.cfg.max_depth
-        res = evaluate_sequence(self.model, frames, depths, poses, min_depth=1e-3, max_depth=cap)
+        res = evaluate_sequence(self.deployed_model, frames, depths, poses, min_depth=1e-3, max_depth=cap)
         rec = {"type": "eval", "step": self.step, **res}
         self._write_metrics(rec)
         self.log(f"eval step {self.step}: " + ", ".join(f"{k} {res[k]:.4f}" for k in

@@ -164,6 +164,48 @@ def test_resume_is_bit_identical(tmp_path, tiny_data):
     assert la == lb
 
 
+def test_weight_average_follows_its_decay_and_is_what_is_saved(tmp_path, tiny_data):
+    tr = Trainer(_cfg(tmp_path, tiny_data, max_steps=3, ema_decay=0.5), quiet=True)
+    start = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    snapshots, step = [], tr.train_step
+    tr.train_step = lambda batch: (step(batch), snapshots.append(
+        {k: v.clone() for k, v in tr.model.state_dict().items()}))[0]
+    tr.train()
+    # After step s (0-based) the decay is min(0.5, (1 + s) / (10 + s)): 0.1, 2/11, 3/12.
+    want = start
+    for s, trained in enumerate(snapshots):
+        d = min(0.5, (1.0 + s) / (10.0 + s))
+        want = {k: d * want[k] + (1 - d) * trained[k] if trained[k].dtype.is_floating_point else trained[k]
+                for k in trained}
+    got = tr.ema_model.state_dict()
+    name = "enc_blocks.0.attn.qkv.weight"
+    assert not torch.equal(got[name], snapshots[-1][name])
+    for k in want:
+        assert torch.allclose(got[k], want[k], rtol=1e-5, atol=1e-7), k
+    ck = torch.load(tmp_path / "checkpoint.pth")
+    assert all(torch.equal(ck["model"][k], got[k]) for k in got)
+    assert all(torch.equal(ck["train_weights"][k], snapshots[-1][k]) for k in got)
+    with pytest.raises(ValueError, match="ema_decay"):
+        Trainer(_cfg(tmp_path / "bad", tiny_data, ema_decay=1.0), quiet=True)
+
+
+def test_resume_with_weight_average_is_bit_identical(tmp_path, tiny_data):
+    straight = Trainer(_cfg(tmp_path / "a", tiny_data, max_steps=2, ema_decay=0.9), quiet=True)
+    straight.train()
+    first = Trainer(_cfg(tmp_path / "b", tiny_data, max_steps=2, ema_decay=0.9), quiet=True)
+    first.total_steps = 1
+    first.train()
+    resumed = Trainer(_cfg(tmp_path / "b", tiny_data, max_steps=2, ema_decay=0.9, resume="auto"), quiet=True)
+    resumed.train()
+    for a, b in ((straight.model, resumed.model), (straight.ema_model, resumed.ema_model)):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    # A checkpoint without trained weights beside its average cannot resume an averaged run.
+    Trainer(_cfg(tmp_path / "c", tiny_data, max_steps=1), quiet=True).train()
+    with pytest.raises(ValueError, match="without ema_decay"):
+        Trainer(_cfg(tmp_path / "c", tiny_data, max_steps=2, ema_decay=0.9, resume="auto"), quiet=True)
+
+
 def test_adapter_variant_trains_only_adapters_and_heads(tmp_path, tiny_data):
     tr = Trainer(_cfg(tmp_path, tiny_data, variant="dvo+dpt+ad", freeze_backbone=None), quiet=True)
     before = {k: v.clone() for k, v in tr.model.state_dict().items()}
