@@ -1,32 +1,58 @@
 #!/usr/bin/env bash
 # Trains the bundled model from nothing on this machine's CPU (docs/TRAINING.md, "The bundled
-# trained model"): generated sequences -> pose prior (direct alignment) -> self-supervised
-# finetuning (preset synthetic-small) -> models/zoo/crocodvo-small-trained.{pth,dvo} and the
-# int8 file. About 40 minutes on 2 idle cores.
+# trained model"): twelve generated rooms -> a pose prior by direct alignment (constant depth,
+# then free-depth pairs 8 frames apart), corrected twice with a trained model's depth (two
+# expectation-maximisation rounds) -> self-supervised finetuning (preset synthetic-small with the
+# online E-step) -> models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file. About two and
+# a half hours on 2 idle cores.
 #
-#   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train
+#   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train; every step resumes
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 work=${1:-out/train}
 py=/usr/bin/python3
 zoo=models/zoo
+six=$work/seqs        # rooms 101-106: the first depth model's
+all=$work/seqs12      # rooms 101-112: the prior's and the bundled model's
 
+gen() {  # gen DIR SEED FRAMES
+  [ -f "$1/rgb.txt" ] || $py scripts/make_sample_stream.py --out "$1" --frames "$3" --seed "$2" --brightness 0.05
+}
 for s in 101 102 103 104 105 106; do
-  [ -f "$work/seqs/seq$s/rgb.txt" ] ||
-    $py scripts/make_sample_stream.py --out "$work/seqs/seq$s" --frames 150 --seed $s --brightness 0.05
+  gen "$six/seq$s" $s 150
+  mkdir -p "$all"; [ -e "$all/seq$s" ] || ln -s "../seqs/seq$s" "$all/seq$s"
 done
-[ -f "$work/val/seq200/rgb.txt" ] ||
-  $py scripts/make_sample_stream.py --out "$work/val/seq200" --frames 90 --seed 200 --brightness 0.05
+for s in 107 108 109 110 111 112; do gen "$all/seq$s" $s 150; done
+gen "$work/val/seq200" 200 90
 
-[ -f "$work/pose_prior.pt" ] ||
-  $py scripts/align_pairs.py --data-root "$work/seqs" --out "$work/pose_prior.pt" --jobs 2
+# The recipe's fixed parts (docs/TRAINING.md): the online E-step from step 250, the pose
+# regression kept out of the encoder, 2000 steps.
+online=(--set pose_refine_start=250 --set pose_grad_to_encoder=false --max-steps 2000)
+train() {  # train DATA_ROOT PRIOR OUT THREADS [ARGS...]
+  local data=$1 prior=$2 out=$3 threads=$4; shift 4
+  [ -f "$out/done" ] && return
+  $py scripts/train.py --preset synthetic-small --data-root "$data" --eval-root "$work/val" \
+    --pose-prior "$prior" --out "$out" --threads "$threads" --resume auto "$@"
+  touch "$out/done"
+}
+align() {  # align OUT ARGS...: a prior for the twelve rooms
+  local out=$1; shift
+  [ -f "$out" ] || $py scripts/align_pairs.py --data-root "$all" --out "$out" --jobs 2 "$@"
+}
 
-$py scripts/train.py --preset synthetic-small --data-root "$work/seqs" --eval-root "$work/val" \
-  --pose-prior "$work/pose_prior.pt" --out "$work/run" --threads 2 --resume auto
+align "$work/prior12_const.pt"                                          # consecutive pairs, 3 m
+align "$work/prior12_long8.pt" --steps-from "$work/prior12_const.pt" --long-stride 8   # free depth
+train "$six" "$work/prior12_long8.pt" "$work/run12_depth6" 1 --max-steps 1000         # a first depth
+align "$work/prior12_em1.pt" --steps-from "$work/prior12_long8.pt" --long-stride 8 \
+  --depth-from "$work/run12_depth6/checkpoint.pth" --depth-cell 0                     # EM round 1
+train "$all" "$work/prior12_em1.pt" "$work/run12_em1" 2 "${online[@]}"
+align "$work/prior12_em2.pt" --steps-from "$work/prior12_em1.pt" --long-stride 8 \
+  --depth-from "$work/run12_em1/checkpoint.pth" --depth-cell 0                        # EM round 2
+train "$all" "$work/prior12_em2.pt" "$work/run12" 1 "${online[@]}"                      # the model
 
 # The shipped checkpoint: weights and config only (no optimizer state), for the parity tests.
-$py - "$work/run/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
+$py - "$work/run12/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
 import sys, torch
 ck = torch.load(sys.argv[1], map_location="cpu")
 torch.save({"model": ck["model"], "dvo_config": ck["dvo_config"], "step": ck["step"],
