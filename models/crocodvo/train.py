@@ -122,14 +122,16 @@ class TrainConfig:
     # False: the network's pose is computed from detached encoder tokens, so the pose regression
     # (and, once the prior ends, the photometric loss through the pose) trains the pose head only
     # and the encoder learns from the depth alone. Measured on the CPU recipe (docs/TRAINING.md,
-    # "The pose prior's translation"): a little better depth, but the head alone does not learn
-    # the motion, so the bundled recipe keeps the default.
+    # "The pose prior's translation"): a little better depth, and the head alone does not learn
+    # the translation either way; the bundled recipe (scripts/make_trained_model.sh) sets it False
+    # with the online E-step.
     pose_grad_to_encoder: bool = True
     # Weight averaging (not in the paper): an exponential moving average of the weights, updated
     # after every step with decay min(ema_decay, (1 + step) / (10 + step)). The average is what
     # the evaluations measure and what the checkpoint's 'model' holds (so the converter and the
     # evaluation scripts read it); the trained weights go to 'train_weights' for resuming.
-    # None: off (the checkpoint's 'model' is the trained weights).
+    # None: off (the checkpoint's 'model' is the trained weights). Measured on the CPU recipe
+    # (docs/TRAINING.md, "A second EM round, weight averaging"): no gain, so the recipe leaves it off.
     ema_decay: Optional[float] = None
     # bookkeeping
     seed: int = 0
@@ -179,6 +181,8 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # With a pose prior (scripts/align_pairs.py, --pose-prior): its translations are at the
     # alignment's constant depth of 3 m, hence depth_init; the pose head starts on the token
     # difference, with raw outputs in radians and metres (scales 1) and a 10x learning rate.
+    # The bundled model's chain (scripts/make_trained_model.sh) runs it with --max-steps 2000,
+    # pose_refine_start=250 and pose_grad_to_encoder=false.
     "synthetic-small": dict(dataset="synthetic", model_config="crocodvo-small", variant="dvo+dpt+ad",
                             img_width=160, img_height=128, min_depth=0.1, max_depth=10.0,
                             model_overrides={"pose_rot_scale": 1.0, "pose_trans_scale": 1.0},
