@@ -449,6 +449,11 @@ class Trainer:
         self.ema_model = copy.deepcopy(self.model).eval() if tcfg.ema_decay is not None else None
         if self.ema_model is not None:
             self.ema_model.requires_grad_(False)
+        # (average, trained) tensor pairs, bound once: state_dict() tensors share the modules'
+        # storage, and load_state_dict copies into it, so the pairs stay valid across a resume.
+        trained = self.model.state_dict()
+        self._ema_pairs = [] if self.ema_model is None else [
+            (avg, trained[name]) for name, avg in self.ema_model.state_dict().items()]
         if self.dist.distributed:
             # DPT(E) leaves the decoder without gradient: DDP must be told.
             unused = not self.model.needs_decoder and any(n.startswith("dec") for n in self.trainable)
@@ -609,12 +614,11 @@ class Trainer:
             return
         # The short-horizon start keeps the random initialisation from lingering in the average.
         decay = min(self.tcfg.ema_decay, (1.0 + self.step) / (10.0 + self.step))
-        trained = self.model.state_dict()
-        for name, avg in self.ema_model.state_dict().items():
+        for avg, trained in self._ema_pairs:
             if avg.dtype.is_floating_point:
-                avg.mul_(decay).add_(trained[name], alpha=1.0 - decay)
+                avg.mul_(decay).add_(trained, alpha=1.0 - decay)
             else:
-                avg.copy_(trained[name])
+                avg.copy_(trained)
 
     def _prior_poses(self, batch) -> Optional[torch.Tensor]:
         """The prior's T_prev_cur for the batch while the bootstrap lasts, else None."""
