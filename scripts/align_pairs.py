@@ -4,17 +4,19 @@
     scripts/align_pairs.py --dataset synthetic --data-root SEQS --out SEQS/pose_prior.pt
     scripts/train.py --preset synthetic-small ... --pose-prior SEQS/pose_prior.pt
 
-aligns consecutive frames with a constant depth (the bundled recipe). The optional second stage
+aligns consecutive frames with a constant depth. The second stage
 
     scripts/align_pairs.py --dataset synthetic --data-root SEQS --steps-from SEQS/pose_prior.pt \
         --long-stride 8 --out SEQS/pose_prior_long8.pt
 
 adds pairs 8 frames apart aligned with a free depth and corrects the consecutive translations
-with them (docs/TRAINING.md, "The pose prior's translation": measured, not in the recipe).
-With --depth-from CHECKPOINT --depth-cell 0 the long pairs are aligned with that trained
-model's depth instead (one expectation-maximisation round; measured, not in the recipe). No
-ground truth is used; where the sequences have some, the prior's errors are printed as a
-diagnostic. --jobs N splits the sequences over N processes (one thread each).
+with them (docs/TRAINING.md, "The pose prior's translation"). With --depth-from CHECKPOINT
+--depth-cell 0 the long pairs are aligned with that trained model's depth instead (one
+expectation-maximisation round). The bundled recipe runs all three, the last twice
+(scripts/make_trained_model.sh); scripts/merge_priors.py joins the priors of rooms added later.
+No ground truth is used; where the sequences have some, the prior's errors are printed as a
+diagnostic. --jobs N splits the sequences over N processes (one thread each); a sequence's
+poses do not depend on the split.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def parse_args(argv=None):
     p.add_argument("--iters", type=int, default=60)
     p.add_argument("--long-stride", type=int, default=0,
                    help="also align pairs this many frames apart with free depth and correct the "
-                        "consecutive translations with them (0: off, as in the bundled recipe; docs/TRAINING.md measures 8)")
+                        "consecutive translations with them (0: off; the bundled recipe uses 8)")
     p.add_argument("--long-iters", type=int, default=200)
     p.add_argument("--depth-cell", type=int, default=4, help="free-depth grid cell [px] for the long pairs")
     p.add_argument("--steps-from", help="reuse the consecutive poses of this prior instead of aligning them again")

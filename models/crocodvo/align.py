@@ -15,7 +15,8 @@ training can start from such poses (a *pose prior*):
    Those long pairs can also be aligned with a trained model's depth (`depth_model`): one
    expectation-maximisation round, for the views of one large plane where free depth is ambiguous.
 2. `PosePrior`: those poses, keyed by (sequence name, frame, frame + 1); a pair k frames apart
-   gets the product of its k consecutive poses.
+   gets the product of its k consecutive poses. `merge_priors` joins the priors of disjoint
+   rooms (rooms added to a training set later).
 3. The trainer (TrainConfig.pose_prior) warps with the prior pose instead of the network's for
    its first pose_prior_steps steps, so the depth learns from a motion that is roughly right,
    and regresses the network's pose onto the prior (`pose_prior_loss`), so the pose head
@@ -280,6 +281,30 @@ def align_sequences(sequences, width: int = 80, height: int = 64, depth: float =
                        long_keys=[(names[si], i, j) for si, i, j in long_ds.pairs], T_long=long_T,
                        depth_cell=depth_cell, long_iters=long_iters, long_depth_from_model=depth_model is not None)
     return content
+
+
+def merge_priors(contents: Sequence[Dict]) -> Dict:
+    """One prior from several of disjoint sequences (rooms added to a training set later keep
+    the poses their own alignment gave them). Only the consecutive poses are kept, in the given
+    order: they are all PosePrior reads; the long pairs have already been folded into them.
+    The priors must share the constant depth, which sets their translation scale."""
+    if not contents:
+        raise ValueError("merge_priors needs at least one prior")
+    first = contents[0]
+    seen: Dict[str, int] = {}
+    for k, c in enumerate(contents):
+        PosePrior(c)  # validates each
+        if float(c["depth"]) != float(first["depth"]):
+            raise ValueError(f"prior {k} has depth {c['depth']} (prior 0: {first['depth']}): "
+                             "their translations have different scales")
+        for name in sorted({str(key[0]) for key in c["keys"]}):
+            if name in seen:
+                raise ValueError(f"sequence {name} is in priors {seen[name]} and {k}")
+            seen[name] = k
+    dtype = first["T_prev_cur"].dtype
+    return {"format": PRIOR_FORMAT, "depth": first["depth"], "size": first["size"], "iters": first["iters"],
+            "keys": [key for c in contents for key in c["keys"]],
+            "T_prev_cur": torch.cat([c["T_prev_cur"].to(dtype) for c in contents])}
 
 
 class PosePrior:

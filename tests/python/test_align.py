@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from crocodvo import synthetic
-from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, pose_prior_loss,
-                            refine_with_long_pairs)
+from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, merge_priors,
+                            pose_prior_loss, refine_with_long_pairs)
 from crocodvo.data import load_tum_root
 from crocodvo.geometry import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from crocodvo.losses import gaussian_blur
@@ -49,6 +49,45 @@ def test_prior_composes_consecutive_poses_and_rejects_bad_content():
         PosePrior(dict(c, format="something else"))
     with pytest.raises(ValueError, match="not between consecutive frames"):
         PosePrior(dict(c, keys=[("seqA", 0, 2)] + c["keys"][1:]))
+
+
+def test_merged_priors_keep_each_rooms_poses_and_refuse_overlap_or_another_scale():
+    a, b = _random_prior(5, "roomA"), _random_prior(7, "roomB")
+    b["T_prev_cur"] = b["T_prev_cur"].flip(0).contiguous()  # not a copy of roomA's poses
+    b["T_long"] = torch.eye(4).repeat(2, 1, 1)  # long pairs are already folded into the steps
+    merged = merge_priors([a, b])
+    assert set(merged) == {"format", "depth", "size", "iters", "keys", "T_prev_cur"}
+    prior = PosePrior(merged)
+    for c, name, n in ((a, "roomA", 5), (b, "roomB", 7)):
+        for i in range(n):
+            assert torch.equal(prior.lookup(name, i, i + 1), c["T_prev_cur"][i].float())
+    assert merged["keys"] == a["keys"] + b["keys"]
+    with pytest.raises(ValueError, match="sequence roomA is in priors 0 and 1"):
+        merge_priors([a, _random_prior(3, "roomA")])
+    with pytest.raises(ValueError, match="different scales"):
+        merge_priors([a, dict(b, depth=3.0)])
+    with pytest.raises(ValueError, match="not a pose prior"):
+        merge_priors([a, dict(b, format="x")])
+
+
+def test_merge_priors_script_writes_the_merge_and_names_an_overlap(tmp_path):
+    import os
+    import subprocess
+    import sys
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "merge_priors.py")
+    a, b = _random_prior(4, "roomA"), _random_prior(3, "roomB")
+    torch.save(a, tmp_path / "a.pt")
+    torch.save(b, tmp_path / "b.pt")
+    run = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
+                          "--out", str(tmp_path / "ab.pt")], check=True, capture_output=True, text=True)
+    assert "7 consecutive poses of 2 sequences" in run.stdout
+    merged = torch.load(tmp_path / "ab.pt")
+    assert merged["keys"] == a["keys"] + b["keys"]
+    assert torch.equal(merged["T_prev_cur"], torch.cat([a["T_prev_cur"], b["T_prev_cur"]]))
+    bad = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), str(tmp_path / "a.pt"),
+                          "--out", str(tmp_path / "aa.pt")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "sequence roomA is in priors 0 and 1" in bad.stderr
+    assert not (tmp_path / "aa.pt").exists()
 
 
 def test_prior_loss_is_zero_at_the_prior_and_scaled_by_its_magnitude():

@@ -1,0 +1,38 @@
+#!/usr/bin/env -S /usr/bin/python3
+"""Join pose priors of disjoint sequences into one (crocodvo.align.merge_priors):
+
+    scripts/merge_priors.py OLD_ROOMS.pt NEW_ROOMS.pt --out ALL_ROOMS.pt
+
+Rooms added to a training set later keep the poses their own alignment gave them; only the
+consecutive poses are kept (what the trainer reads). The priors must share the constant depth.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(_ROOT, "models"))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("priors", nargs="+", help="pose priors (align_pairs.py outputs), in order")
+    p.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    import torch
+    from crocodvo.align import merge_priors
+    try:
+        merged = merge_priors([torch.load(path, map_location="cpu") for path in a.priors])
+    except ValueError as e:
+        raise SystemExit(f"merge_priors: {e}")
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+    torch.save(merged, a.out)
+    names = sorted({str(k[0]) for k in merged["keys"]})
+    print(f"{len(merged['keys'])} consecutive poses of {len(names)} sequences -> {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
