@@ -2,9 +2,11 @@
 # Trains the bundled model from nothing on this machine's CPU (docs/TRAINING.md, "The bundled
 # trained model"): twelve generated rooms -> a pose prior by direct alignment (constant depth,
 # then free-depth pairs 8 frames apart), corrected twice with a trained model's depth (two
-# expectation-maximisation rounds) -> self-supervised finetuning (preset synthetic-small with the
-# online E-step) -> models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file. About two and
-# a half hours on 2 idle cores.
+# expectation-maximisation rounds) -> a twelve-room model (self-supervised finetuning, preset
+# synthetic-small with the online E-step) -> six rooms more, their prior corrected once with
+# that model's depth -> the same finetuning on all eighteen rooms ->
+# models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file. About three hours on 2 idle
+# cores.
 #
 #   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train; every step resumes
 set -euo pipefail
@@ -14,7 +16,7 @@ work=${1:-out/train}
 py=/usr/bin/python3
 zoo=models/zoo
 six=$work/seqs        # rooms 101-106: the first depth model's
-all=$work/seqs12      # rooms 101-112: the prior's and the bundled model's
+all=$work/seqs12      # rooms 101-112: the first prior's and the twelve-room model's
 
 gen() {  # gen DIR SEED FRAMES
   [ -f "$1/rgb.txt" ] || $py scripts/make_sample_stream.py --out "$1" --frames "$3" --seed "$2" --brightness 0.05
@@ -49,10 +51,30 @@ align "$work/prior12_em1.pt" --steps-from "$work/prior12_long8.pt" --long-stride
 train "$all" "$work/prior12_em1.pt" "$work/run12_em1" 2 "${online[@]}"
 align "$work/prior12_em2.pt" --steps-from "$work/prior12_em1.pt" --long-stride 8 \
   --depth-from "$work/run12_em1/checkpoint.pth" --depth-cell 0                        # EM round 2
-train "$all" "$work/prior12_em2.pt" "$work/run12" 1 "${online[@]}"                      # the model
+train "$all" "$work/prior12_em2.pt" "$work/run12" 1 "${online[@]}"                      # 12 rooms
+
+# More rooms: the measured lever on new rooms (docs/TRAINING.md). The new rooms keep the poses
+# of their own alignment (a room's poses do not depend on the rooms aligned beside it), their
+# long pairs aligned with the twelve-room model's depth, joined to the earlier rooms' prior.
+add_rooms() {  # add_rooms FROM_SEQS TO_SEQS PRIOR_IN PRIOR_OUT SEED...
+  local from=$1 to=$2 prior_in=$3 prior_out=$4; shift 4
+  local base=${prior_out%.pt} names=()
+  mkdir -p "$to"
+  for s in $(ls "$from"); do [ -e "$to/$s" ] || ln -s "../$(basename "$from")/$s" "$to/$s"; done
+  for s in "$@"; do gen "$to/seq$s" "$s" 150; names+=("seq$s"); done
+  local one=(--data-root "$to" --sequences "${names[@]}" --jobs 2)
+  [ -f "${base}_const.pt" ] || $py scripts/align_pairs.py "${one[@]}" --out "${base}_const.pt"
+  [ -f "${base}_long8.pt" ] || $py scripts/align_pairs.py "${one[@]}" --out "${base}_long8.pt" \
+    --steps-from "${base}_const.pt" --long-stride 8
+  [ -f "${base}_em.pt" ] || $py scripts/align_pairs.py "${one[@]}" --out "${base}_em.pt" \
+    --steps-from "${base}_long8.pt" --long-stride 8 --depth-from "$work/run12/checkpoint.pth" --depth-cell 0
+  [ -f "$prior_out" ] || $py scripts/merge_priors.py "$prior_in" "${base}_em.pt" --out "$prior_out"
+}
+add_rooms "$all" "$work/seqs18" "$work/prior12_em2.pt" "$work/prior18.pt" 113 114 115 116 117 118
+train "$work/seqs18" "$work/prior18.pt" "$work/run18" 2 "${online[@]}"                  # the model
 
 # The shipped checkpoint: weights and config only (no optimizer state), for the parity tests.
-$py - "$work/run12/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
+$py - "$work/run18/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
 import sys, torch
 ck = torch.load(sys.argv[1], map_location="cpu")
 torch.save({"model": ck["model"], "dvo_config": ck["dvo_config"], "step": ck["step"],

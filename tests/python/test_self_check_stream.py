@@ -130,8 +130,8 @@ def test_dvo_run_self_check_plumbing(tmp_path):
     assert all(0.0 <= v <= 1.0 for i, v in q.items() if i > 0)
 
 
-# Not "blur": with the trained model's own depth and pose a blurred frame scores barely below the
-# clean one (frame 8: 0.771 against 0.775; docs/EVALUATION.md): blur lowers the photometric error
+# Not "blur": with the trained model's own depth and pose a blurred frame scores no lower than the
+# clean one (frame 8: 0.795 against 0.763; docs/EVALUATION.md): blur lowers the photometric error
 # that the model's imperfect motion leaves. The ground-truth test above covers blur.
 @pytest.mark.parametrize("kind", ["occlusion", "drop"])
 def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):

@@ -19,7 +19,7 @@ TRAINED_PTH = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.pth")
 
 
 def test_trained_model_files_are_the_conversion_of_its_checkpoint(tmp_path):
-    # scripts/make_trained_model.sh trains the checkpoint (40 minutes) and converts it; the
+    # scripts/make_trained_model.sh trains the checkpoint (about 3 hours) and converts it; the
     # conversion part is checked here: both shipped .dvo files, byte for byte.
     convert = os.path.join(ROOT, "converter", "dvo_convert.py")
     for name, extra in (("crocodvo-small-trained.dvo", []), ("crocodvo-small-trained-int8.dvo",
