@@ -42,6 +42,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from .augment import mirror_draw, mirror_pairs
 from .checkpoint import (config_from_croco, load_croco_backbone, load_training_checkpoint,
                          parse_croco_kwargs, save_training_checkpoint)
 from .config import DVOConfig, get_config
@@ -133,6 +134,10 @@ class TrainConfig:
     # None: off (the checkpoint's 'model' is the trained weights). Measured on the CPU recipe
     # (docs/TRAINING.md, "A second EM round, weight averaging"): no gain, so the recipe leaves it off.
     ema_decay: Optional[float] = None
+    # Mirror augmentation (not in the paper; crocodvo.augment): each training pair is mirrored
+    # left-right with this probability, its intrinsics and prior pose with it, so the loss stays
+    # exact. 0: off.
+    mirror_prob: float = 0.0
     # bookkeeping
     seed: int = 0
     out_dir: str = "runs/crocodvo"
@@ -476,6 +481,8 @@ class Trainer:
         self.step = 0
         self.weights = tcfg.loss_weights()
         self.pose_prior = None
+        if not 0.0 <= tcfg.mirror_prob <= 1.0:
+            raise ValueError(f"mirror_prob {tcfg.mirror_prob} is not a probability in [0, 1]")
         if tcfg.pose_refine_start is not None and not tcfg.pose_prior:
             raise ValueError("pose_refine_start refines the pose prior's poses: it needs pose_prior")
         if tcfg.pose_prior:
@@ -569,11 +576,14 @@ class Trainer:
         lr = lr_at(self.tcfg, self.step, self.total_steps)
         for g in self.optimizer.param_groups:
             g["lr"] = lr * g.get("lr_mult", 1.0)
+        prior = self._prior_poses(batch)
+        if self.tcfg.mirror_prob > 0:
+            which = mirror_draw(self.tcfg.mirror_prob, cur.shape[0], self.tcfg.seed, self.step, self.dist.rank)
+            cur, prev, K, prior = mirror_pairs(which, cur, prev, K, prior)
         self.pair.train()
         out_cur, out_prev = self.pair((cur - mean) / std, (prev - mean) / std)
         sigma = blur_sigma_at(self.tcfg, self.step)
         img_cur, img_prev = gaussian_blur(cur, sigma), gaussian_blur(prev, sigma)
-        prior = self._prior_poses(batch)
         if prior is not None and self.tcfg.pose_refine_start is not None and self.step >= self.tcfg.pose_refine_start:
             from .pose_refine import refine_prior_poses
             prior = refine_prior_poses(cur, prev, out_cur.depth, K, prior)

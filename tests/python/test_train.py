@@ -280,3 +280,26 @@ def test_eval_model_over_several_sequences(tmp_path, tiny_data):
     assert s["abs_rel_over_best_constant"] == pytest.approx((a[0] / c[0] + a[1] / c[1]) / 2, rel=1e-12)
     assert s["abs_rel_over_untrained"] == pytest.approx((a[0] / u[0] + a[1] / u[1]) / 2, rel=1e-12)
     assert s["ate_rmse"] == pytest.approx(sum(r["trained"]["ate_rmse"] for r in singles) / 2, rel=1e-12)
+
+
+def test_mirror_augmentation_changes_the_step_and_resumes_bit_identically(tmp_path, tiny_data):
+    def losses(out):
+        return [json.loads(l)["loss"] for l in open(out / "metrics.jsonl") if '"train"' in l]
+
+    Trainer(_cfg(tmp_path / "plain", tiny_data, max_steps=1), quiet=True).train()
+    Trainer(_cfg(tmp_path / "mirrored", tiny_data, max_steps=1, mirror_prob=1.0), quiet=True).train()
+    assert losses(tmp_path / "plain")[0] != losses(tmp_path / "mirrored")[0]
+    # The draw depends on (seed, step, rank) only: a run stopped and resumed mirrors what the
+    # straight run mirrored.
+    straight = Trainer(_cfg(tmp_path / "a", tiny_data, mirror_prob=0.5), quiet=True)
+    straight.train()
+    first = Trainer(_cfg(tmp_path / "b", tiny_data, mirror_prob=0.5), quiet=True)
+    first.total_steps = 1
+    first.train()
+    resumed = Trainer(_cfg(tmp_path / "b", tiny_data, mirror_prob=0.5, resume="auto"), quiet=True)
+    resumed.train()
+    a, b = straight.model.state_dict(), resumed.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert losses(tmp_path / "a") == losses(tmp_path / "b")
+    with pytest.raises(ValueError, match="mirror_prob"):
+        Trainer(_cfg(tmp_path / "bad", tiny_data, mirror_prob=1.5), quiet=True)
