@@ -12,7 +12,11 @@ layers: qkv, proj, MLP, adapters, decoder_embed, the pose and linear depth heads
 
 the form ONNX Runtime's own quantize_dynamic emits (per-channel, signed weights), which its graph
 optimiser fuses into DynamicQuantizeMatMul / MatMulIntegerToFloat. Weights are symmetric per output
-column: B_scale[n] = max_k |B[k, n]| / 127, B_q = round(B / B_scale) clipped to [-127, 127].
+column: B_scale[n] = max_k |B[k, n]| / Q, B_q = round(B / B_scale) clipped to [-Q, Q], Q = 127 by
+default. On an x86-64 CPU without VNNI, Q = 63 (7-bit weights, what ONNX Runtime's quantiser calls
+reduce_range): there its u8 x s8 kernels add pairs of products in 16 bits, which saturates at
+255 * 127 * 2 and took the tiny model's int8 graph 0.24 (relative L2) from its float graph on an
+AVX2-only AMD EPYC, within 0.05 with Q = 63 (docs/RELIABILITY.md). --weight-range overrides it.
 Activations are quantised per tensor at run time (uint8, asymmetric); an activation read by several
 MatMuls (e.g. projk and projv of the same memory) is quantised once. Attention products (both
 inputs computed) and convolutions stay float: "weight MatMuls dynamically quantised, convs fp32".
@@ -33,13 +37,36 @@ def _onnx():
     return onnx
 
 
-def quantize_weight(w):
-    """[K, N] float -> (int8 [K, N], float32 scale [N]): symmetric per output column."""
+def _cpu_flags() -> set:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def default_weight_range(machine: str = None, flags: set = None) -> int:
+    """127, or 63 on an x86-64 CPU whose int8 dot products saturate (no AVX-512 VNNI, no AVX-VNNI)."""
+    import platform
+    machine = platform.machine() if machine is None else machine
+    if machine not in ("x86_64", "AMD64"):
+        return 127
+    flags = _cpu_flags() if flags is None else flags
+    return 127 if {"avx512_vnni", "avx_vnni"} & flags else 63
+
+
+def quantize_weight(w, qmax: int = 127):
+    """[K, N] float -> (int8 [K, N], float32 scale [N]): symmetric per output column in [-qmax, qmax]."""
     import numpy as np
+    if not 1 <= qmax <= 127:
+        raise ValueError(f"quantize_weight: qmax {qmax} is not in 1..127")
     w = np.asarray(w, dtype=np.float32)
     amax = np.abs(w).max(axis=0)
-    scale = np.where(amax > 0, amax / 127.0, 1.0).astype(np.float32)
-    q = np.clip(np.rint(w / scale), -127, 127).astype(np.int8)
+    scale = np.where(amax > 0, amax / float(qmax), 1.0).astype(np.float32)
+    q = np.clip(np.rint(w / scale), -qmax, qmax).astype(np.int8)
     return q, scale
 
 
@@ -56,8 +83,11 @@ def _constant_source(name: str, inits, producers):
     return name
 
 
-def quantize_matmuls(model):
-    """Rewrites `model` (an onnx.ModelProto) in place; returns (model, number of MatMuls rewritten)."""
+def quantize_matmuls(model, weight_range: int = None):
+    """Rewrites `model` (an onnx.ModelProto) in place; returns (model, number of MatMuls rewritten).
+
+    weight_range: the weights' Q (None: default_weight_range() of this machine)."""
+    qmax = default_weight_range() if weight_range is None else weight_range
     _onnx()
     import numpy as np
     from onnx import TensorProto, helper, numpy_helper
@@ -95,7 +125,7 @@ def quantize_matmuls(model):
             quantized_acts[a] = qa
         a_q, a_scale, a_zp = quantized_acts[a]
         if src not in quantized_weights:
-            w_q, w_scale = quantize_weight(numpy_helper.to_array(t))
+            w_q, w_scale = quantize_weight(numpy_helper.to_array(t), qmax)
             qw = (fresh(src + "_quantized"), fresh(src + "_scale"), fresh(src + "_zero_point"))
             new_inits += [numpy_helper.from_array(w_q, qw[0]), numpy_helper.from_array(w_scale, qw[1]),
                           numpy_helper.from_array(np.zeros(w_q.shape[1], dtype=np.int8), qw[2])]
@@ -157,14 +187,17 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True)
+    p.add_argument("--weight-range", type=int, choices=(63, 127), default=None,
+                   help="the weights' Q (default: 63 on x86-64 without VNNI, else 127)")
     args = p.parse_args(argv)
     onnx = _onnx()
     model = onnx.load(args.input)
     total = sum(1 for n in model.graph.node if n.op_type == "MatMul")
-    model, n = quantize_matmuls(model)
+    qmax = default_weight_range() if args.weight_range is None else args.weight_range
+    model, n = quantize_matmuls(model, qmax)
     onnx.checker.check_model(model)
     onnx.save(model, args.output)
-    print(f"quantize_onnx: {args.output}: {n} of {total} MatMuls rewritten to int8 "
+    print(f"quantize_onnx: {args.output}: {n} of {total} MatMuls rewritten to int8 (weights in [-{qmax}, {qmax}]) "
           f"({total - n} with computed inputs stay float), {os.path.getsize(args.output) / 1e6:.1f} MB")
     return 0
 

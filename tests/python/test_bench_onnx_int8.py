@@ -141,11 +141,23 @@ def test_weight_quantisation_is_symmetric_per_column():
     rng = np.random.default_rng(0)
     w = rng.normal(size=(40, 7)).astype(np.float32) * np.arange(1, 8, dtype=np.float32)
     w[:, 3] = 0
-    q, s = quantize_weight(w)
-    assert q.dtype == np.int8 and s.shape == (7,)
-    assert np.abs(q).max(axis=0)[[0, 1, 2, 4, 5, 6]].tolist() == [127] * 6
-    assert not q[:, 3].any() and s[3] == 1.0
-    assert np.abs(q * s - w).max() <= s.max() / 2 + 1e-6
+    for qmax in (127, 63):
+        q, s = quantize_weight(w, qmax)
+        assert q.dtype == np.int8 and s.shape == (7,)
+        assert np.abs(q).max(axis=0)[[0, 1, 2, 4, 5, 6]].tolist() == [qmax] * 6
+        assert not q[:, 3].any() and s[3] == 1.0
+        assert np.abs(q * s - w).max() <= s.max() / 2 + 1e-6
+    with pytest.raises(ValueError):
+        quantize_weight(w, 128)
+
+
+def test_weight_range_is_reduced_only_where_int8_dot_products_saturate():
+    from quantize_onnx import default_weight_range
+
+    assert default_weight_range("x86_64", {"avx2", "fma"}) == 63
+    assert default_weight_range("x86_64", {"avx2", "avx512f", "avx512_vnni"}) == 127
+    assert default_weight_range("x86_64", {"avx2", "avx_vnni"}) == 127
+    assert default_weight_range("aarch64", set()) == 127
 
 
 def test_int8_graph_runs_close_to_float(exported, quantized, tmp_path):
