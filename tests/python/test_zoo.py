@@ -27,17 +27,24 @@ TRAINED_PTH = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.pth")
 ACTIVATION_SCALE_REL = 1e-6
 
 
-def _assert_same_conversion(made, shipped, name):
-    """Every byte of the two files but the activation scales equal; those within a few ulps."""
+def _dvo_format():
     import sys
-    import numpy as np
     conv = os.path.join(ROOT, "converter")
     if conv not in sys.path:
         sys.path.insert(0, conv)
     import dvo_format
+    return dvo_format
+
+
+def _assert_same_conversion(made, shipped, name):
+    """Every byte of the two files but the activation scales equal; those within a few ulps."""
+    import numpy as np
+    dvo_format = _dvo_format()
 
     a, b = dvo_format.read_dvo(str(made)), dvo_format.read_dvo(str(shipped))
     assert a.hparams == b.hparams and list(a.tensors) == list(b.tensors), name
+    strings = ("name", "variant", "producer", "description")   # the meta's table is the entries below
+    assert {f: a.meta[f] for f in strings} == {f: b.meta[f] for f in strings}, name
     assert a.preamble["file_size"] == b.preamble["file_size"], name
     for k in a.tensors:
         ta, tb = np.asarray(a.tensors[k]), np.asarray(b.tensors[k])
@@ -78,13 +85,9 @@ def test_trained_model_files_are_the_conversion_of_its_checkpoint(tmp_path):
 
 def test_conversion_check_catches_a_changed_scale_or_weight(tmp_path):
     """The int8 comparison above fails on what a different conversion would change."""
-    import sys
     import numpy as np
-    conv = os.path.join(ROOT, "converter")
-    if conv not in sys.path:
-        sys.path.insert(0, conv)
-    import dvo_format
     import pytest
+    dvo_format = _dvo_format()
 
     shipped = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained-int8.dvo")
     data = bytearray(open(shipped, "rb").read())
