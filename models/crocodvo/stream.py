@@ -34,9 +34,11 @@ def run_stream(model: CroCoDVO, frames_uint8: Sequence[np.ndarray], cfg: DVOConf
     outputs: List[DVOOutput] = []
     prev_enc = None
     prev_grey: Optional[np.ndarray] = None
+    param = next(model.parameters())
     with torch.no_grad():
         for frame in frames_uint8:
-            img = images_to_tensor(frame, cfg, bgr=bgr).to(next(model.parameters()).device)
+            # The float32 input, widened for a float64 model (the goldens' exact reference).
+            img = images_to_tensor(frame, cfg, bgr=bgr).to(device=param.device, dtype=param.dtype)
             enc, hooks = model.encode(img)
             if prev_enc is None:
                 out = first_frame_output(model, enc, hooks)

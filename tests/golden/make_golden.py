@@ -10,7 +10,12 @@
   converter/dvo_convert.py.
 * <case>/expected.bin: float32 little-endian; for frames 0, 1, 2: depth (H*W, row-major),
   pose6 (6), pose (16, 4x4 row-major), from crocodvo.stream.run_stream (frame 0: decoded
-  against itself, identity pose).
+  against itself, identity pose) on the model evaluated in float64 (the file's float32 weights
+  and the float32 preprocessed frames, widened), rounded to float32 once at the end. Why float64:
+  float32 PyTorch sums in a CPU-dependent order, and the pose head's small outputs come from
+  cancelling sums, so two machines' float32 poses differ by up to 2e-6 relative. The float64
+  outputs differ by orders of magnitude less than a float32 ulp, so the file is the same on every
+  machine, and it is the exact answer the fp32 runtime and the float32 reference approximate.
 * manifest.json: sizes, frame files, cases.
 
 Used by tests/python/test_golden.py (regenerates into a temporary folder and compares) and by
@@ -19,6 +24,7 @@ the C++ parity test (tests/cpp/test_parity.cc).
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import sys
@@ -107,7 +113,7 @@ def make_golden(out_dir: str, quiet: bool = False) -> dict:
             save_training_checkpoint(ckpt, model, cfg)
             os.makedirs(os.path.join(out_dir, name), exist_ok=True)
             convert(ckpt, os.path.join(out_dir, name, "model.dvo"), quiet=True)
-            rec = expected_record(run_stream(model, frames, cfg))
+            rec = expected_record(run_stream(copy.deepcopy(model).double(), frames, cfg))
             assert rec.size == NUM_FRAMES * (WIDTH * HEIGHT + 6 + 16)
             with open(os.path.join(out_dir, name, "expected.bin"), "wb") as fh:
                 fh.write(rec.tobytes())

@@ -2,9 +2,12 @@
 
 * regenerating it (tests/golden/make_golden.py into a temporary folder) gives byte-identical
   frames and model.dvo files (the converter is deterministic) and expected outputs equal within
-  relative L2 1e-6 (torch on another machine may differ in the last bits);
+  relative L2 1e-6. The expected outputs are the float64 evaluation rounded to float32, which
+  is the same on every CPU (float32 PyTorch is not: its sum order, and so a pose head's cancelling
+  sums, depend on the CPU; two machines' float32 poses were 1.02e-6 apart);
 * every committed model.dvo, loaded back into the PyTorch reference, reproduces its committed
-  expected.bin (the file and the outputs belong together);
+  expected.bin (the file and the outputs belong together): in float64 within 1e-6, and in
+  float32 within the fp32 parity budget that the C++ runtime is held to (1e-4);
 * the committed outputs are not trivial.
 """
 from __future__ import annotations
@@ -31,6 +34,7 @@ from crocodvo.model import CroCoDVO  # noqa: E402
 from crocodvo.stream import run_stream  # noqa: E402
 
 REL_L2 = 1e-6
+FP32_PARITY = 1e-4   # the foundation's fp32 budget, as tests/cpp/test_parity.cc
 
 
 def _load_make_golden():
@@ -114,17 +118,28 @@ def _model_from_dvo(path):
     return cfg, model
 
 
+def _assert_outputs_match(outs, case, budget, what):
+    depth, pose6, pose = _expected(GOLDEN, case)
+    assert len(outs) == depth.shape[0]
+    for i, o in enumerate(outs):
+        assert o.depth.dtype == o.pose6.dtype == o.pose.dtype
+        assert _rel_l2(o.depth[0, 0].numpy(), depth[i].reshape(H, W)) <= budget, (case["name"], what, i, "depth")
+        assert _rel_l2(o.pose6[0].numpy(), pose6[i]) <= budget, (case["name"], what, i, "pose6")
+        assert _rel_l2(o.pose[0].numpy(), pose[i]) <= budget, (case["name"], what, i, "pose")
+
+
 @pytest.mark.parametrize("case", COMMITTED["cases"], ids=lambda c: c["name"])
 def test_committed_model_reproduces_committed_outputs(case):
     cfg, model = _model_from_dvo(os.path.join(GOLDEN, case["model"]))
     assert (cfg.variant, cfg.pos_embed) == (case["variant"], case["pos_embed"])
     assert (cfg.img_width, cfg.img_height) == (W, H) and case["depth_floats"] == W * H
-    outs = run_stream(model, _frames(GOLDEN), cfg)
-    depth, pose6, pose = _expected(GOLDEN, case)
-    for i, o in enumerate(outs):
-        assert _rel_l2(o.depth[0, 0].numpy(), depth[i].reshape(H, W)) <= REL_L2, (case["name"], i)
-        assert _rel_l2(o.pose6[0].numpy(), pose6[i]) <= REL_L2, (case["name"], i)
-        assert _rel_l2(o.pose[0].numpy(), pose[i]) <= REL_L2, (case["name"], i)
+    frames = _frames(GOLDEN)
+    outs32 = run_stream(model, frames, cfg)
+    assert outs32[0].depth.dtype == torch.float32
+    _assert_outputs_match(outs32, case, FP32_PARITY, "float32")
+    outs64 = run_stream(model.double(), frames, cfg)
+    assert outs64[0].depth.dtype == torch.float64
+    _assert_outputs_match(outs64, case, REL_L2, "float64")
 
 
 def test_committed_outputs_are_not_trivial():
