@@ -15,7 +15,8 @@ with them (docs/TRAINING.md, "The pose prior's translation"). With --depth-from 
 expectation-maximisation round). The bundled recipe runs all three, the last twice
 (scripts/make_trained_model.sh); scripts/merge_priors.py joins the priors of rooms added later.
 No ground truth is used; where the sequences have some, the prior's errors are printed as a
-diagnostic. --jobs N splits the sequences over N processes (one thread each); a sequence's
+diagnostic. --ground-truth writes the sequences' ground-truth poses in the prior's layout
+instead, a diagnostic of the ceiling a perfect pose sets (docs/TRAINING.md), never a recipe. --jobs N splits the sequences over N processes (one thread each); a sequence's
 poses do not depend on the split.
 """
 from __future__ import annotations
@@ -50,6 +51,8 @@ def parse_args(argv=None):
                    help="align the long pairs with this trained model's depth instead of the constant "
                         "(one expectation-maximisation round; --depth-cell 0 keeps it as it is)")
     p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--ground-truth", action="store_true",
+                   help="diagnostic: write the sequences' ground-truth consecutive poses instead of aligning")
     return p.parse_args(argv)
 
 
@@ -79,6 +82,19 @@ def main(argv=None) -> int:
     from crocodvo.align import PosePrior, prior_errors
     from crocodvo.data import load_sequences
     names = a.sequences or [s.name for s in load_sequences(a.dataset, a.data_root, None, None, None)]
+    if a.ground_truth:
+        if a.steps_from or a.depth_from or a.long_stride:
+            raise SystemExit("--ground-truth aligns nothing: it takes no --steps-from, --depth-from or --long-stride")
+        from crocodvo.align import ground_truth_prior
+        try:
+            content = ground_truth_prior(load_sequences(a.dataset, a.data_root, None, None, names), a.depth)
+        except ValueError as e:
+            raise SystemExit(f"--ground-truth: {e}")
+        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+        torch.save(content, a.out)
+        print(f"{len(content['keys'])} ground-truth consecutive poses of {len(names)} sequences -> {a.out} "
+              "(a diagnostic, not a prior made without ground truth)")
+        return 0
     jobs = max(1, min(a.jobs, len(names)))
     groups = [names[k::jobs] for k in range(jobs)]
     t0 = time.time()

@@ -28,8 +28,9 @@ the trainer should start the depth near it (TrainConfig.depth_init).
 from __future__ import annotations
 
 import math
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -283,6 +284,28 @@ def align_sequences(sequences, width: int = 80, height: int = 64, depth: float =
     return content
 
 
+def ground_truth_prior(sequences, depth: float = 3.0) -> Dict[str, Any]:
+    """A diagnostic, never a recipe: a prior file whose consecutive poses are the sequences'
+    ground truth (T_prev_cur = T_world_prev^-1 T_world_cur), in the layout align_sequences
+    writes. Training on it measures the ceiling a perfect pose sets for the depth
+    (docs/TRAINING.md). Refused for a sequence without poses or with a missing one; `depth` is
+    only recorded (the trainer's depth_init is what matters: the true translations are metric)."""
+    from .data.common import relative_pose
+    keys, steps = [], []
+    for seq in sequences:
+        if seq.poses is None:
+            raise ValueError(f"{seq.name}: no ground-truth poses (groundtruth.txt)")
+        for i in range(len(seq) - 1):
+            a, b = seq.poses[i], seq.poses[i + 1]
+            if not (np.isfinite(a).all() and np.isfinite(b).all()):
+                raise ValueError(f"{seq.name}: no ground-truth pose for frame {i if not np.isfinite(a).all() else i + 1}")
+            keys.append((seq.name, i, i + 1))
+            steps.append(torch.from_numpy(relative_pose(a, b)).float())
+    T = torch.stack(steps) if steps else torch.zeros(0, 4, 4)
+    return {"format": PRIOR_FORMAT, "depth": float(depth), "size": [0, 0], "iters": 0,
+            "keys": keys, "T_prev_cur": T, "ground_truth": True}
+
+
 def merge_priors(contents: Sequence[Dict]) -> Dict:
     """One prior from several of disjoint sequences (rooms added to a training set later keep
     the poses their own alignment gave them). Only the consecutive poses are kept, in the given
@@ -349,8 +372,6 @@ def prior_errors(prior: "PosePrior", sequences, strides: Sequence[int] = (1, 4, 
     sequences that have poses (pairs with a NaN pose skipped), the mean rotation error of
     consecutive pairs and the mean and median translation direction error for each stride, in
     degrees. Empty without poses."""
-    import numpy as np
-
     from .data.common import relative_pose
 
     rot: List[float] = []

@@ -342,6 +342,45 @@ def test_prior_errors_measure_a_prior_against_the_ground_truth(prior_data):
     assert prior_errors(PosePrior(content), [dataclasses.replace(seq, poses=None)], strides=(1,)) == {}
 
 
+def test_ground_truth_prior_is_the_true_motion_and_refuses_missing_poses(tmp_path, prior_data):
+    import dataclasses
+    import os
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from crocodvo.align import ground_truth_prior, prior_errors
+    from crocodvo.data import relative_pose
+    seqs = load_tum_root(str(prior_data / "data"))
+    seq = seqs[0]
+    content = ground_truth_prior(seqs, depth=2.0)
+    assert content["keys"] == [("seq0", i, i + 1) for i in range(len(seq) - 1)]
+    for (_, i, j), T in zip(content["keys"], content["T_prev_cur"]):
+        want = torch.from_numpy(relative_pose(seq.poses[i], seq.poses[j])).float()
+        assert torch.equal(T, want) and float((T[:3, 3]).norm()) > 1e-4
+    errors = prior_errors(PosePrior(content), seqs, strides=(1, 2))
+    assert errors["rotation_err_deg"] < 1e-3 and errors["translation_dir_err_deg_s2"] < 1e-3
+    with pytest.raises(ValueError, match="no ground-truth poses"):
+        ground_truth_prior([dataclasses.replace(seq, poses=None)])
+    holed = seq.poses.copy()
+    holed[2] = np.nan
+    with pytest.raises(ValueError, match="frame 2"):
+        ground_truth_prior([dataclasses.replace(seq, poses=holed)])
+    # The script writes the same content; the trainer takes it as a prior.
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "align_pairs.py")
+    cmd = [sys.executable, script, "--data-root", str(prior_data / "data"), "--depth", "2", "--ground-truth"]
+    run = subprocess.run(cmd + ["--out", str(tmp_path / "gt.pt")], check=True, capture_output=True, text=True)
+    assert "a diagnostic" in run.stdout
+    saved = torch.load(tmp_path / "gt.pt")
+    assert saved["keys"] == content["keys"] and torch.equal(saved["T_prev_cur"], content["T_prev_cur"])
+    bad = subprocess.run(cmd + ["--out", str(tmp_path / "x.pt"), "--long-stride", "3"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "aligns nothing" in bad.stderr and not (tmp_path / "x.pt").exists()
+    Trainer(_cfg(tmp_path / "run", prior_data, max_steps=1, pose_prior=str(tmp_path / "gt.pt")), quiet=True).train()
+    train = [json.loads(l) for l in open(tmp_path / "run" / "metrics.jsonl") if '"train"' in l]
+    assert math.isfinite(train[0]["pose_prior"]) and train[0]["pose_prior"] > 0
+
+
 def test_align_pairs_script_builds_the_two_stage_prior(tmp_path):
     import os
     import subprocess
