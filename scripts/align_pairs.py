@@ -16,8 +16,9 @@ expectation-maximisation round). The bundled recipe runs all three, the last twi
 (scripts/make_trained_model.sh); scripts/merge_priors.py joins the priors of rooms added later.
 No ground truth is used; where the sequences have some, the prior's errors are printed as a
 diagnostic. --ground-truth writes the sequences' ground-truth poses in the prior's layout
-instead, a diagnostic of the ceiling a perfect pose sets (docs/TRAINING.md), never a recipe. --jobs N splits the sequences over N processes (one thread each); a sequence's
-poses do not depend on the split.
+instead, a diagnostic of the ceiling a perfect pose sets (docs/TRAINING.md), never a recipe.
+--jobs N splits the sequences over N processes (one thread each); a sequence's poses do not
+depend on the split.
 """
 from __future__ import annotations
 
