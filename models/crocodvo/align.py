@@ -289,18 +289,20 @@ def ground_truth_prior(sequences, depth: float = 3.0) -> Dict[str, Any]:
     ground truth (T_prev_cur = T_world_prev^-1 T_world_cur), in the layout align_sequences
     writes. Training on it measures the ceiling a perfect pose sets for the depth
     (docs/TRAINING.md). Refused for a sequence without poses or with a missing one; `depth` is
-    only recorded (the trainer's depth_init is what matters: the true translations are metric)."""
+    only recorded (the trainer's depth_init is what matters: the true translations are metric).
+    The file says what it is: "ground_truth": True, and no alignment size or iterations (so it
+    cannot be taken as an alignment's steps_from)."""
     from .data.common import relative_pose
     keys, steps = [], []
     for seq in sequences:
         if seq.poses is None:
             raise ValueError(f"{seq.name}: no ground-truth poses (groundtruth.txt)")
+        finite = np.isfinite(seq.poses).all(axis=(1, 2))
         for i in range(len(seq) - 1):
-            a, b = seq.poses[i], seq.poses[i + 1]
-            if not (np.isfinite(a).all() and np.isfinite(b).all()):
-                raise ValueError(f"{seq.name}: no ground-truth pose for frame {i if not np.isfinite(a).all() else i + 1}")
+            if not (finite[i] and finite[i + 1]):
+                raise ValueError(f"{seq.name}: no ground-truth pose for frame {i if not finite[i] else i + 1}")
             keys.append((seq.name, i, i + 1))
-            steps.append(torch.from_numpy(relative_pose(a, b)).float())
+            steps.append(torch.from_numpy(relative_pose(seq.poses[i], seq.poses[i + 1])).float())
     T = torch.stack(steps) if steps else torch.zeros(0, 4, 4)
     return {"format": PRIOR_FORMAT, "depth": float(depth), "size": [0, 0], "iters": 0,
             "keys": keys, "T_prev_cur": T, "ground_truth": True}
