@@ -721,5 +721,12 @@ class Trainer:
 
 
 def main_worker(tcfg: TrainConfig, quiet: bool = False) -> Dict[str, Any]:
-    """What scripts/train.py runs in every process."""
-    return Trainer(tcfg, quiet=quiet).train()
+    """What scripts/train.py runs in every process. A process group is destroyed here, after
+    the last barrier: left to the interpreter's exit, gloo's worker threads are torn down after
+    Python is gone and a rank now and then aborts (SIGABRT, "terminate called without an active
+    exception") although the training finished. Not on an exception: destroying a group while
+    another rank still waits in a collective can hang."""
+    res = Trainer(tcfg, quiet=quiet).train()
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+    return res

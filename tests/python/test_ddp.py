@@ -72,6 +72,33 @@ def test_two_gloo_ranks_keep_identical_weights(tmp_path, variant):
     assert [r["step"] for r in log if r["type"] == "train"] == [1, 2, 3]
 
 
+def _main_worker_rank(rank, world, port, data_root, out_dir):
+    sys.path.insert(0, MODELS)
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    from crocodvo.train import main_worker, make_train_config
+    tcfg = make_train_config("custom", dataset="synthetic", data_root=data_root, model_config="crocodvo-tiny",
+                             img_width=112, img_height=80, batch_size=2, max_steps=1, ckpt_every=None,
+                             out_dir=out_dir, threads=1)
+    res = main_worker(tcfg, quiet=True)
+    with open(os.path.join(out_dir, f"rank{rank}.json"), "w") as f:
+        json.dump({"step": res["step"], "group_alive": torch.distributed.is_initialized()}, f)
+
+
+def test_main_worker_destroys_the_process_group(tmp_path):
+    """A gloo group left to the interpreter's exit aborts a rank now and then (CI saw it once in
+    the torchrun test below), so main_worker must destroy it once the training finished."""
+    sys.path.insert(0, MODELS)
+    from crocodvo import synthetic
+    synthetic.generate_sequence(str(tmp_path / "data" / "seq"), 5, 56, 40, seed=6, supersample=1)
+    mp.spawn(_main_worker_rank, args=(2, _free_port(), str(tmp_path / "data"), str(tmp_path / "run")),
+             nprocs=2, join=True)
+    for rank in (0, 1):
+        rec = json.load(open(tmp_path / "run" / f"rank{rank}.json"))
+        assert rec == {"step": 1, "group_alive": False}, rank
+
+
 def test_torchrun_cli_two_processes(tmp_path):
     sys.path.insert(0, MODELS)
     from crocodvo import synthetic
