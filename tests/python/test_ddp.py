@@ -33,11 +33,16 @@ class RandomPairs(torch.utils.data.Dataset):
         return {"cur": self.imgs[i + 1], "prev": self.imgs[i], "K": self.K, "index": torch.tensor([0, i, i + 1])}
 
 
-def _worker(rank, world, port, out_dir, variant):
+def _as_rank(rank, world, port):
+    """The environment torchrun gives a rank, for a process mp.spawn started."""
     sys.path.insert(0, MODELS)
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
     torch.set_num_threads(1)
+
+
+def _worker(rank, world, port, out_dir, variant):
+    _as_rank(rank, world, port)
     from crocodvo.train import Trainer, make_train_config
     tcfg = make_train_config("custom", model_config="crocodvo-tiny", variant=variant, img_width=112,
                              img_height=80, batch_size=4, max_steps=3, lr=1e-3, log_every=1,
@@ -73,10 +78,7 @@ def test_two_gloo_ranks_keep_identical_weights(tmp_path, variant):
 
 
 def _main_worker_rank(rank, world, port, data_root, out_dir):
-    sys.path.insert(0, MODELS)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
-    torch.set_num_threads(1)
+    _as_rank(rank, world, port)
     from crocodvo.train import main_worker, make_train_config
     tcfg = make_train_config("custom", dataset="synthetic", data_root=data_root, model_config="crocodvo-tiny",
                              img_width=112, img_height=80, batch_size=2, max_steps=1, ckpt_every=None,
