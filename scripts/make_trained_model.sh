@@ -55,9 +55,10 @@ train "$all" "$work/prior12_em2.pt" "$work/run12" 1 "${online[@]}"              
 
 # More rooms: the measured lever on new rooms (docs/TRAINING.md). The new rooms keep the poses
 # of their own alignment (a room's poses do not depend on the rooms aligned beside it), their
-# long pairs aligned with the twelve-room model's depth, joined to the earlier rooms' prior.
-add_rooms() {  # add_rooms FROM_SEQS TO_SEQS PRIOR_IN PRIOR_OUT SEED...
-  local from=$1 to=$2 prior_in=$3 prior_out=$4; shift 4
+# long pairs aligned with a trained model's depth (here the twelve-room model's), joined to the
+# earlier rooms' prior.
+add_rooms() {  # add_rooms FROM_SEQS TO_SEQS PRIOR_IN PRIOR_OUT DEPTH_CHECKPOINT SEED...
+  local from=$1 to=$2 prior_in=$3 prior_out=$4 depth=$5; shift 5
   local base=${prior_out%.pt} names=()
   mkdir -p "$to"
   for s in $(ls "$from"); do [ -e "$to/$s" ] || ln -s "../$(basename "$from")/$s" "$to/$s"; done
@@ -67,10 +68,11 @@ add_rooms() {  # add_rooms FROM_SEQS TO_SEQS PRIOR_IN PRIOR_OUT SEED...
   [ -f "${base}_long8.pt" ] || $py scripts/align_pairs.py "${one[@]}" --out "${base}_long8.pt" \
     --steps-from "${base}_const.pt" --long-stride 8
   [ -f "${base}_em.pt" ] || $py scripts/align_pairs.py "${one[@]}" --out "${base}_em.pt" \
-    --steps-from "${base}_long8.pt" --long-stride 8 --depth-from "$work/run12/checkpoint.pth" --depth-cell 0
+    --steps-from "${base}_long8.pt" --long-stride 8 --depth-from "$depth" --depth-cell 0
   [ -f "$prior_out" ] || $py scripts/merge_priors.py "$prior_in" "${base}_em.pt" --out "$prior_out"
 }
-add_rooms "$all" "$work/seqs18" "$work/prior12_em2.pt" "$work/prior18.pt" 113 114 115 116 117 118
+add_rooms "$all" "$work/seqs18" "$work/prior12_em2.pt" "$work/prior18.pt" \
+  "$work/run12/checkpoint.pth" 113 114 115 116 117 118
 train "$work/seqs18" "$work/prior18.pt" "$work/run18" 2 "${online[@]}"                  # the model
 
 # The shipped checkpoint: weights and config only (no optimizer state), for the parity tests.
