@@ -5,6 +5,9 @@
 
 Rooms added to a training set later keep the poses their own alignment gave them; only the
 consecutive poses are kept (what the trainer reads). The priors must share the constant depth.
+--forward-camera then removes each room's mean sideways translation direction
+(crocodvo.align.forward_camera_prior: for a camera that on average looks where it goes; one
+prior may be given alone for that).
 """
 from __future__ import annotations
 
@@ -20,11 +23,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("priors", nargs="+", help="pose priors (align_pairs.py outputs), in order")
     p.add_argument("--out", required=True)
+    p.add_argument("--forward-camera", action="store_true",
+                   help="remove each sequence's mean sideways translation direction (the bas-relief bias)")
     a = p.parse_args(argv)
     import torch
-    from crocodvo.align import merge_priors
+    from crocodvo.align import forward_camera_prior, merge_priors
     try:
         merged = merge_priors([torch.load(path, map_location="cpu") for path in a.priors])
+        if a.forward_camera:
+            merged = forward_camera_prior(merged)
     except ValueError as e:
         raise SystemExit(f"merge_priors: {e}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)

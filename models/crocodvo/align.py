@@ -16,7 +16,9 @@ training can start from such poses (a *pose prior*):
    expectation-maximisation round, for the views of one large plane where free depth is ambiguous.
 2. `PosePrior`: those poses, keyed by (sequence name, frame, frame + 1); a pair k frames apart
    gets the product of its k consecutive poses. `merge_priors` joins the priors of disjoint
-   rooms (rooms added to a training set later).
+   rooms (rooms added to a training set later). `forward_camera_prior` removes the sideways
+   drift the bas-relief ambiguity leaves in every room's poses, for a camera that on average
+   looks where it goes.
 3. The trainer (TrainConfig.pose_prior) warps with the prior pose instead of the network's for
    its first pose_prior_steps steps, so the depth learns from a motion that is roughly right,
    and regresses the network's pose onto the prior (`pose_prior_loss`), so the pose head
@@ -330,6 +332,40 @@ def merge_priors(contents: Sequence[Dict]) -> Dict:
     return {"format": PRIOR_FORMAT, "depth": first["depth"], "size": first["size"], "iters": first["iters"],
             "keys": [key for c in contents for key in c["keys"]],
             "T_prev_cur": torch.cat([c["T_prev_cur"].to(dtype) for c in contents])}
+
+
+def forward_camera_prior(content: Dict) -> Dict:
+    """The prior with each sequence's mean sideways translation direction removed.
+
+    Monocular alignment cannot tell a horizontal slope of the scene's inverse depth from a yaw
+    error traded for a sideways translation (the bas-relief ambiguity: to first order the flows
+    are the same). A depth that misses the slope, a constant's or a network's that learnt from
+    such poses, so gives every step of a room one sideways angle beta (0.7-17 deg, 9 on
+    average, on the 36 generated training rooms; its sign the turn's; docs/TRAINING.md). For a
+    camera that on average looks where it goes (a robot's or a walker's forward camera; not a
+    sideways sweep such as TUM fr1/xyz) the true mean is zero, so per sequence: beta = the mean
+    of atan2(t_x, t_z) over its steps; each translation is turned by -beta about the camera's y
+    axis, and its yaw moved by beta * t_z / depth, the rotation that sideways error was traded
+    for at the prior's depth (to first order; tests/python/test_align.py). Only the consecutive
+    poses are kept (what the trainer reads)."""
+    PosePrior(content)  # validates
+    T = content["T_prev_cur"].double()
+    depth = float(content["depth"])
+    names = [str(key[0]) for key in content["keys"]]
+    out = T.clone()
+    for name in sorted(set(names)):
+        rows = [k for k, n in enumerate(names) if n == name]
+        six = matrix_to_pose6(T[rows])
+        t = six[:, 3:]
+        beta = float(torch.atan2(t[:, 0], t[:, 2]).mean())
+        c, s = math.cos(-beta), math.sin(-beta)
+        turn = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
+        fixed = six.clone()
+        fixed[:, 3:] = t @ turn.T
+        fixed[:, 1] += beta * t[:, 2] / depth
+        out[rows] = pose6_to_matrix(fixed)
+    return {"format": PRIOR_FORMAT, "depth": content["depth"], "size": content["size"], "iters": content["iters"],
+            "keys": list(content["keys"]), "T_prev_cur": out.to(content["T_prev_cur"].dtype)}
 
 
 class PosePrior:

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from crocodvo import synthetic
-from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, merge_priors,
-                            pose_prior_loss, refine_with_long_pairs)
+from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, forward_camera_prior,
+                            merge_priors, pose_prior_loss, refine_with_long_pairs)
 from crocodvo.data import load_tum_root
 from crocodvo.geometry import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from crocodvo.losses import gaussian_blur
@@ -88,6 +88,80 @@ def test_merge_priors_script_writes_the_merge_and_names_an_overlap(tmp_path):
                           "--out", str(tmp_path / "aa.pt")], capture_output=True, text=True)
     assert bad.returncode != 0 and "sequence roomA is in priors 0 and 1" in bad.stderr
     assert not (tmp_path / "aa.pt").exists()
+    run = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), "--forward-camera",
+                          "--out", str(tmp_path / "af.pt")], check=True, capture_output=True, text=True)
+    assert torch.equal(torch.load(tmp_path / "af.pt")["T_prev_cur"], forward_camera_prior(a)["T_prev_cur"])
+    assert not torch.allclose(forward_camera_prior(a)["T_prev_cur"], a["T_prev_cur"])
+
+
+def _sideways_biased(six_true: torch.Tensor, beta: float, depth: float) -> torch.Tensor:
+    """The bias forward_camera_prior removes: translations turned by beta about y, the yaw
+    lowered by beta * t_z / depth (t_z of the turned translation)."""
+    c, s = math.cos(beta), math.sin(beta)
+    turn = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
+    out = six_true.clone()
+    out[:, 3:] = six_true[:, 3:] @ turn.T
+    out[:, 1] -= beta * out[:, 5] / depth
+    return out
+
+
+def test_a_flat_depth_trades_a_depth_slope_for_a_sideways_turn_of_the_motion():
+    # The bas-relief ambiguity forward_camera_prior is for: a forward, yawing camera over a
+    # scene whose inverse depth slopes across the image (rho0 (1 + k x)) moves the pixels as a
+    # constant depth does under the motion turned sideways by beta = k (the yaw traded
+    # accordingly); forward_camera_prior maps that pose back to the true one.
+    w, h, depth, k = 80, 64, 3.0, 0.2
+    f = 0.5 * w / math.tan(math.radians(35))
+    K = torch.tensor([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]], dtype=torch.float64)
+    x = (torch.arange(w, dtype=torch.float64) - (w - 1) / 2) / f
+    sloped = (depth / (1 + k * x)).view(1, 1, 1, w).expand(1, 1, h, w).contiguous()
+    flat = torch.full((1, 1, h, w), depth, dtype=torch.float64)
+    img = torch.rand(1, 1, h, w, dtype=torch.float64)
+
+    def where(six, d):
+        return inverse_warp(img, d, d, pose6_to_matrix(six), K).coords
+
+    true = torch.tensor([[0.0, math.radians(-1.0), 0.0, 0.0, 0.0, 0.03]], dtype=torch.float64)
+    seen = where(true, sloped)
+    biased = _sideways_biased(true, k, depth)
+    assert (where(biased, flat) - seen).abs().max() < 0.2 * (where(true, flat) - seen).abs().max()
+    assert (where(_sideways_biased(true, -k, depth), flat) - seen).abs().max() > (where(true, flat) - seen).abs().max()
+    prior = {"format": PRIOR_FORMAT, "depth": depth, "size": [w, h], "iters": 1,
+             "keys": [("room", 0, 1)], "T_prev_cur": pose6_to_matrix(biased)}
+    back = matrix_to_pose6(forward_camera_prior(prior)["T_prev_cur"])
+    assert torch.allclose(back, true, atol=1e-6)
+
+
+def test_forward_camera_prior_removes_each_rooms_own_sideways_angle():
+    g = torch.Generator().manual_seed(11)
+    depth, rooms, priors = 3.0, {"roomA": 0.2, "roomB": -0.15}, []
+    truth = {}
+    for name, beta in rooms.items():
+        # a walk with yaw and sway whose sideways angles cancel exactly over the room
+        n = 10
+        angles = 0.1 * torch.rand(n // 2, generator=g, dtype=torch.float64)
+        angles = torch.cat([angles, -angles])
+        length = 0.02 + 0.02 * torch.rand(n, generator=g, dtype=torch.float64)
+        six = torch.zeros(n, 6, dtype=torch.float64)
+        six[:, :3] = 0.01 * torch.randn(n, 3, generator=g, dtype=torch.float64)
+        six[:, 3] = length * torch.sin(angles)
+        six[:, 4] = 0.1 * length * torch.randn(n, generator=g, dtype=torch.float64)
+        six[:, 5] = length * torch.cos(angles)
+        truth[name] = six
+        priors.append({"format": PRIOR_FORMAT, "depth": depth, "size": [80, 64], "iters": 60,
+                       "keys": [(name, i, i + 1) for i in range(n)],
+                       "T_prev_cur": pose6_to_matrix(_sideways_biased(six, beta, depth))})
+    fixed = forward_camera_prior(merge_priors(priors))
+    assert set(fixed) == {"format", "depth", "size", "iters", "keys", "T_prev_cur"}
+    assert fixed["keys"] == priors[0]["keys"] + priors[1]["keys"]
+    prior = PosePrior(fixed)
+    for name, six in truth.items():
+        got = matrix_to_pose6(torch.stack([prior.lookup(name, i, i + 1).double() for i in range(len(six))]))
+        assert torch.allclose(got, six, atol=1e-6), name
+        biased = _sideways_biased(six, rooms[name], depth)
+        assert (biased - six).abs().max() > 1e-3  # the bias was there to remove
+    with pytest.raises(ValueError, match="not a pose prior"):
+        forward_camera_prior(dict(priors[0], format="x"))
 
 
 def test_prior_loss_is_zero_at_the_prior_and_scaled_by_its_magnitude():
