@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Trains the bundled model from nothing on this machine's CPU (docs/TRAINING.md, "The bundled
-# trained model"): twelve generated rooms -> a pose prior by direct alignment (constant depth,
-# then free-depth pairs 8 frames apart), corrected twice with a trained model's depth (two
-# expectation-maximisation rounds) -> a twelve-room model (self-supervised finetuning, preset
-# synthetic-small with the online E-step) -> six rooms more, their prior corrected once with
-# that model's depth -> the same finetuning on all eighteen rooms ->
-# models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file. About three hours on 2 idle
-# cores.
+# trained model"). Two stages, each a chain of alignments and trainings:
+#   1. eighteen generated rooms -> a pose prior by direct alignment (constant depth, then
+#      free-depth pairs 8 frames apart), corrected with a trained model's depth
+#      (expectation-maximisation rounds) -> an eighteen-room model (self-supervised finetuning,
+#      preset synthetic-small with the online E-step; the bundled model until 2026-12-20);
+#   2. that model's depth aligns rooms 101-118 again and eighteen new rooms (125-142) ->
+#      the forward-camera correction of the thirty-six rooms' prior (the bas-relief ambiguity)
+#      -> the preset without the online E-step on all thirty-six rooms -> the bundled model,
+#      models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file.
+# About seven hours on 2 idle cores.
 #
 #   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train; every step resumes
 set -euo pipefail
@@ -73,10 +76,31 @@ add_rooms() {  # add_rooms FROM_SEQS TO_SEQS PRIOR_IN PRIOR_OUT DEPTH_CHECKPOINT
 }
 add_rooms "$all" "$work/seqs18" "$work/prior12_em2.pt" "$work/prior18.pt" \
   "$work/run12/checkpoint.pth" 113 114 115 116 117 118
-train "$work/seqs18" "$work/prior18.pt" "$work/run18" 2 "${online[@]}"                  # the model
+train "$work/seqs18" "$work/prior18.pt" "$work/run18" 2 "${online[@]}"            # stage 1's model
+
+# Stage 2. Rooms 101-118 aligned again, their EM round with the eighteen-room model's depth
+# (out/t10/prior_em3.pt of docs/TRAINING.md, "Mirror augmentation and a third EM round"), and
+# eighteen new rooms aligned the same way, joined to it.
+r18="$work/run18/checkpoint.pth"
+a18=(--data-root "$work/seqs18" --jobs 2)
+[ -f "$work/prior18r_const.pt" ] || $py scripts/align_pairs.py "${a18[@]}" --out "$work/prior18r_const.pt"
+[ -f "$work/prior18r_long8.pt" ] || $py scripts/align_pairs.py "${a18[@]}" --out "$work/prior18r_long8.pt" \
+  --steps-from "$work/prior18r_const.pt" --long-stride 8
+[ -f "$work/prior18r_em.pt" ] || $py scripts/align_pairs.py "${a18[@]}" --out "$work/prior18r_em.pt" \
+  --steps-from "$work/prior18r_long8.pt" --long-stride 8 --depth-from "$r18" --depth-cell 0
+add_rooms "$work/seqs18" "$work/seqs36" "$work/prior18r_em.pt" "$work/prior36.pt" "$r18" \
+  125 126 127 128 129 130 131 132 133 134 135 136 137 138 139 140 141 142
+# The camera looks where it goes on average: each room's mean sideways angle of the steps is the
+# bas-relief ambiguity's trade of yaw against a depth slope, removed ("The bas-relief ambiguity").
+[ -f "$work/prior36_fc.pt" ] || $py scripts/merge_priors.py "$work/prior36.pt" --forward-camera \
+  --out "$work/prior36_fc.pt"
+# No online E-step here: it refines the poses on the network's depth, which misses the slope, and
+# so brings the sideways bias back (measured: 0.800x with it, 0.783x without, seq240-259).
+train "$work/seqs36" "$work/prior36_fc.pt" "$work/run36" 1 --set pose_grad_to_encoder=false \
+  --max-steps 2000                                                                     # the model
 
 # The shipped checkpoint: weights and config only (no optimizer state), for the parity tests.
-$py - "$work/run18/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
+$py - "$work/run36/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
 import sys, torch
 ck = torch.load(sys.argv[1], map_location="cpu")
 torch.save({"model": ck["model"], "dvo_config": ck["dvo_config"], "step": ck["step"],

@@ -131,7 +131,7 @@ def test_dvo_run_self_check_plumbing(tmp_path):
 
 
 # Not "blur": with the trained model's own depth and pose a blurred frame scores no lower than the
-# clean one (frame 8: 0.795 against 0.763; docs/EVALUATION.md): blur lowers the photometric error
+# clean one (frame 8: 0.809 against 0.772; docs/EVALUATION.md): blur lowers the photometric error
 # that the model's imperfect motion leaves. The ground-truth test above covers blur.
 @pytest.mark.parametrize("kind", ["occlusion", "drop"])
 def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):
