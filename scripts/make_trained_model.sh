@@ -9,7 +9,7 @@
 #      the forward-camera correction of the thirty-six rooms' prior (the bas-relief ambiguity)
 #      -> the preset without the online E-step on all thirty-six rooms -> the bundled model,
 #      models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file.
-# About seven hours on 2 idle cores.
+# About six and a half hours on 2 idle cores.
 #
 #   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train; every step resumes
 set -euo pipefail
@@ -94,8 +94,9 @@ add_rooms "$work/seqs18" "$work/seqs36" "$work/prior18r_em.pt" "$work/prior36.pt
 # bas-relief ambiguity's trade of yaw against a depth slope, removed ("The bas-relief ambiguity").
 [ -f "$work/prior36_fc.pt" ] || $py scripts/merge_priors.py "$work/prior36.pt" --forward-camera \
   --out "$work/prior36_fc.pt"
-# No online E-step here: it refines the poses on the network's depth, which misses the slope, and
-# so brings the sideways bias back (measured: 0.800x with it, 0.783x without, seq240-259).
+# No online E-step here: it refines the poses on the network's depth, which misses the slope, so
+# it can bring the sideways bias back (measured 0.800x with it, 0.783x without on seq240-259,
+# within the recipe's seed spread there; docs/TRAINING.md).
 train "$work/seqs36" "$work/prior36_fc.pt" "$work/run36" 1 --set pose_grad_to_encoder=false \
   --max-steps 2000                                                                     # the model
 
