@@ -2,6 +2,8 @@
 direct alignment recovering a known motion, and the trainer's use of a prior."""
 import json
 import math
+import os
+import re
 
 import pytest
 import torch
@@ -521,3 +523,49 @@ def test_online_refinement_warps_with_the_refined_pose_at_the_priors_length(tmp_
         assert torch.allclose(before[:, :3, 3].norm(dim=1), after[:, :3, 3].norm(dim=1), rtol=1e-5)
     with pytest.raises(ValueError, match="needs pose_prior"):
         Trainer(_cfg(tmp_path / "b", prior_data, pose_prior=None, pose_refine_start=0), quiet=True)
+
+
+PRIORS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                          "data", "priors")
+COMMITTED_PRIORS = sorted(f for f in os.listdir(PRIORS_DIR) if f.endswith(".pt"))
+
+
+def test_priors_are_committed():
+    assert COMMITTED_PRIORS, PRIORS_DIR
+
+
+@pytest.mark.parametrize("name", COMMITTED_PRIORS)
+def test_committed_prior_holds_its_rooms_forward_camera_corrected(name):
+    """data/priors/seqA-B.pt: a valid prior at the preset's constant depth, rooms A..B and no
+    other, each with its 149 consecutive steps of a 150-frame room, finite steps that move, and
+    each room's mean sideways angle removed (what forward_camera_prior leaves; checked on the
+    rooms whose steps all go forward: a backward step's angle near 180 deg wraps, which the
+    arithmetic mean does not undo exactly, docs/TRAINING.md)."""
+    first, last = (int(v) for v in re.fullmatch(r"seq(\d+)-(\d+)\.pt", name).groups())
+    content = torch.load(os.path.join(PRIORS_DIR, name), map_location="cpu")
+    PosePrior(content)  # validates
+    assert float(content["depth"]) == make_train_config("synthetic-small").depth_init
+    rooms = [f"seq{s}" for s in range(first, last + 1)]
+    keys = [(str(k[0]), int(k[1]), int(k[2])) for k in content["keys"]]
+    assert sorted(keys) == sorted((r, i, i + 1) for r in rooms for i in range(149))
+    six = matrix_to_pose6(content["T_prev_cur"].double())
+    assert torch.isfinite(six).all()
+    t = six[:, 3:]
+    assert float(t.norm(dim=1).mean()) > 1e-3  # the camera moves (some steps nearly stop)
+    forward = 0
+    for room in rooms:
+        steps = t[[k for k, key in enumerate(keys) if key[0] == room]]
+        if bool((steps[:, 2] > 0).all()):
+            forward += 1
+            assert abs(float(torch.atan2(steps[:, 0], steps[:, 2]).mean())) < 1e-6, room
+    assert forward >= len(rooms) // 2
+
+
+def test_committed_priors_join_into_one():
+    """The files are disjoint rooms at one depth: merge_priors (which refuses anything else)
+    joins them into the prior of their union."""
+    contents = [torch.load(os.path.join(PRIORS_DIR, n), map_location="cpu") for n in COMMITTED_PRIORS]
+    joined = merge_priors(contents)
+    PosePrior(joined)
+    assert len(joined["keys"]) == sum(len(c["keys"]) for c in contents)
+    assert torch.equal(joined["T_prev_cur"], torch.cat([c["T_prev_cur"] for c in contents]))
