@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
 # Trains the bundled model from nothing on this machine's CPU (docs/TRAINING.md, "The bundled
-# trained model"). Two stages, each a chain of alignments and trainings:
+# trained model"). Three stages, each a chain of alignments and trainings:
 #   1. eighteen generated rooms -> a pose prior by direct alignment (constant depth, then
 #      free-depth pairs 8 frames apart), corrected with a trained model's depth
 #      (expectation-maximisation rounds) -> an eighteen-room model (self-supervised finetuning,
 #      preset synthetic-small with the online E-step; the bundled model until 2026-12-20);
 #   2. that model's depth aligns rooms 101-118 again and eighteen new rooms (125-142) ->
 #      the forward-camera correction of the thirty-six rooms' prior (the bas-relief ambiguity)
-#      -> the preset without the online E-step on all thirty-six rooms -> the bundled model,
+#      -> the preset without the online E-step on all thirty-six rooms (the bundled model of
+#      2026-12-20, D36n);
+#   3. that model's depth aligns the thirty-six rooms again and eighteen new ones (143-160) ->
+#      the same training on all 54 rooms -> the bundled model,
 #      models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file.
-# About six and a half hours on 2 idle cores.
+# About eight and a half hours on 2 idle cores.
 #
 #   bash scripts/make_trained_model.sh [WORK_DIR]      # default out/train; every step resumes
 set -euo pipefail
@@ -98,10 +101,29 @@ add_rooms "$work/seqs18" "$work/seqs36" "$work/prior18r_em.pt" "$work/prior36.pt
 # it can bring the sideways bias back (measured 0.800x with it, 0.783x without on seq240-259,
 # within the recipe's seed spread there; docs/TRAINING.md).
 train "$work/seqs36" "$work/prior36_fc.pt" "$work/run36" 1 --set pose_grad_to_encoder=false \
-  --max-steps 2000                                                                     # the model
+  --max-steps 2000                                                        # stage 2's model (D36n)
+
+# Stage 3. The thirty-six rooms' long pairs aligned again with stage 2's depth (their constant-depth
+# and long-pair stages are stage 2's: they do not use a model, and a room's poses do not depend on
+# the rooms aligned beside it), eighteen new rooms (143-160) aligned the same way, the forward-camera
+# correction, and the same training on all 54 rooms, seed 1 (of the two seeds trained, the one the
+# selection rooms picked; docs/TRAINING.md, "Fifty-four rooms"). data/priors/ holds this stage's
+# prior, room by room.
+r36="$work/run36/checkpoint.pth"
+[ -f "$work/prior36_long8_all.pt" ] || $py scripts/merge_priors.py "$work/prior18r_long8.pt" \
+  "$work/prior36_long8.pt" --out "$work/prior36_long8_all.pt"
+[ -f "$work/prior36r_em.pt" ] || $py scripts/align_pairs.py --data-root "$work/seqs36" --jobs 2 \
+  --out "$work/prior36r_em.pt" --steps-from "$work/prior36_long8_all.pt" --long-stride 8 \
+  --depth-from "$r36" --depth-cell 0
+add_rooms "$work/seqs36" "$work/seqs54" "$work/prior36r_em.pt" "$work/prior54.pt" "$r36" \
+  143 144 145 146 147 148 149 150 151 152 153 154 155 156 157 158 159 160
+[ -f "$work/prior54_fc.pt" ] || $py scripts/merge_priors.py "$work/prior54.pt" --forward-camera \
+  --out "$work/prior54_fc.pt"
+train "$work/seqs54" "$work/prior54_fc.pt" "$work/run54" 1 --set pose_grad_to_encoder=false \
+  --max-steps 2000 --seed 1                                                            # the model
 
 # The shipped checkpoint: weights and config only (no optimizer state), for the parity tests.
-$py - "$work/run36/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
+$py - "$work/run54/checkpoint.pth" "$zoo/crocodvo-small-trained.pth" <<'PY'
 import sys, torch
 ck = torch.load(sys.argv[1], map_location="cpu")
 torch.save({"model": ck["model"], "dvo_config": ck["dvo_config"], "step": ck["step"],
