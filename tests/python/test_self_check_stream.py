@@ -140,7 +140,7 @@ def test_dvo_run_self_check_plumbing(tmp_path):
 def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):
     clean = run_quality(tmp_path, TRAINED, SAMPLE, "clean")
     bad = run_quality(tmp_path, TRAINED, corrupted_copy(tmp_path, kind, occluder_depth=False), kind)
-    hit = [t + 1 for t in CORRUPT] if kind == "drop" else list(CORRUPT)  # after a drop: the frame after the gap
+    hit = list(CORRUPT)
     for i in hit:
         assert bad[i] < clean[i], (kind, i, bad[i], clean[i])
     others = [clean[i] for i in clean if i > 0 and i not in CORRUPT and i - 1 not in CORRUPT]
