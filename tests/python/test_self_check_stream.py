@@ -136,12 +136,10 @@ def test_dvo_run_self_check_plumbing(tmp_path):
 # above covers blur. Nor "drop" since the model of 2026-12-21: the pair across the gap is judged by
 # the pose head's motion, whose translation is poor, and frame 9 then scores higher than clean (0.761
 # against 0.736; docs/EVALUATION.md). The C++ self-check test checks drops against a known motion.
-@pytest.mark.parametrize("kind", ["occlusion"])
-def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path, kind):
+def test_trained_model_self_check_drops_on_corrupted_frames(tmp_path):
     clean = run_quality(tmp_path, TRAINED, SAMPLE, "clean")
-    bad = run_quality(tmp_path, TRAINED, corrupted_copy(tmp_path, kind, occluder_depth=False), kind)
-    hit = list(CORRUPT)
-    for i in hit:
-        assert bad[i] < clean[i], (kind, i, bad[i], clean[i])
+    bad = run_quality(tmp_path, TRAINED, corrupted_copy(tmp_path, "occlusion", occluder_depth=False), "occlusion")
+    for i in CORRUPT:
+        assert bad[i] < clean[i], (i, bad[i], clean[i])
     others = [clean[i] for i in clean if i > 0 and i not in CORRUPT and i - 1 not in CORRUPT]
-    assert np.mean([bad[i] for i in hit]) < np.mean(others), (kind, bad, clean)
+    assert np.mean([bad[i] for i in CORRUPT]) < np.mean(others), (bad, clean)
