@@ -47,11 +47,13 @@ add_subdirectory(kernels)
 add_subdirectory(runtime)
 add_subdirectory(converter)
 
-# dvo_dump_outputs (tools/dvo_dump_outputs.cc): the C API alone, no OpenCV or Eigen, so it is built
-# in every configuration, cross builds included: scripts/ci_arm.sh compares its outputs on aarch64
-# with those of the x86-64 build (docs/DEPLOYMENT.md).
+# dvo_dump_outputs (tools/dvo_dump_outputs.cc): the C API and dvo_tool_common (tools/common) alone,
+# no OpenCV or Eigen, so it is built in every configuration, cross builds included:
+# scripts/ci_arm.sh compares its outputs on aarch64 with those of the x86-64 build
+# (docs/DEPLOYMENT.md).
+add_subdirectory(tools/common)
 add_executable(dvo_dump_outputs tools/dvo_dump_outputs.cc)
-target_link_libraries(dvo_dump_outputs PRIVATE dvo)
+target_link_libraries(dvo_dump_outputs PRIVATE dvo dvo_tool_common)
 target_compile_options(dvo_dump_outputs PRIVATE -Wall -Wextra)
 set_target_properties(dvo_dump_outputs PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tools)
 
