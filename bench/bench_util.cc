@@ -7,7 +7,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -109,105 +108,11 @@ bool restrict_thread(int tid, const std::vector<int>& cpus) {
 }
 
 // ---- JSON -------------------------------------------------------------------------------------
-std::string json_escape(const std::string& s) {
-  std::string o;
-  for (unsigned char c : s) {
-    switch (c) {
-      case '"': o += "\\\""; break;
-      case '\\': o += "\\\\"; break;
-      case '\n': o += "\\n"; break;
-      case '\t': o += "\\t"; break;
-      default:
-        if (c < 0x20) {
-          char buf[8];
-          std::snprintf(buf, sizeof(buf), "\\u%04x", c);
-          o += buf;
-        } else {
-          o += char(c);
-        }
-    }
-  }
-  return o;
-}
-
-void Json::key(const char* k) {
-  if (!first_.empty()) {
-    if (!first_.back()) out_ += pretty_ ? "," : ", ";
-    first_.back() = false;
-    if (pretty_) out_ += "\n" + std::string(2 * first_.size(), ' ');
-  }
-  if (k) out_ += "\"" + json_escape(k) + "\": ";
-}
-
-Json& Json::begin_object(const char* k) {
-  key(k);
-  out_ += "{";
-  first_.push_back(true);
-  return *this;
-}
-
-Json& Json::close(char bracket) {
-  const bool empty = first_.back();
-  first_.pop_back();
-  if (!empty && pretty_) out_ += "\n" + std::string(2 * first_.size(), ' ');
-  out_ += bracket;
-  return *this;
-}
-
-Json& Json::end_object() { return close('}'); }
-
-Json& Json::begin_array(const char* k) {
-  key(k);
-  out_ += "[";
-  first_.push_back(true);
-  return *this;
-}
-
-Json& Json::end_array() { return close(']'); }
-
-Json& Json::num(const char* k, double v) {
-  key(k);
-  if (!std::isfinite(v)) {
-    out_ += "null";
-  } else {
-    char buf[64];
-    std::snprintf(buf, sizeof(buf), "%.6g", v);
-    out_ += buf;
-  }
-  return *this;
-}
-
-Json& Json::num(double v) { return num(nullptr, v); }
-
-Json& Json::integer(const char* k, long long v) {
-  key(k);
-  out_ += std::to_string(v);
-  return *this;
-}
-
-Json& Json::str(const char* k, const std::string& v) {
-  key(k);
-  out_ += "\"" + json_escape(v) + "\"";
-  return *this;
-}
-
-Json& Json::boolean(const char* k, bool v) {
-  key(k);
-  out_ += v ? "true" : "false";
-  return *this;
-}
-
-Json& Json::null(const char* k) {
-  key(k);
-  out_ += "null";
-  return *this;
-}
-
-Json& Json::summary(const char* k, const Summary& s) {
-  begin_object(k);
-  num("median", s.median).num("p10", s.p10).num("p90", s.p90).num("mean", s.mean);
-  num("min", s.min).num("max", s.max).integer("count", (long long)s.count);
-  return end_object();
+void summary_json(dvo::tools::Json& j, const char* key, const Summary& s) {
+  j.begin_object(key);
+  j.num("median", s.median).num("p10", s.p10).num("p90", s.p90).num("mean", s.mean);
+  j.num("min", s.min).num("max", s.max).integer("count", (long long)s.count);
+  j.end_object();
 }
 
 }  // namespace dvo_bench

@@ -1,9 +1,11 @@
-// dvo_bench helpers: summary statistics, /proc readers, thread pinning, a small JSON writer.
+// dvo_bench helpers: summary statistics, /proc readers, thread pinning, summaries in JSON.
 #pragma once
 
 #include <cstddef>
 #include <string>
 #include <vector>
+
+#include "common/json.h"
 
 namespace dvo_bench {
 
@@ -33,31 +35,7 @@ bool pin_thread(int tid, int cpu);
 bool restrict_thread(int tid, const std::vector<int>& cpus);
 
 // ---- JSON -------------------------------------------------------------------------------------
-// Minimal streaming writer: objects, arrays, numbers, strings, booleans. Commas are automatic;
-// pretty = false writes everything on one line (JSON lines).
-class Json {
- public:
-  explicit Json(bool pretty = true) : pretty_(pretty) {}
-  Json& begin_object(const char* key = nullptr);
-  Json& end_object();
-  Json& begin_array(const char* key = nullptr);
-  Json& end_array();
-  Json& num(const char* key, double v);
-  Json& num(double v);
-  Json& integer(const char* key, long long v);
-  Json& str(const char* key, const std::string& v);
-  Json& boolean(const char* key, bool v);
-  Json& null(const char* key);
-  Json& summary(const char* key, const Summary& s);
-  const std::string& text() const { return out_; }
-
- private:
-  void key(const char* k);
-  Json& close(char bracket);
-  bool pretty_;
-  std::string out_;
-  std::vector<bool> first_;  // per open container: nothing written yet
-};
-std::string json_escape(const std::string& s);
+// `s` as an object {median, p10, p90, mean, min, max, count} under `key`.
+void summary_json(dvo::tools::Json& j, const char* key, const Summary& s);
 
 }  // namespace dvo_bench

@@ -28,6 +28,7 @@
 #include <dirent.h>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
@@ -38,11 +39,15 @@
 #endif
 
 #include "bench_util.h"
+#include "common/args.h"
+#include "common/json.h"
 #include "dvo/dvo.h"
 #include "flops.h"
 #include "peak_probe.h"
 
 using namespace dvo_bench;
+using dvo::tools::ArgParser;
+using dvo::tools::Json;
 
 namespace {
 
@@ -66,26 +71,24 @@ struct Args {
   double peak_seconds = 0.2;
 };
 
-void usage() {
-  std::fprintf(stderr,
-      "usage: dvo_bench --model MODEL.dvo [--mode stream|pair] [--threads N] [--warmup N] [--frames N]\n"
-      "                 [--input WxH] [--images DIR] [--kernels NAME] [--json FILE] [--no-peak]\n"
-      "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--pose-refine] [--quiet]\n"
-      "  --mode stream   one push_frame per timed frame (encoder once per frame; default)\n"
-      "  --mode pair     per timed pair: reset, push prev, push cur (both frames encoded)\n"
-      "  --threads N     session threads (default 2); the caller and the workers are pinned one per CPU\n"
-      "  --warmup N      untimed frames (pairs) first (default 2); --frames N timed ones (default 10)\n"
-      "  --input WxH     feed frames of this size (the session resizes them); default the model's\n"
-      "  --images DIR    frames from DIR (or DIR/rgb): .ppm, and .png/.jpg when built with OpenCV;\n"
-      "                  default: synthetic frames\n"
-      "  --kernels NAME  sets DVO_KERNELS=NAME before the model is opened (kernel dispatch)\n"
-      "  --json FILE     also write every figure to FILE\n"
-      "  --no-peak       skip the FMA/VNNI peak probe; --peak-seconds S per probe (default 0.2)\n"
-      "  --serve         harness mode: JSON lines, commands 'run N' / 'quit' on stdin\n"
-      "  --flops-only    print the model's FLOP count as JSON and exit\n"
-      "  --pose-refine   the session's photometric pose refinement on (intrinsics: fx = fy = 0.714 x\n"
-      "                  width, the principal point at the centre; the sample stream's 70-deg view)\n");
-}
+constexpr const char* kUsage =
+    "usage: dvo_bench --model MODEL.dvo [--mode stream|pair] [--threads N] [--warmup N] [--frames N]\n"
+    "                 [--input WxH] [--images DIR] [--kernels NAME] [--json FILE] [--no-peak]\n"
+    "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--pose-refine] [--quiet]\n"
+    "  --mode stream   one push_frame per timed frame (encoder once per frame; default)\n"
+    "  --mode pair     per timed pair: reset, push prev, push cur (both frames encoded)\n"
+    "  --threads N     session threads (default 2); the caller and the workers are pinned one per CPU\n"
+    "  --warmup N      untimed frames (pairs) first (default 2); --frames N timed ones (default 10)\n"
+    "  --input WxH     feed frames of this size (the session resizes them); default the model's\n"
+    "  --images DIR    frames from DIR (or DIR/rgb): .ppm, and .png/.jpg when built with OpenCV;\n"
+    "                  default: synthetic frames\n"
+    "  --kernels NAME  sets DVO_KERNELS=NAME before the model is opened (kernel dispatch)\n"
+    "  --json FILE     also write every figure to FILE\n"
+    "  --no-peak       skip the FMA/VNNI peak probe; --peak-seconds S per probe (default 0.2)\n"
+    "  --serve         harness mode: JSON lines, commands 'run N' / 'quit' on stdin\n"
+    "  --flops-only    print the model's FLOP count as JSON and exit\n"
+    "  --pose-refine   the session's photometric pose refinement on (intrinsics: fx = fy = 0.714 x\n"
+    "                  width, the principal point at the centre; the sample stream's 70-deg view)\n";
 
 bool parse_size(const std::string& s, int* w, int* h) {
   const std::size_t x = s.find_first_of("xX");
@@ -108,80 +111,51 @@ bool parse_int(const char* s, int lo, int* out) {
   return true;
 }
 
-bool parse_args(int argc, char** argv, Args* a) {
-  for (int i = 1; i < argc; ++i) {
-    const std::string k = argv[i];
-    const char* v = (i + 1 < argc) ? argv[i + 1] : nullptr;
-    auto need = [&]() {
-      if (!v) std::fprintf(stderr, "dvo_bench: %s needs a value\n", k.c_str());
-      return v != nullptr;
-    };
-    if (k == "--model") {
-      if (!need()) return false;
-      a->model = v, ++i;
-    } else if (k == "--mode") {
-      if (!need()) return false;
-      a->mode = v, ++i;
-      if (a->mode != "stream" && a->mode != "pair") {
-        std::fprintf(stderr, "dvo_bench: --mode must be stream or pair, got %s\n", v);
-        return false;
-      }
-    } else if (k == "--threads" || k == "--warmup" || k == "--frames") {
-      if (!need()) return false;
-      int* dst = k == "--threads" ? &a->threads : k == "--warmup" ? &a->warmup : &a->frames;
-      if (!parse_int(v, k == "--warmup" ? 0 : 1, dst)) {
-        std::fprintf(stderr, "dvo_bench: bad %s %s\n", k.c_str(), v);
-        return false;
-      }
-      ++i;
-    } else if (k == "--input") {
-      if (!need()) return false;
-      if (!parse_size(v, &a->input_w, &a->input_h)) {
-        std::fprintf(stderr, "dvo_bench: --input expects WxH, got %s\n", v);
-        return false;
-      }
-      ++i;
-    } else if (k == "--images") {
-      if (!need()) return false;
-      a->images = v, ++i;
-    } else if (k == "--kernels") {
-      if (!need()) return false;
-      a->kernels = v, ++i;
-    } else if (k == "--json") {
-      if (!need()) return false;
-      a->json = v, ++i;
-    } else if (k == "--peak-seconds") {
-      if (!need()) return false;
-      a->peak_seconds = std::atof(v), ++i;
-      if (!(a->peak_seconds > 0 && a->peak_seconds < 60)) {
-        std::fprintf(stderr, "dvo_bench: bad --peak-seconds %s\n", v);
-        return false;
-      }
-    } else if (k == "--no-peak") {
-      a->peak = false;
-    } else if (k == "--no-pin") {
-      a->pin = false;
-    } else if (k == "--serve") {
-      a->serve = true;
-    } else if (k == "--flops-only") {
-      a->flops_only = true;
-    } else if (k == "--pose-refine") {
-      a->pose_refine = true;
-    } else if (k == "--quiet") {
-      a->quiet = true;
-    } else if (k == "-h" || k == "--help") {
-      usage();
-      std::exit(0);
-    } else {
-      std::fprintf(stderr, "dvo_bench: unknown option %s\n", k.c_str());
-      return false;
-    }
-  }
-  if (a->model.empty()) {
-    std::fprintf(stderr, "dvo_bench: --model is required\n");
+// A count flag: a whole number from `lo` to 2^20.
+ArgParser::ValueParser count_flag(const char* flag, int lo, int* dst) {
+  return [flag, lo, dst](const std::string& v, std::string* error) {
+    if (parse_int(v.c_str(), lo, dst)) return true;
+    *error = std::string("bad ") + flag + " " + v;
     return false;
-  }
-  return true;
+  };
+}
+
+ArgParser bench_arguments(Args* a) {
+  ArgParser p("dvo_bench", kUsage);
+  p.text("--model", &a->model).text("--images", &a->images).text("--kernels", &a->kernels).text("--json", &a->json);
+  p.value("--mode", [a](const std::string& v, std::string* error) {
+    a->mode = v;
+    if (v == "stream" || v == "pair") return true;
+    *error = "--mode must be stream or pair, got " + v;
+    return false;
+  });
+  p.value("--threads", count_flag("--threads", 1, &a->threads))
+      .value("--warmup", count_flag("--warmup", 0, &a->warmup))
+      .value("--frames", count_flag("--frames", 1, &a->frames));
+  p.value("--input", [a](const std::string& v, std::string* error) {
+    if (parse_size(v, &a->input_w, &a->input_h)) return true;
+    *error = "--input expects WxH, got " + v;
+    return false;
+  });
+  p.value("--peak-seconds", [a](const std::string& v, std::string* error) {
+    a->peak_seconds = std::atof(v.c_str());
+    if (a->peak_seconds > 0 && a->peak_seconds < 60) return true;
+    *error = "bad --peak-seconds " + v;
+    return false;
+  });
+  p.flag("--no-peak", &a->peak, false).flag("--no-pin", &a->pin, false).flag("--serve", &a->serve);
+  p.flag("--flops-only", &a->flops_only).flag("--pose-refine", &a->pose_refine).flag("--quiet", &a->quiet);
+  return p;
+}
+
+// Empty: go on; otherwise the exit status, the usage printed (0 after --help, 2 for bad arguments).
+std::optional<int> parse_args(int argc, char** argv, Args* a) {
+  const ArgParser p = bench_arguments(a);
+  const ArgParser::Result r = p.parse(argc, argv);
+  if (r == ArgParser::Result::Ok && a->model.empty()) p.error("--model is required");
+  if (r == ArgParser::Result::Ok && !a->model.empty()) return std::nullopt;
+  p.print_usage();
+  return r == ArgParser::Result::Help ? 0 : 2;
 }
 
 // ---- frames -------------------------------------------------------------------------------------
@@ -473,7 +447,7 @@ void results_json(Json& j, const Setup& s, const Samples& smp, bool pair) {
   const Summary tot = summarize(smp.total);
   j.integer("iterations", (long long)smp.total.size()).integer("pushes", (long long)smp.pushes);
   j.integer("encoder_runs", (long long)smp.encoder_runs);
-  j.summary("latency_ms", tot);
+  summary_json(j, "latency_ms", tot);
   j.num("gflop", f.total() / 1e9);
   const double gflops = tot.median > 0 ? f.total() / 1e9 / (tot.median / 1e3) : 0;
   j.num("gflops_achieved", gflops);
@@ -596,10 +570,7 @@ int fail(const char* what, dvo_status s) {
 
 int main(int argc, char** argv) {
   Args a;
-  if (!parse_args(argc, argv, &a)) {
-    usage();
-    return 2;
-  }
+  if (const std::optional<int> exit_status = parse_args(argc, argv, &a)) return *exit_status;
   Setup s;
   s.kernels_requested = a.kernels.empty() ? (std::getenv("DVO_KERNELS") ? std::getenv("DVO_KERNELS") : "default")
                                           : a.kernels;
@@ -734,7 +705,7 @@ int main(int argc, char** argv) {
 
   Samples smp;
   if (a.serve) {
-    Json j(/*pretty=*/false);
+    Json j(Json::Layout::OneLine);
     j.begin_object();
     j.str("event", "ready");
     setup_json(j, s, a);
@@ -747,7 +718,7 @@ int main(int argc, char** argv) {
       if (line == "quit") break;
       if (line == "peak") {  // the machine's state now (other load shows up here)
         const PeakResult pk = measure_peak(a.threads, a.peak_seconds, a.pin ? cpus : std::vector<int>{});
-        Json r(/*pretty=*/false);
+        Json r(Json::Layout::OneLine);
         r.begin_object().str("event", "peak");
         r.num("fp32_gflops", pk.fp32_gflops).str("fp32_isa", pk.fp32_isa);
         r.num("int8_gops", pk.int8_gops).str("int8_isa", pk.int8_isa).str("loadavg", read_loadavg());
@@ -758,7 +729,9 @@ int main(int argc, char** argv) {
       }
       int n = 0;
       if (line.rfind("run ", 0) != 0 || !parse_int(line.c_str() + 4, 1, &n)) {
-        std::printf("{\"event\": \"error\", \"message\": \"unknown command: %s\"}\n", json_escape(line).c_str());
+        Json e(Json::Layout::OneLine);
+        e.begin_object().str("event", "error").str("message", "unknown command: " + line).end_object();
+        std::printf("%s\n", e.text().c_str());
         std::fflush(stdout);
         continue;
       }
@@ -767,7 +740,7 @@ int main(int argc, char** argv) {
         st = run.iterate(&smp);
         if (st != DVO_OK) return fail("frame", st);
       }
-      Json r(/*pretty=*/false);
+      Json r(Json::Layout::OneLine);
       r.begin_object();
       r.str("event", "samples");
       r.integer("encoder_runs", (long long)smp.encoder_runs).integer("pushes", (long long)smp.pushes);
