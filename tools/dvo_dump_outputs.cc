@@ -25,10 +25,15 @@
 #include <string>
 #include <vector>
 
+#include "common/args.h"
+#include "common/session.h"
 #include "dvo/dvo.h"
+
+using namespace dvo::tools;
 
 namespace {
 
+constexpr const char* kProgram = "dvo_dump_outputs";
 constexpr char kFramesMagic[8] = {'D', 'V', 'O', 'F', 'R', 'M', '1', '\0'};
 constexpr char kOutMagic[8] = {'D', 'V', 'O', 'O', 'U', 'T', '1', '\0'};
 
@@ -39,6 +44,16 @@ constexpr const char* kArch = "x86_64";
 #else
 constexpr const char* kArch = "other";
 #endif
+
+// Exit statuses (see the top of the file).
+constexpr int kWritten = 0, kRuntimeFailed = 1, kBadInput = 2;
+
+constexpr const char* kUsage =
+    "usage: dvo_dump_outputs MODEL.dvo FRAMES.bin OUT.bin [--threads N] [--kernels NAME] [--frames N]\n"
+    "  --threads N     session threads (default 2)\n"
+    "  --kernels NAME  pin a family: reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod\n"
+    "                  (default auto: DVO_KERNELS, else the best this CPU runs)\n"
+    "  --frames N      use the first N frames of FRAMES.bin (default all)\n";
 
 uint32_t le32(const unsigned char* p) {
   return uint32_t(p[0]) | uint32_t(p[1]) << 8 | uint32_t(p[2]) << 16 | uint32_t(p[3]) << 24;
@@ -55,16 +70,6 @@ void put_str(std::vector<unsigned char>& out, size_t at, const char* s, size_t c
 
 bool write_all(std::FILE* f, const void* data, size_t n) { return std::fwrite(data, 1, n, f) == n; }
 
-int usage() {
-  std::fprintf(stderr,
-               "usage: dvo_dump_outputs MODEL.dvo FRAMES.bin OUT.bin [--threads N] [--kernels NAME] [--frames N]\n"
-               "  --threads N     session threads (default 2)\n"
-               "  --kernels NAME  pin a family: reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod\n"
-               "                  (default auto: DVO_KERNELS, else the best this CPU runs)\n"
-               "  --frames N      use the first N frames of FRAMES.bin (default all)\n");
-  return 2;
-}
-
 bool parse_kernels(const char* s, dvo_kernels* k) {
   static const char* names[] = {"auto", "reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod"};
   for (int i = 0; i < 6; ++i)
@@ -75,135 +80,154 @@ bool parse_kernels(const char* s, dvo_kernels* k) {
   return false;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  std::vector<const char*> pos;
+struct Options {
+  std::string model, frames_file, out_file;
   int threads = 2;
   long max_frames = -1;
   dvo_kernels kernels = DVO_KERNELS_AUTO;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if ((a == "--threads" || a == "--kernels" || a == "--frames") && i + 1 >= argc) return usage();
-    if (a == "--threads") {
-      threads = std::atoi(argv[++i]);
-      if (threads < 1) return usage();
-    } else if (a == "--frames") {
-      max_frames = std::atol(argv[++i]);
-      if (max_frames < 1) return usage();
-    } else if (a == "--kernels") {
-      if (!parse_kernels(argv[++i], &kernels)) {
-        std::fprintf(stderr, "dvo_dump_outputs: unknown kernel family '%s'\n", argv[i]);
-        return usage();
-      }
-    } else if (a == "-h" || a == "--help") {
-      return usage();  // exit 2, as dvo_run and dvo_eval do
-    } else if (!a.empty() && a[0] == '-') {
-      return usage();
-    } else {
-      pos.push_back(argv[i]);
-    }
-  }
-  if (pos.size() != 3) return usage();
+};
 
-  // ---- frames ----
-  std::FILE* ff = std::fopen(pos[1], "rb");
+// False (the usage printed: exit 2, --help included, as dvo_run and dvo_eval do) for bad arguments.
+bool parse_options(int argc, char** argv, Options* o) {
+  std::vector<std::string> files;
+  ArgParser p(kProgram, kUsage);
+  p.value("--threads", [o](const std::string& v, std::string* error) {
+    o->threads = std::atoi(v.c_str());
+    if (o->threads >= 1) return true;
+    *error = "--threads must be at least 1, got " + v;
+    return false;
+  });
+  p.value("--frames", [o](const std::string& v, std::string* error) {
+    o->max_frames = std::atol(v.c_str());
+    if (o->max_frames >= 1) return true;
+    *error = "--frames must be at least 1, got " + v;
+    return false;
+  });
+  p.value("--kernels", [o](const std::string& v, std::string* error) {
+    if (parse_kernels(v.c_str(), &o->kernels)) return true;
+    *error = "unknown kernel family '" + v + "'";
+    return false;
+  });
+  p.positionals(&files);
+  if (p.parse(argc, argv) != ArgParser::Result::Ok || files.size() != 3) {
+    p.print_usage();
+    return false;
+  }
+  o->model = files[0];
+  o->frames_file = files[1];
+  o->out_file = files[2];
+  return true;
+}
+
+struct Frames {
+  uint32_t width = 0, height = 0, count = 0;
+  std::vector<unsigned char> rgb;  // count frames, rows top to bottom, no padding
+  size_t frame_bytes() const { return size_t(width) * height * 3; }
+};
+
+// FRAMES.bin, the first `max_frames` frames (all when < 1); false with the error printed.
+bool read_frames(const std::string& path, long max_frames, Frames* out) {
+  std::FILE* ff = std::fopen(path.c_str(), "rb");
   if (!ff) {
-    std::fprintf(stderr, "dvo_dump_outputs: cannot open %s\n", pos[1]);
-    return 2;
+    std::fprintf(stderr, "%s: cannot open %s\n", kProgram, path.c_str());
+    return false;
   }
   unsigned char hdr[24];
   if (std::fread(hdr, 1, sizeof hdr, ff) != sizeof hdr || std::memcmp(hdr, kFramesMagic, 8) != 0) {
-    std::fprintf(stderr, "dvo_dump_outputs: %s is not a frames file (magic DVOFRM1)\n", pos[1]);
+    std::fprintf(stderr, "%s: %s is not a frames file (magic DVOFRM1)\n", kProgram, path.c_str());
     std::fclose(ff);
-    return 2;
+    return false;
   }
   const uint32_t fw = le32(hdr + 8), fh = le32(hdr + 12), fcount = le32(hdr + 16), fmt = le32(hdr + 20);
   if (fw == 0 || fh == 0 || fw > 16384 || fh > 16384 || fcount == 0 || fmt != 0) {
-    std::fprintf(stderr, "dvo_dump_outputs: %s: bad header (%ux%u, %u frames, format %u)\n", pos[1], fw, fh,
+    std::fprintf(stderr, "%s: %s: bad header (%ux%u, %u frames, format %u)\n", kProgram, path.c_str(), fw, fh,
                  fcount, fmt);
     std::fclose(ff);
-    return 2;
+    return false;
   }
-  const uint32_t count = max_frames > 0 && uint32_t(max_frames) < fcount ? uint32_t(max_frames) : fcount;
-  const size_t frame_bytes = size_t(fw) * fh * 3;
-  std::vector<unsigned char> frames(frame_bytes * count);
-  if (std::fread(frames.data(), 1, frames.size(), ff) != frames.size()) {
-    std::fprintf(stderr, "dvo_dump_outputs: %s: truncated (%u frames of %ux%u expected)\n", pos[1], count, fw, fh);
-    std::fclose(ff);
-    return 2;
-  }
+  out->width = fw;
+  out->height = fh;
+  out->count = max_frames > 0 && uint32_t(max_frames) < fcount ? uint32_t(max_frames) : fcount;
+  out->rgb.resize(out->frame_bytes() * out->count);
+  const bool complete = std::fread(out->rgb.data(), 1, out->rgb.size(), ff) == out->rgb.size();
   std::fclose(ff);
+  if (!complete)
+    std::fprintf(stderr, "%s: %s: truncated (%u frames of %ux%u expected)\n", kProgram, path.c_str(), out->count, fw,
+                 fh);
+  return complete;
+}
 
-  // ---- model and session ----
-  dvo_model_options mo = dvo_model_default_options();
-  mo.kernels = kernels;
-  dvo_model* model = nullptr;
-  if (dvo_model_open_file_ex(pos[0], &mo, &model) != DVO_OK) {
-    std::fprintf(stderr, "dvo_dump_outputs: %s: %s\n", pos[0], dvo_last_error());
-    return 1;
-  }
-  dvo_model_info info;
-  dvo_model_get_info(model, &info);
-  dvo_session_options so = dvo_session_default_options();
-  so.num_threads = threads;
-  so.input_width = int(fw);
-  so.input_height = int(fh);
-  dvo_session* session = nullptr;
-  if (dvo_session_create(model, &so, &session) != DVO_OK) {
-    std::fprintf(stderr, "dvo_dump_outputs: session: %s\n", dvo_last_error());
-    dvo_model_close(model);
-    return 1;
-  }
-  std::printf("dvo_dump_outputs: arch %s, kernels %s, model %s (%dx%d), %u frames of %ux%u, %d threads\n", kArch,
-              info.kernels, info.name, info.width, info.height, count, fw, fh, threads);
+// OUT.bin's 128-byte header, once the first frame has given the depth map's size.
+bool write_header(std::FILE* out, uint32_t count, const dvo_frame_result& r, int threads, const dvo_model_info& info) {
+  std::vector<unsigned char> h(128, 0);
+  std::memcpy(h.data(), kOutMagic, 8);
+  put32(h, 8, count);
+  put32(h, 12, uint32_t(r.depth_width));
+  put32(h, 16, uint32_t(r.depth_height));
+  put32(h, 20, uint32_t(threads));
+  put_str(h, 24, info.kernels, 16);
+  put_str(h, 40, info.name, 64);
+  put_str(h, 104, kArch, 16);
+  return write_all(out, h.data(), h.size());
+}
 
-  std::FILE* out = std::fopen(pos[2], "wb");
-  if (!out) {
-    std::fprintf(stderr, "dvo_dump_outputs: cannot create %s\n", pos[2]);
-    dvo_session_destroy(session);
-    dvo_model_close(model);
-    return 2;
-  }
-  int rc = 0;
+// One frame's record: pose, pose6, frame index, first-frame flag, the depth map without padding.
+bool write_frame(std::FILE* out, const dvo_frame_result& r, std::vector<float>* depth) {
+  depth->resize(size_t(r.depth_width) * r.depth_height);
+  for (int y = 0; y < r.depth_height; ++y)
+    std::memcpy(depth->data() + size_t(y) * r.depth_width, r.depth + size_t(y) * r.depth_stride,
+                sizeof(float) * r.depth_width);
+  const uint32_t idx[2] = {uint32_t(r.frame_index), uint32_t(r.is_first_frame)};
+  return write_all(out, r.pose, sizeof r.pose) && write_all(out, r.pose6, sizeof r.pose6) &&
+         write_all(out, idx, sizeof idx) && write_all(out, depth->data(), sizeof(float) * depth->size());
+}
+
+// Every frame through the session into `out`: kWritten, kRuntimeFailed or kBadInput (a write
+// failed; the caller says so once the file is closed).
+int dump_stream(const ModelSession& session, const Frames& frames, int threads, std::FILE* out) {
   std::vector<float> depth;
-  for (uint32_t t = 0; t < count && rc == 0; ++t) {
+  for (uint32_t t = 0; t < frames.count; ++t) {
     dvo_image img;
-    img.data = frames.data() + frame_bytes * t;
-    img.width = int(fw);
-    img.height = int(fh);
-    img.stride_bytes = int(fw * 3);
+    img.data = frames.rgb.data() + frames.frame_bytes() * t;
+    img.width = int(frames.width);
+    img.height = int(frames.height);
+    img.stride_bytes = int(frames.width * 3);
     dvo_frame_result r;
-    if (dvo_session_push_frame(session, &img, &r) != DVO_OK) {
-      std::fprintf(stderr, "dvo_dump_outputs: frame %u: %s\n", t, dvo_last_error());
-      rc = 1;
-      break;
-    }
-    if (t == 0) {  // the header, once the depth map's size is known
-      std::vector<unsigned char> h(128, 0);
-      std::memcpy(h.data(), kOutMagic, 8);
-      put32(h, 8, count);
-      put32(h, 12, uint32_t(r.depth_width));
-      put32(h, 16, uint32_t(r.depth_height));
-      put32(h, 20, uint32_t(threads));
-      put_str(h, 24, info.kernels, 16);
-      put_str(h, 40, info.name, 64);
-      put_str(h, 104, kArch, 16);
-      if (!write_all(out, h.data(), h.size())) rc = 2;
-    }
-    depth.resize(size_t(r.depth_width) * r.depth_height);
-    for (int y = 0; y < r.depth_height; ++y)
-      std::memcpy(depth.data() + size_t(y) * r.depth_width, r.depth + size_t(y) * r.depth_stride,
-                  sizeof(float) * r.depth_width);
-    const uint32_t idx[2] = {uint32_t(r.frame_index), uint32_t(r.is_first_frame)};
-    if (!write_all(out, r.pose, sizeof r.pose) || !write_all(out, r.pose6, sizeof r.pose6) ||
-        !write_all(out, idx, sizeof idx) || !write_all(out, depth.data(), sizeof(float) * depth.size()))
-      rc = 2;
+    const std::string what = "frame " + std::to_string(t);
+    if (!check_status(kProgram, dvo_session_push_frame(session.session(), &img, &r), what.c_str()))
+      return kRuntimeFailed;
+    if (t == 0 && !write_header(out, frames.count, r, threads, session.info())) return kBadInput;
+    if (!write_frame(out, r, &depth)) return kBadInput;
   }
-  if (std::fclose(out) != 0 && rc == 0) rc = 2;
-  if (rc == 2) std::fprintf(stderr, "dvo_dump_outputs: cannot write %s\n", pos[2]);
-  dvo_session_destroy(session);
-  dvo_model_close(model);
-  if (rc == 0) std::printf("dvo_dump_outputs: wrote %u frames to %s\n", count, pos[2]);
+  return kWritten;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  if (!parse_options(argc, argv, &o)) return kBadInput;
+  Frames frames;
+  if (!read_frames(o.frames_file, o.max_frames, &frames)) return kBadInput;
+
+  ModelSession session(kProgram);
+  SessionSettings settings;
+  settings.threads = o.threads;
+  settings.input_width = int(frames.width);
+  settings.input_height = int(frames.height);
+  if (!session.open_model(o.model, o.kernels) || !session.start_session(settings)) return kRuntimeFailed;
+  const dvo_model_info& info = session.info();
+  std::printf("%s: arch %s, kernels %s, model %s (%dx%d), %u frames of %ux%u, %d threads\n", kProgram, kArch,
+              info.kernels, info.name, info.width, info.height, frames.count, frames.width, frames.height, o.threads);
+
+  std::FILE* out = std::fopen(o.out_file.c_str(), "wb");
+  if (!out) {
+    std::fprintf(stderr, "%s: cannot create %s\n", kProgram, o.out_file.c_str());
+    return kBadInput;
+  }
+  int rc = dump_stream(session, frames, o.threads, out);
+  if (std::fclose(out) != 0 && rc == kWritten) rc = kBadInput;
+  if (rc == kBadInput) std::fprintf(stderr, "%s: cannot write %s\n", kProgram, o.out_file.c_str());
+  if (rc == kWritten) std::printf("%s: wrote %u frames to %s\n", kProgram, frames.count, o.out_file.c_str());
   return rc;
 }
