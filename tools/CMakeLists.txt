@@ -9,9 +9,15 @@ if(NOT DVO_HAVE_HIGHGUI AND TARGET opencv_highgui)
 endif()
 find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
 
-add_executable(dvo_run dvo_run.cc trajectory.cc dataset.cc)
-target_include_directories(dvo_run PRIVATE ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(dvo_run PRIVATE dvo ${OpenCV_LIBS})
+# What dvo_run and dvo_eval read: sequences, trajectories, depth PNGs (OpenCV). The parts without
+# OpenCV are in dvo_tool_common (tools/common, added by the top-level CMakeLists.txt).
+add_library(dvo_tool_data STATIC dataset.cc trajectory.cc)
+target_include_directories(dvo_tool_data PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(dvo_tool_data PUBLIC dvo_tool_common ${OpenCV_LIBS})
+target_compile_options(dvo_tool_data PRIVATE -Wall -Wextra)
+
+add_executable(dvo_run dvo_run.cc)
+target_link_libraries(dvo_run PRIVATE dvo dvo_tool_data)
 target_compile_options(dvo_run PRIVATE -Wall -Wextra)
 if(DVO_HAVE_HIGHGUI)
   target_compile_definitions(dvo_run PRIVATE DVO_HAVE_HIGHGUI=1)
@@ -20,10 +26,9 @@ endif()
 
 find_package(Eigen3 3.3 QUIET NO_MODULE)
 if(TARGET Eigen3::Eigen)
-  add_executable(dvo_eval dvo_eval.cc metrics.cc umeyama.cc trajectory.cc dataset.cc)
-  target_include_directories(dvo_eval PRIVATE ${OpenCV_INCLUDE_DIRS})
+  add_executable(dvo_eval dvo_eval.cc metrics.cc umeyama.cc)
   # dvo_kernels for --self-check-oracle: the runtime's self-check kernel on ground truth.
-  target_link_libraries(dvo_eval PRIVATE dvo dvo_kernels Eigen3::Eigen ${OpenCV_LIBS})
+  target_link_libraries(dvo_eval PRIVATE dvo dvo_kernels dvo_tool_data Eigen3::Eigen)
   target_compile_options(dvo_eval PRIVATE -Wall -Wextra)
 else()
   message(STATUS "Eigen3 not found: dvo_eval is not built")

@@ -10,6 +10,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "common/tum.h"
+
 namespace fs = std::filesystem;
 
 namespace dvo::tools {
@@ -21,39 +23,12 @@ bool is_image(const fs::path& p) {
   return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp";
 }
 
-std::vector<std::string> list_images(const fs::path& dir) {
-  std::vector<std::string> out;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(dir, ec))
-    if (e.is_regular_file() && is_image(e.path())) out.push_back(e.path().string());
-  std::sort(out.begin(), out.end());
-  return out;
-}
-
-// 'timestamp filename' lines of a TUM list (rgb.txt, depth.txt).
-bool read_list(const fs::path& path, std::vector<double>* stamps, std::vector<std::string>* files,
-               std::string* error) {
-  std::ifstream in(path);
-  if (!in) {
-    *error = "cannot open " + path.string();
-    return false;
-  }
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream ss(line);
-    double t;
-    std::string name;
-    if (ss >> t >> name) {
-      stamps->push_back(t);
-      files->push_back((path.parent_path() / name).string());
-    }
-  }
-  if (files->empty()) {
-    *error = path.string() + " lists no files";
-    return false;
-  }
-  return true;
+// A TUM list (rgb.txt, depth.txt) that names at least one file.
+bool read_nonempty_list(const fs::path& path, TimedFiles* out, std::string* error) {
+  if (!read_timed_file_list(path.string(), out, error)) return false;
+  if (!out->files.empty()) return true;
+  *error = path.string() + " lists no files";
+  return false;
 }
 
 bool parse_number(const std::string& s, double* v) {
@@ -105,15 +80,15 @@ bool attach_poses(const std::string& file, bool stamps_are_times, Sequence* s, s
 
 bool load_tum(const DatasetOptions& o, Sequence* s, std::string* error) {
   const fs::path dir(o.input);
-  std::vector<double> rgb_t, depth_t;
-  std::vector<std::string> rgb_f, depth_f;
-  if (!read_list(dir / "rgb.txt", &rgb_t, &rgb_f, error)) return false;
-  for (std::size_t i = 0; i < rgb_f.size(); ++i) s->frames.push_back(Frame{rgb_f[i], rgb_t[i], "", "", -1});
+  TimedFiles rgb, depth;
+  if (!read_nonempty_list(dir / "rgb.txt", &rgb, error)) return false;
+  for (std::size_t i = 0; i < rgb.files.size(); ++i)
+    s->frames.push_back(Frame{rgb.files[i], rgb.stamps[i], "", "", -1});
   if (fs::exists(dir / "depth.txt")) {
-    if (!read_list(dir / "depth.txt", &depth_t, &depth_f, error)) return false;
-    const std::vector<int> m = associate(rgb_t, depth_t, s->max_dt);
+    if (!read_nonempty_list(dir / "depth.txt", &depth, error)) return false;
+    const std::vector<int> m = associate(rgb.stamps, depth.stamps, s->max_dt);
     for (std::size_t i = 0; i < m.size(); ++i)
-      if (m[i] >= 0) s->frames[i].gt_depth = depth_f[m[i]];
+      if (m[i] >= 0) s->frames[i].gt_depth = depth.files[m[i]];
   }
   const std::string gt = !o.groundtruth.empty() ? o.groundtruth : (dir / "groundtruth.txt").string();
   if (fs::exists(gt) && !attach_poses(gt, true, s, error)) return false;
@@ -276,49 +251,6 @@ bool parse_mode(const std::string& s, Mode* out) {
   return true;
 }
 
-bool read_intrinsics_file(const std::string& path, Intrinsics* out, std::string* error) {
-  std::ifstream in(path);
-  if (!in) {
-    *error = "cannot open the intrinsics file " + path;
-    return false;
-  }
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream ss(line);
-    Intrinsics k;
-    if (!(ss >> k.fx >> k.fy >> k.cx >> k.cy)) break;
-    double w = 0, h = 0;
-    if (ss >> w >> h) {
-      k.width = static_cast<int>(std::lround(w));
-      k.height = static_cast<int>(std::lround(h));
-    }
-    if (!k.valid() || !std::isfinite(k.cx) || !std::isfinite(k.cy)) break;
-    *out = k;
-    return true;
-  }
-  *error = path + ": expected one line 'fx fy cx cy [width height]' with fx, fy > 0";
-  return false;
-}
-
-Intrinsics scale_intrinsics(const Intrinsics& k, int out_w, int out_h) {
-  if (k.width <= 0 || k.height <= 0) {
-    Intrinsics r = k;
-    r.width = out_w;
-    r.height = out_h;
-    return r;
-  }
-  const double sx = double(out_w) / k.width, sy = double(out_h) / k.height;
-  Intrinsics r;
-  r.fx = k.fx * sx;
-  r.fy = k.fy * sy;
-  r.cx = (k.cx + 0.5) * sx - 0.5;
-  r.cy = (k.cy + 0.5) * sy - 0.5;
-  r.width = out_w;
-  r.height = out_h;
-  return r;
-}
-
 double default_max_depth(const std::string& d) {
   if (d == "kitti") return 80.0;
   if (d == "ddad") return 200.0;
@@ -369,6 +301,15 @@ bool load_sequence(const DatasetOptions& o, Sequence* s, std::string* error) {
     known_intrinsics(o.dataset, o.input, &s->intrinsics, &s->intrinsics_source);
   }
   return true;
+}
+
+std::vector<std::string> list_images(const std::string& dir) {
+  std::vector<std::string> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.is_regular_file() && is_image(e.path())) out.push_back(e.path().string());
+  std::sort(out.begin(), out.end());
+  return out;
 }
 
 bool read_depth_png(const std::string& path, double scale, cv::Mat* out, std::string* error) {

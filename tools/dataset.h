@@ -7,20 +7,10 @@
 #include <string>
 #include <vector>
 
+#include "common/intrinsics.h"
 #include "trajectory.h"
 
 namespace dvo::tools {
-
-struct Intrinsics {
-  double fx = 0, fy = 0, cx = 0, cy = 0;
-  int width = 0, height = 0;  // the resolution they are given at (0: unknown)
-  bool valid() const { return fx > 0 && fy > 0; }
-};
-// 'fx fy cx cy width height' (one line, '#' comments; width height may be omitted).
-bool read_intrinsics_file(const std::string& path, Intrinsics* out, std::string* error);
-// The same camera at out_w x out_h, pixel centres at integer coordinates (the resize convention
-// of the runtime, align_corners=false): f' = f * s, c' = (c + 0.5) * s - 0.5 with s = out / in.
-Intrinsics scale_intrinsics(const Intrinsics& k, int out_w, int out_h);
 
 // How the frames go through the model.
 //   stream: in order through one session (video: TUM, Bonn, DDAD, folders)
@@ -65,6 +55,9 @@ struct DatasetOptions {
 };
 
 bool load_sequence(const DatasetOptions& o, Sequence* out, std::string* error);
+
+// The images of a folder (.png, .jpg, .jpeg, .bmp, any case), sorted by name.
+std::vector<std::string> list_images(const std::string& dir);
 
 // A 16-bit (or 8-bit) single-channel depth PNG to metres (CV_32F, value / scale, 0 = invalid).
 bool read_depth_png(const std::string& path, double scale, cv::Mat* out, std::string* error);

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include "common/tum.h"
+
 namespace dvo::tools {
 
 Mat4 identity4() { return {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1}; }
@@ -96,61 +98,47 @@ Mat4 pose_from_quaternion(double tx, double ty, double tz, double qx, double qy,
 
 bool read_trajectory(const std::string& path, std::vector<double>* stamps, std::vector<Mat4>* poses,
                      std::string* format, std::string* error) {
-  FILE* f = std::fopen(path.c_str(), "r");
-  if (!f) {
-    *error = "cannot open " + path;
-    return false;
-  }
   stamps->clear();
   poses->clear();
   format->clear();
-  char line[4096];
-  int lineno = 0;
-  bool ok = true;
-  while (std::fgets(line, sizeof(line), f)) {
-    ++lineno;
-    const char* p = line;
-    while (*p == ' ' || *p == '\t') ++p;
-    if (*p == '#' || *p == '\n' || *p == '\r' || *p == '\0') continue;
-    double v[13];
-    int n = 0;
-    char* end = nullptr;
-    for (const char* q = p; n < 13; q = end) {
-      const double x = std::strtod(q, &end);
-      if (end == q) break;
-      v[n++] = x;
-    }
-    if (format->empty()) {
-      if (n == 8) *format = "tum";
-      else if (n == 12) *format = "kitti";
-      else {
-        *error = path + ":" + std::to_string(lineno) + ": expected 8 (TUM) or 12 (KITTI) numbers, found " +
-                 std::to_string(n);
-        ok = false;
-        break;
-      }
-    }
-    if ((*format == "tum" && n != 8) || (*format == "kitti" && n != 12)) {
-      *error = path + ":" + std::to_string(lineno) + ": wrong number of values for the " + *format + " format";
-      ok = false;
-      break;
-    }
-    if (*format == "tum") {
-      stamps->push_back(v[0]);
-      poses->push_back(pose_from_quaternion(v[1], v[2], v[3], v[4], v[5], v[6], v[7]));
-    } else {
-      Mat4 m = identity4();
-      for (int i = 0; i < 12; ++i) m[i] = v[i];
-      stamps->push_back(static_cast<double>(poses->size()));
-      poses->push_back(m);
-    }
-  }
-  std::fclose(f);
-  if (ok && poses->empty()) {
-    *error = path + ": no poses";
-    ok = false;
-  }
-  return ok;
+  const bool read = for_each_data_line(
+      path,
+      [&](int line_number, const std::string& text) {
+        double v[13];
+        int n = 0;
+        char* end = nullptr;
+        for (const char* q = text.c_str(); n < 13; q = end) {
+          const double x = std::strtod(q, &end);
+          if (end == q) break;
+          v[n++] = x;
+        }
+        const std::string where = path + ":" + std::to_string(line_number) + ": ";
+        if (format->empty()) {  // the first data line says which format the file is in
+          if (n == 8) *format = "tum";
+          else if (n == 12) *format = "kitti";
+          else {
+            *error = where + "expected 8 (TUM) or 12 (KITTI) numbers, found " + std::to_string(n);
+            return false;
+          }
+        }
+        if ((*format == "tum" && n != 8) || (*format == "kitti" && n != 12)) {
+          *error = where + "wrong number of values for the " + *format + " format";
+          return false;
+        }
+        if (*format == "tum") {
+          stamps->push_back(v[0]);
+          poses->push_back(pose_from_quaternion(v[1], v[2], v[3], v[4], v[5], v[6], v[7]));
+        } else {
+          Mat4 m = identity4();
+          for (int i = 0; i < 12; ++i) m[i] = v[i];
+          stamps->push_back(static_cast<double>(poses->size()));
+          poses->push_back(m);
+        }
+        return true;
+      },
+      error);
+  if (read && poses->empty()) *error = path + ": no poses";
+  return read && !poses->empty();
 }
 
 std::vector<int> associate(const std::vector<double>& a, const std::vector<double>& b, double max_dt) {
