@@ -26,16 +26,18 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
+#include "common/args.h"
+#include "common/session.h"
+#include "common/tum.h"
 #include "dataset.h"
 #include "dvo/dvo.h"
 #include "trajectory.h"
 
 namespace fs = std::filesystem;
+using namespace dvo::tools;
 
 namespace {
 
@@ -51,97 +53,51 @@ struct Args {
   double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
-void usage() {
-  std::fprintf(stderr,
-               "usage: dvo_run --model MODEL.dvo (--input DIR|VIDEO | --camera N) --out OUT_DIR [--threads N]\n"
-               "               [--max-frames N] [--quiet]\n"
-               "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
-               "               [--preview-video OUT.avi] [--show]\n"
-               "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
-               "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
-               "  --intrinsics FILE: one line 'fx fy cx cy width height' (pixels at width x height); the\n"
-               "      flags give them at the input frames' resolution. Both are scaled to the model's.\n"
-               "      A TUM-style folder's intrinsics.txt is used when neither is given.\n"
-               "  --self-check: the run-time consistency check (needs intrinsics): quality per frame in\n"
-               "      OUT/self_check.txt, confidence maps in OUT/confidence/\n"
-               "  --pose-refine: photometric refinement of the pose head's pose on the frame's depth\n"
-               "      (needs intrinsics; docs/API.md)\n"
-               "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
-               "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
-               "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n");
-}
+constexpr const char* kProgram = "dvo_run";
+constexpr const char* kUsage =
+    "usage: dvo_run --model MODEL.dvo (--input DIR|VIDEO | --camera N) --out OUT_DIR [--threads N]\n"
+    "               [--max-frames N] [--quiet]\n"
+    "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
+    "               [--preview-video OUT.avi] [--show]\n"
+    "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
+    "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
+    "  --intrinsics FILE: one line 'fx fy cx cy width height' (pixels at width x height); the\n"
+    "      flags give them at the input frames' resolution. Both are scaled to the model's.\n"
+    "      A TUM-style folder's intrinsics.txt is used when neither is given.\n"
+    "  --self-check: the run-time consistency check (needs intrinsics): quality per frame in\n"
+    "      OUT/self_check.txt, confidence maps in OUT/confidence/\n"
+    "  --pose-refine: photometric refinement of the pose head's pose on the frame's depth\n"
+    "      (needs intrinsics; docs/API.md)\n"
+    "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
+    "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
+    "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n";
 
+// False (the caller prints nothing more and exits 2) for bad arguments and --help.
 bool parse_args(int argc, char** argv, Args* a) {
-  for (int i = 1; i < argc; ++i) {
-    const std::string k = argv[i];
-    auto value = [&](std::string* dst) {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "dvo_run: %s needs a value\n", k.c_str());
-        return false;
-      }
-      *dst = argv[++i];
-      return true;
-    };
-    auto number = [&](double* dst) {
-      std::string v;
-      if (!value(&v)) return false;
-      char* end = nullptr;
-      *dst = std::strtod(v.c_str(), &end);
-      if (!end || *end) {
-        std::fprintf(stderr, "dvo_run: %s: '%s' is not a number\n", k.c_str(), v.c_str());
-        return false;
-      }
-      return true;
-    };
-    std::string v;
-    double d = 0;
-    if (k == "--model") {
-      if (!value(&a->model)) return false;
-    } else if (k == "--input") {
-      if (!value(&a->input)) return false;
-    } else if (k == "--out") {
-      if (!value(&a->out)) return false;
-    } else if (k == "--threads") {
-      if (!value(&v)) return false;
-      a->threads = std::atoi(v.c_str());
-    } else if (k == "--max-frames") {
-      if (!value(&v)) return false;
-      a->max_frames = std::atol(v.c_str());
-    } else if (k == "--camera") {
-      if (!number(&d)) return false;
-      a->camera = static_cast<int>(d);
-    } else if (k == "--intrinsics") {
-      if (!value(&a->intrinsics)) return false;
-    } else if (k == "--fx") {
-      if (!number(&a->fx)) return false;
-    } else if (k == "--fy") {
-      if (!number(&a->fy)) return false;
-    } else if (k == "--cx") {
-      if (!number(&a->cx)) return false;
-    } else if (k == "--cy") {
-      if (!number(&a->cy)) return false;
-    } else if (k == "--self-check") {
-      a->self_check = true;
-    } else if (k == "--pose-refine") {
-      a->pose_refine = true;
-    } else if (k == "--preview-video") {
-      if (!value(&a->preview_video)) return false;
-    } else if (k == "--show") {
-      a->show = true;
-    } else if (k == "--quiet") {
-      a->quiet = true;
-    } else if (k == "-h" || k == "--help") {
-      return false;
-    } else {
-      std::fprintf(stderr, "dvo_run: unknown option %s\n", k.c_str());
-      return false;
-    }
+  ArgParser p(kProgram, kUsage);
+  p.text("--model", &a->model).text("--input", &a->input).text("--out", &a->out);
+  // atoi / atol without a check, as dvo_run has always read these two: the session refuses a
+  // thread count it cannot run, and a --max-frames that is not a number reads as 0.
+  p.value("--threads", [a](const std::string& v, std::string*) {
+    a->threads = std::atoi(v.c_str());
+    return true;
+  });
+  p.value("--max-frames", [a](const std::string& v, std::string*) {
+    a->max_frames = std::atol(v.c_str());
+    return true;
+  });
+  p.number("--camera", &a->camera).text("--intrinsics", &a->intrinsics);
+  p.number("--fx", &a->fx).number("--fy", &a->fy).number("--cx", &a->cx).number("--cy", &a->cy);
+  p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine);
+  p.text("--preview-video", &a->preview_video).flag("--show", &a->show).flag("--quiet", &a->quiet);
+  bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
+  if (ok && (a->camera >= 0) == !a->input.empty()) {
+    p.error("give exactly one of --input and --camera");
+    ok = false;
   }
-  if ((a->camera >= 0) == !a->input.empty()) {
-    std::fprintf(stderr, "dvo_run: give exactly one of --input and --camera\n");
-    return false;
-  }
-  return !a->model.empty() && !a->out.empty();
+  ok = ok && !a->model.empty() && !a->out.empty();
+  if (!ok) p.print_usage();
+  return ok;
 }
 
 // A source of frames with timestamps: an image list, a video or a camera.
@@ -220,26 +176,17 @@ class FrameSource {
   bool open_folder(const fs::path& dir) {
     folder_ = dir.string();
     const fs::path list = dir / "rgb.txt";
-    if (fs::exists(list)) {  // TUM RGB-D: "timestamp filename" lines, '#' comments
-      std::ifstream in(list);
-      std::string line;
-      while (std::getline(in, line)) {
-        if (line.empty() || line[0] == '#') continue;
-        std::istringstream ss(line);
-        double t;
-        std::string name;
-        if (ss >> t >> name) {
-          stamps_.push_back(t);
-          files_.push_back((dir / name).string());
-        }
+    if (fs::exists(list)) {  // a TUM RGB-D layout: the frames and their timestamps
+      TimedFiles listed;
+      std::string error;
+      if (!read_timed_file_list(list.string(), &listed, &error)) {
+        std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+        return false;
       }
-    } else {
-      for (const auto& e : fs::directory_iterator(dir)) {
-        std::string ext = e.path().extension().string();
-        std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-        if (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp") files_.push_back(e.path().string());
-      }
-      std::sort(files_.begin(), files_.end());
+      files_ = std::move(listed.files);
+      stamps_ = std::move(listed.stamps);
+    } else {  // images by name at 30 Hz
+      files_ = list_images(dir);
       for (std::size_t i = 0; i < files_.size(); ++i) stamps_.push_back(double(i) / 30.0);
     }
     if (files_.empty()) {
@@ -258,12 +205,6 @@ class FrameSource {
   std::vector<double> stamps_;
   std::size_t index_ = 0;
 };
-
-bool check(dvo_status s, const char* what) {
-  if (s == DVO_OK) return true;
-  std::fprintf(stderr, "dvo_run: %s failed: %s (%s)\n", what, dvo_last_error(), dvo_status_name(s));
-  return false;
-}
 
 // Inverse depth stretched between its 2nd and 98th percentiles, MAGMA.
 cv::Mat depth_colour(const dvo_frame_result& r) {
@@ -414,32 +355,27 @@ bool window_probe() {
 }
 #endif
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  Args args;
-  if (!parse_args(argc, argv, &args)) {
-    usage();
-    return 2;
-  }
+// --show needs OpenCV highgui and a display a window opens on; false with the reason printed.
+bool can_show(const Args& args) {
+  if (!args.show) return true;
 #ifndef DVO_HAVE_HIGHGUI
-  if (args.show) {
-    std::fprintf(stderr, "dvo_run: --show needs OpenCV highgui, which this build does not have\n");
-    return 1;
-  }
+  std::fprintf(stderr, "dvo_run: --show needs OpenCV highgui, which this build does not have\n");
+  return false;
 #else
-  if (args.show && !std::getenv("DISPLAY") && !std::getenv("WAYLAND_DISPLAY")) {
+  if (!std::getenv("DISPLAY") && !std::getenv("WAYLAND_DISPLAY")) {
     std::fprintf(stderr, "dvo_run: --show needs a display (DISPLAY / WAYLAND_DISPLAY is not set)\n");
-    return 1;
+    return false;
   }
-  if (args.show && !window_probe()) {
+  if (!window_probe()) {
     const char* d = std::getenv("DISPLAY");
     std::fprintf(stderr, "dvo_run: --show: OpenCV highgui cannot open a window on display '%s'\n", d ? d : "");
-    return 1;
+    return false;
   }
+  return true;
 #endif
-  FrameSource source;
-  if (args.camera >= 0 ? !source.open_camera(args.camera) : !source.open(args.input)) return 1;
+}
+
+bool create_output_folders(const Args& args) {
   const fs::path out(args.out);
   std::error_code ec;
   fs::create_directories(out / "depth", ec);
@@ -447,191 +383,245 @@ int main(int argc, char** argv) {
   if (!ec && args.self_check) fs::create_directories(out / "confidence", ec);
   if (ec) {
     std::fprintf(stderr, "dvo_run: cannot create '%s': %s\n", args.out.c_str(), ec.message().c_str());
-    return 1;
+    return false;
   }
+  return true;
+}
 
-  dvo_model* model = nullptr;
-  if (!check(dvo_model_open_file(args.model.c_str(), &model), "opening the model")) return 1;
-  dvo_model_info info;
-  dvo_model_get_info(model, &info);
-
-  cv::Mat frame, rgb;
-  double stamp = 0;
-  if (!source.next(&frame, &stamp)) {
-    std::fprintf(stderr, "dvo_run: the input has no frames\n");
-    return 1;
-  }
-  dvo_session_options options = dvo_session_default_options();
-  options.num_threads = args.threads;
-  options.input_width = frame.cols;
-  options.input_height = frame.rows;
-  options.pixel_format = DVO_PIXEL_BGR8;  // OpenCV's order; the session swaps channels itself
-
-  // Intrinsics: --intrinsics, else the flags (at the input resolution), else a TUM-style folder's
-  // intrinsics.txt; scaled to the model's resolution.
-  dvo::tools::Intrinsics k;
-  std::string k_source;
-  std::string error;
+// The camera: --intrinsics, else the flags (at the input resolution), else a TUM-style folder's
+// intrinsics.txt, else none (fine unless the self-check or the pose refinement asks for them).
+// *from says where they came from; false with the error printed.
+bool find_intrinsics(const Args& args, const FrameSource& source, const cv::Mat& frame, Intrinsics* k,
+                     std::string* from) {
+  const fs::path local = source.folder().empty() ? fs::path() : fs::path(source.folder()) / "intrinsics.txt";
+  std::string file, error;
   if (!args.intrinsics.empty()) {
-    if (!dvo::tools::read_intrinsics_file(args.intrinsics, &k, &error)) {
-      std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
-      return 1;
-    }
-    k_source = args.intrinsics;
+    file = args.intrinsics;
   } else if (args.fx > 0 || args.fy > 0) {
     if (!(args.fx > 0) || !(args.fy > 0)) {
       std::fprintf(stderr, "dvo_run: --fx and --fy must both be given and positive\n");
-      return 1;
+      return false;
     }
-    k = {args.fx, args.fy, args.cx >= 0 ? args.cx : 0.5 * frame.cols - 0.5,
-         args.cy >= 0 ? args.cy : 0.5 * frame.rows - 0.5, frame.cols, frame.rows};
-    k_source = "flags";
-  } else if (!source.folder().empty() && fs::exists(fs::path(source.folder()) / "intrinsics.txt")) {
-    if (!dvo::tools::read_intrinsics_file((fs::path(source.folder()) / "intrinsics.txt").string(), &k, &error)) {
-      std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
-      return 1;
-    }
-    k_source = (fs::path(source.folder()) / "intrinsics.txt").string();
+    *k = {args.fx, args.fy, args.cx >= 0 ? args.cx : 0.5 * frame.cols - 0.5,
+          args.cy >= 0 ? args.cy : 0.5 * frame.rows - 0.5, frame.cols, frame.rows};
+    *from = "flags";
+    return true;
+  } else if (!local.empty() && fs::exists(local)) {
+    file = local.string();
   }
-  if (k.valid() && k.width <= 0) {
-    k.width = frame.cols;
-    k.height = frame.rows;
+  if (file.empty()) return true;
+  if (!read_intrinsics_file(file, k, &error)) {
+    std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+    return false;
   }
-  if (args.self_check || args.pose_refine) {
-    if (!k.valid()) {
-      std::fprintf(stderr,
-                   "dvo_run: %s needs the camera intrinsics: --intrinsics FILE ('fx fy cx cy width "
-                   "height') or --fx --fy [--cx --cy] at the input resolution\n",
-                   args.self_check ? "--self-check" : "--pose-refine");
-      return 1;
-    }
-    const dvo::tools::Intrinsics km = dvo::tools::scale_intrinsics(k, info.width, info.height);
-    options.self_check = args.self_check ? 1 : 0;
-    options.pose_refine = args.pose_refine ? 1 : 0;
-    options.fx = static_cast<float>(km.fx);
-    options.fy = static_cast<float>(km.fy);
-    options.cx = static_cast<float>(km.cx);
-    options.cy = static_cast<float>(km.cy);
+  *from = file;
+  return true;
+}
+
+bool start_session(const Args& args, const cv::Mat& frame, const Intrinsics& k, ModelSession* session) {
+  SessionSettings s;
+  s.threads = args.threads;
+  s.input_width = frame.cols;
+  s.input_height = frame.rows;
+  s.pixel_format = DVO_PIXEL_BGR8;  // OpenCV's order; the session swaps channels itself
+  s.self_check = args.self_check;
+  s.pose_refine = args.pose_refine;
+  s.intrinsics = k;
+  s.intrinsics_hint =
+      ": --intrinsics FILE ('fx fy cx cy width height') or --fx --fy [--cx --cy] at the input resolution";
+  return session->start_session(s);
+}
+
+void print_session(const Args& args, const ModelSession& session, const cv::Mat& frame, const std::string& k_from) {
+  const dvo_model_info& info = session.info();
+  const dvo_session_options& o = session.options();
+  std::fprintf(stderr,
+               "dvo_run: model %s (%s) %dx%d, frames %dx%d, %d threads, arena %.2f MiB (lower bound %.2f MiB)\n",
+               info.name, info.variant, info.width, info.height, frame.cols, frame.rows, o.num_threads,
+               session.arena().arena_bytes / 1048576.0, session.arena().lower_bound_bytes / 1048576.0);
+  if (!args.self_check && !args.pose_refine) return;
+  const char* what = args.self_check ? (args.pose_refine ? "self-check and pose refinement" : "self-check")
+                                     : "pose refinement";
+  std::fprintf(stderr, "dvo_run: %s on, intrinsics from %s: fx %.2f fy %.2f cx %.2f cy %.2f at %dx%d\n", what,
+               k_from.c_str(), o.fx, o.fy, o.cx, o.cy, info.width, info.height);
+}
+
+// Where a frame goes besides depth/ and preview/: the preview video, the live window and
+// self_check.txt (with the mean quality it reports at the end).
+class FrameSinks {
+ public:
+  ~FrameSinks() { close(); }
+
+  bool open(const Args& args, const dvo_model_info& info, double source_fps) {
+    show_ = args.show;
+    return open_video(args.preview_video, info, source_fps > 0 ? source_fps : 30.0) && open_window() &&
+           (!args.self_check || open_quality_file(fs::path(args.out) / "self_check.txt"));
   }
 
-  dvo_arena_info arena;
-  if (!check(dvo_session_arena_size(model, &options, &arena), "sizing the arena")) return 1;
-  dvo_session* session = nullptr;
-  if (!check(dvo_session_create(model, &options, &session), "creating the session")) return 1;
-  if (!args.quiet) {
-    std::fprintf(stderr,
-                 "dvo_run: model %s (%s) %dx%d, frames %dx%d, %d threads, arena %.2f MiB (lower bound %.2f MiB)\n",
-                 info.name, info.variant, info.width, info.height, frame.cols, frame.rows, options.num_threads,
-                 arena.arena_bytes / 1048576.0, arena.lower_bound_bytes / 1048576.0);
-    if (args.self_check || args.pose_refine)
-      std::fprintf(stderr, "dvo_run: %s%s on, intrinsics from %s: fx %.2f fy %.2f cx %.2f cy %.2f at %dx%d\n",
-                   args.self_check ? "self-check" : "", args.self_check && args.pose_refine ? " and pose refinement"
-                   : (args.pose_refine ? "pose refinement" : ""), k_source.c_str(), options.fx, options.fy, options.cx, options.cy, info.width, info.height);
-  }
-
-  cv::VideoWriter video;
-  if (!args.preview_video.empty()) {
-    std::string codec;
-    const int fourcc = fourcc_for(args.preview_video, &codec);
-    const double fps = source.fps() > 0 ? source.fps() : 30.0;
-    video.open(args.preview_video, fourcc, fps, cv::Size(3 * info.width, info.height));
-    if (!video.isOpened()) {
-      std::fprintf(stderr,
-                   "dvo_run: cannot write the preview video '%s' with codec %s (OpenCV's Debian build writes MJPG in "
-                   ".avi: try --preview-video out.avi)\n",
-                   args.preview_video.c_str(), codec.c_str());
-      return 1;
+  // Sets g_stop when q or Esc is pressed in the window.
+  void write(long index, double stamp, const cv::Mat& frame, const dvo_frame_result& r, const cv::Mat& colour) {
+    if (quality_file_) {
+      std::fprintf(quality_file_, "%ld %.6f %.6f\n", index, stamp, r.quality);
+      if (r.quality >= 0) {
+        quality_sum_ += r.quality;
+        ++quality_frames_;
+      }
     }
-  }
+    if (!video_.isOpened() && !show_) return;
+    const cv::Mat panel = side_by_side(frame, r, colour);
+    if (video_.isOpened()) video_.write(panel);
 #ifdef DVO_HAVE_HIGHGUI
-  const char* window = "dvo_run";
-  if (args.show) {
+    if (show_) {
+      cv::imshow(kWindow, panel);
+      const int key = cv::waitKey(1);
+      if (key == 'q' || key == 27) g_stop = true;
+    }
+#endif
+  }
+
+  void close() {
+    if (quality_file_) std::fclose(quality_file_);
+    quality_file_ = nullptr;
+    video_.release();
+  }
+
+  long quality_frames() const { return quality_frames_; }
+  double mean_quality() const { return quality_frames_ ? quality_sum_ / quality_frames_ : -1.0; }
+
+ private:
+  static constexpr const char* kWindow = "dvo_run";
+
+  bool open_video(const std::string& path, const dvo_model_info& info, double fps) {
+    if (path.empty()) return true;
+    std::string codec;
+    const int fourcc = fourcc_for(path, &codec);
+    video_.open(path, fourcc, fps, cv::Size(3 * info.width, info.height));
+    if (video_.isOpened()) return true;
+    std::fprintf(stderr,
+                 "dvo_run: cannot write the preview video '%s' with codec %s (OpenCV's Debian build writes MJPG in "
+                 ".avi: try --preview-video out.avi)\n",
+                 path.c_str(), codec.c_str());
+    return false;
+  }
+
+  bool open_window() {
+#ifdef DVO_HAVE_HIGHGUI
+    if (!show_) return true;
     try {
-      cv::namedWindow(window, cv::WINDOW_AUTOSIZE);
+      cv::namedWindow(kWindow, cv::WINDOW_AUTOSIZE);
     } catch (const cv::Exception& e) {
       std::fprintf(stderr, "dvo_run: --show: cannot open a window: %s\n", e.what());
-      return 1;
+      return false;
     }
-  }
 #endif
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-
-  FILE* quality_file = nullptr;
-  if (args.self_check) {
-    quality_file = std::fopen((out / "self_check.txt").c_str(), "w");
-    if (!quality_file) {
-      std::fprintf(stderr, "dvo_run: cannot write %s\n", (out / "self_check.txt").c_str());
-      return 1;
-    }
-    std::fprintf(quality_file, "# frame timestamp quality (-1: first frame, nothing to check against)\n");
+    return true;
   }
 
-  dvo::tools::Trajectory trajectory;
+  bool open_quality_file(const fs::path& path) {
+    quality_file_ = std::fopen(path.c_str(), "w");
+    if (!quality_file_) {
+      std::fprintf(stderr, "dvo_run: cannot write %s\n", path.c_str());
+      return false;
+    }
+    std::fprintf(quality_file_, "# frame timestamp quality (-1: first frame, nothing to check against)\n");
+    return true;
+  }
+
+  bool show_ = false;
+  cv::VideoWriter video_;
+  FILE* quality_file_ = nullptr;
+  double quality_sum_ = 0;
+  long quality_frames_ = 0;
+};
+
+struct StreamTotals {
+  long frames = 0;
+  double total_ms = 0;
+};
+
+// From the first frame on, every frame through the session until the input ends, --max-frames,
+// a frame of another size, Ctrl-C or q / Esc. False when the runtime fails.
+bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double stamp, const ModelSession& session,
+                FrameSinks& sinks, Trajectory* trajectory, StreamTotals* totals) {
   const long size = source.size();
   const long total = args.max_frames >= 0 ? (size >= 0 ? std::min(args.max_frames, size) : args.max_frames) : size;
+  const dvo_session_options& o = session.options();
   Progress progress(!args.quiet, total);
-  double total_ms = 0, quality_sum = 0;
-  long count = 0, quality_frames = 0;
   do {
-    if (args.max_frames >= 0 && count >= args.max_frames) break;
+    if (args.max_frames >= 0 && totals->frames >= args.max_frames) break;
     if (g_stop) break;
     if (!frame.isContinuous()) frame = frame.clone();
-    if (frame.cols != options.input_width || frame.rows != options.input_height) {
-      std::fprintf(stderr, "dvo_run: frame %ld is %dx%d, the stream started at %dx%d; stopping\n", count, frame.cols,
-                   frame.rows, options.input_width, options.input_height);
+    if (frame.cols != o.input_width || frame.rows != o.input_height) {
+      std::fprintf(stderr, "dvo_run: frame %ld is %dx%d, the stream started at %dx%d; stopping\n", totals->frames,
+                   frame.cols, frame.rows, o.input_width, o.input_height);
       break;
     }
     const dvo_image image{frame.data, frame.cols, frame.rows, static_cast<int>(frame.step[0])};
     dvo_frame_result result;
     const auto t0 = std::chrono::steady_clock::now();
-    if (!check(dvo_session_push_frame(session, &image, &result), "push_frame")) return 1;
-    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    total_ms += ms;
-    trajectory.push(stamp, result.pose);
+    if (!check_status(kProgram, dvo_session_push_frame(session.session(), &image, &result), "push_frame")) return false;
+    const double ms_taken = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    totals->total_ms += ms_taken;
+    trajectory->push(stamp, result.pose);
     const cv::Mat colour = depth_colour(result);
-    write_outputs(out, count, result, colour);
-    if (quality_file) {
-      std::fprintf(quality_file, "%ld %.6f %.6f\n", count, stamp, result.quality);
-      if (result.quality >= 0) {
-        quality_sum += result.quality;
-        ++quality_frames;
-      }
-    }
-    if (video.isOpened() || args.show) {
-      const cv::Mat panel = side_by_side(frame, result, colour);
-      if (video.isOpened()) video.write(panel);
-#ifdef DVO_HAVE_HIGHGUI
-      if (args.show) {
-        cv::imshow(window, panel);
-        const int key = cv::waitKey(1);
-        if (key == 'q' || key == 27) g_stop = true;
-      }
-#endif
-    }
-    ++count;
-    progress.update(count, ms, total_ms / count, result.quality);
+    write_outputs(args.out, totals->frames, result, colour);
+    sinks.write(totals->frames, stamp, frame, result, colour);
+    ++totals->frames;
+    progress.update(totals->frames, ms_taken, totals->total_ms / totals->frames, result.quality);
   } while (!g_stop && source.next(&frame, &stamp));
   progress.finish();
-  if (g_stop && !args.quiet) std::fprintf(stderr, "dvo_run: stopped after %ld frames\n", count);
-  if (quality_file) std::fclose(quality_file);
-  video.release();
+  return true;
+}
 
-  const std::string traj = (out / "trajectory.txt").string();
+// The trajectory and the closing lines on stdout; the exit status.
+int finish(const Args& args, const Trajectory& trajectory, const StreamTotals& t, const FrameSinks& sinks) {
+  const std::string traj = (fs::path(args.out) / "trajectory.txt").string();
   if (!trajectory.write_tum(traj)) {
     std::fprintf(stderr, "dvo_run: cannot write %s\n", traj.c_str());
     return 1;
   }
   std::printf("dvo_run: %ld frames, mean %.2f ms/frame (%.1f fps); depth PNGs (x256) in %s/depth, previews in "
               "%s/preview, trajectory %s\n",
-              count, total_ms / std::max(1L, count), 1000.0 * count / std::max(1e-9, total_ms), args.out.c_str(),
-              args.out.c_str(), traj.c_str());
+              t.frames, t.total_ms / std::max(1L, t.frames), 1000.0 * t.frames / std::max(1e-9, t.total_ms),
+              args.out.c_str(), args.out.c_str(), traj.c_str());
   if (args.self_check)
     std::printf("dvo_run: self-check mean quality %.4f over %ld frames (%s/self_check.txt, %s/confidence)\n",
-                quality_frames ? quality_sum / quality_frames : -1.0, quality_frames, args.out.c_str(),
-                args.out.c_str());
+                sinks.mean_quality(), sinks.quality_frames(), args.out.c_str(), args.out.c_str());
   if (!args.preview_video.empty()) std::printf("dvo_run: preview video %s\n", args.preview_video.c_str());
-  dvo_session_destroy(session);
-  dvo_model_close(model);
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args args;
+  if (!parse_args(argc, argv, &args)) return 2;
+  if (!can_show(args)) return 1;
+  FrameSource source;
+  if (args.camera >= 0 ? !source.open_camera(args.camera) : !source.open(args.input)) return 1;
+  if (!create_output_folders(args)) return 1;
+
+  ModelSession session(kProgram);
+  if (!session.open_model(args.model)) return 1;
+  cv::Mat frame;
+  double stamp = 0;
+  if (!source.next(&frame, &stamp)) {
+    std::fprintf(stderr, "dvo_run: the input has no frames\n");
+    return 1;
+  }
+  Intrinsics k;
+  std::string k_from;
+  if (!find_intrinsics(args, source, frame, &k, &k_from) || !start_session(args, frame, k, &session)) return 1;
+  if (!args.quiet) print_session(args, session, frame, k_from);
+
+  FrameSinks sinks;
+  if (!sinks.open(args, session.info(), source.fps())) return 1;
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  Trajectory trajectory;
+  StreamTotals totals;
+  if (!run_stream(args, source, frame, stamp, session, sinks, &trajectory, &totals)) return 1;
+  if (g_stop && !args.quiet) std::fprintf(stderr, "dvo_run: stopped after %ld frames\n", totals.frames);
+  sinks.close();
+  return finish(args, trajectory, totals, sinks);
 }
