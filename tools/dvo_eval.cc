@@ -8,20 +8,20 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <map>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include <unistd.h>
 
+#include "common/args.h"
+#include "common/json.h"
+#include "common/session.h"
 #include "dataset.h"
 #include "dvo/dvo.h"
 #include "dvo/kernels/reference.h"
@@ -32,6 +32,10 @@ namespace fs = std::filesystem;
 using namespace dvo::tools;
 
 namespace {
+
+constexpr const char* kProgram = "dvo_eval";
+// Exit statuses: done, a file or a runtime call failed, bad arguments (--help included).
+constexpr int kDone = 0, kFailed = 1, kBadArguments = 2;
 
 struct Args {
   std::string model;
@@ -46,113 +50,42 @@ struct Args {
   int plot_frames = 4;
 };
 
-void usage() {
-  std::fprintf(
-      stderr,
-      "usage: dvo_eval --model M.dvo --input DIR [--dataset tum|bonn|kitti|nyu|ddad|folder] [options]\n"
-      "  data:    --split FILE (kitti)  --gt-depth DIR  --groundtruth TRAJ (TUM or KITTI format)\n"
-      "           --intrinsics FILE ('fx fy cx cy width height')  --depth-scale S (PNG value / S = m)\n"
-      "           --max-dt S (timestamp association, default 0.02)  --mode stream|pairs|single\n"
-      "  depth:   --min-depth M (default 0.001)  --max-depth M (default 10 indoor, 80 kitti, 200 ddad)\n"
-      "           --crop none|garg|eigen|nyu (default garg for kitti, nyu for nyu)  --no-median-scaling\n"
-      "  run:     --threads N  --max-frames N  --self-check (needs intrinsics)\n"
-      "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
-      "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
-      "  output:  --json FILE  --plots DIR [--plot-prefix P] [--plot-frames N]  --dump DIR  --quiet\n"
-      "docs/EVALUATION.md describes the layouts and every metric.\n");
-}
+constexpr const char* kUsage =
+    "usage: dvo_eval --model M.dvo --input DIR [--dataset tum|bonn|kitti|nyu|ddad|folder] [options]\n"
+    "  data:    --split FILE (kitti)  --gt-depth DIR  --groundtruth TRAJ (TUM or KITTI format)\n"
+    "           --intrinsics FILE ('fx fy cx cy width height')  --depth-scale S (PNG value / S = m)\n"
+    "           --max-dt S (timestamp association, default 0.02)  --mode stream|pairs|single\n"
+    "  depth:   --min-depth M (default 0.001)  --max-depth M (default 10 indoor, 80 kitti, 200 ddad)\n"
+    "           --crop none|garg|eigen|nyu (default garg for kitti, nyu for nyu)  --no-median-scaling\n"
+    "  run:     --threads N  --max-frames N  --self-check (needs intrinsics)\n"
+    "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
+    "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
+    "  output:  --json FILE  --plots DIR [--plot-prefix P] [--plot-frames N]  --dump DIR  --quiet\n"
+    "docs/EVALUATION.md describes the layouts and every metric.\n";
 
+// False (the usage printed: exit 2) for bad arguments and --help.
 bool parse_args(int argc, char** argv, Args* a) {
-  for (int i = 1; i < argc; ++i) {
-    const std::string k = argv[i];
-    auto next = [&](std::string* dst) {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "dvo_eval: %s needs a value\n", k.c_str());
-        return false;
-      }
-      *dst = argv[++i];
-      return true;
-    };
-    auto number = [&](double* dst) {
-      std::string v;
-      if (!next(&v)) return false;
-      char* end = nullptr;
-      *dst = std::strtod(v.c_str(), &end);
-      if (!end || *end) {
-        std::fprintf(stderr, "dvo_eval: %s: '%s' is not a number\n", k.c_str(), v.c_str());
-        return false;
-      }
-      return true;
-    };
-    double v = 0;
-    if (k == "--model") { if (!next(&a->model)) return false; }
-    else if (k == "--dataset") { if (!next(&a->data.dataset)) return false; }
-    else if (k == "--input") { if (!next(&a->data.input)) return false; }
-    else if (k == "--split") { if (!next(&a->data.split)) return false; }
-    else if (k == "--gt-depth") { if (!next(&a->data.gt_depth)) return false; }
-    else if (k == "--groundtruth") { if (!next(&a->data.groundtruth)) return false; }
-    else if (k == "--intrinsics") { if (!next(&a->data.intrinsics)) return false; }
-    else if (k == "--depth-scale") { if (!number(&a->data.depth_scale)) return false; }
-    else if (k == "--max-dt") { if (!number(&a->data.max_dt)) return false; }
-    else if (k == "--mode") { if (!next(&a->mode)) return false; }
-    else if (k == "--min-depth") { if (!number(&a->min_depth)) return false; }
-    else if (k == "--max-depth") { if (!number(&a->max_depth)) return false; }
-    else if (k == "--crop") { if (!next(&a->crop)) return false; }
-    else if (k == "--no-median-scaling") a->median_scaling = false;
-    else if (k == "--threads") { if (!number(&v)) return false; a->threads = static_cast<int>(v); }
-    else if (k == "--max-frames") { if (!number(&v)) return false; a->max_frames = static_cast<long>(v); }
-    else if (k == "--self-check") a->self_check = true;
-    else if (k == "--pose-refine") a->pose_refine = true;
-    else if (k == "--self-check-oracle") a->oracle = true;
-    else if (k == "--json") { if (!next(&a->json)) return false; }
-    else if (k == "--plots") { if (!next(&a->plots)) return false; }
-    else if (k == "--plot-prefix") { if (!next(&a->plot_prefix)) return false; }
-    else if (k == "--plot-frames") { if (!number(&v)) return false; a->plot_frames = static_cast<int>(v); }
-    else if (k == "--dump") { if (!next(&a->dump)) return false; }
-    else if (k == "--quiet") a->quiet = true;
-    else if (k == "-h" || k == "--help") return false;
-    else {
-      std::fprintf(stderr, "dvo_eval: unknown option %s\n", k.c_str());
-      return false;
-    }
+  ArgParser p(kProgram, kUsage);
+  p.text("--model", &a->model).text("--dataset", &a->data.dataset).text("--input", &a->data.input);
+  p.text("--split", &a->data.split).text("--gt-depth", &a->data.gt_depth).text("--groundtruth", &a->data.groundtruth);
+  p.text("--intrinsics", &a->data.intrinsics).number("--depth-scale", &a->data.depth_scale);
+  p.number("--max-dt", &a->data.max_dt).text("--mode", &a->mode);
+  p.number("--min-depth", &a->min_depth).number("--max-depth", &a->max_depth).text("--crop", &a->crop);
+  p.flag("--no-median-scaling", &a->median_scaling, false);
+  p.number("--threads", &a->threads).number("--max-frames", &a->max_frames);
+  p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--self-check-oracle", &a->oracle);
+  p.text("--json", &a->json).text("--plots", &a->plots).text("--plot-prefix", &a->plot_prefix);
+  p.number("--plot-frames", &a->plot_frames).text("--dump", &a->dump).flag("--quiet", &a->quiet);
+  bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
+  if (ok && a->data.input.empty()) {
+    p.error("--input is required");
+    ok = false;
+  } else if (ok && a->model.empty() && !a->oracle) {
+    p.error("--model is required (unless only --self-check-oracle runs)");
+    ok = false;
   }
-  if (a->data.input.empty()) {
-    std::fprintf(stderr, "dvo_eval: --input is required\n");
-    return false;
-  }
-  if (a->model.empty() && !a->oracle) {
-    std::fprintf(stderr, "dvo_eval: --model is required (unless only --self-check-oracle runs)\n");
-    return false;
-  }
-  return true;
-}
-
-bool check(dvo_status s, const char* what) {
-  if (s == DVO_OK) return true;
-  std::fprintf(stderr, "dvo_eval: %s failed: %s (%s)\n", what, dvo_last_error(), dvo_status_name(s));
-  return false;
-}
-
-std::string fmt(double v) {
-  char b[64];
-  if (!std::isfinite(v)) return "null";
-  std::snprintf(b, sizeof(b), "%.17g", v);
-  return b;
-}
-
-std::string json_string(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') o += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      char b[8];
-      std::snprintf(b, sizeof(b), "\\u%04x", c);
-      o += b;
-      continue;
-    }
-    o += c;
-  }
-  return o + "\"";
+  if (!ok) p.print_usage();
+  return ok;
 }
 
 // A float32 [h][w] array in NumPy's .npy format (version 1.0, little endian, C order).
@@ -436,6 +369,78 @@ bool run_oracle(const Sequence& seq, long frames, std::vector<OracleFrame>* out,
   return true;
 }
 
+// ---- the run ----------------------------------------------------------------------------------
+
+// The sequence and how it is scored.
+struct Evaluation {
+  Sequence seq;
+  DepthParams dp;
+  long n_frames = 0;          // after --max-frames
+  std::vector<long> plot_at;  // the frames with a depth plot, ascending
+};
+
+// The crop, the depth range and the scaling: the flags, else the dataset's defaults.
+int depth_params(const Args& args, const std::string& dataset, DepthParams* dp) {
+  dp->min_depth = args.min_depth;
+  dp->max_depth = args.max_depth > 0 ? args.max_depth : default_max_depth(dataset);
+  dp->median_scaling = args.median_scaling;
+  if (!parse_crop(args.crop == "default" ? default_crop(dataset) : args.crop, &dp->crop)) {
+    std::fprintf(stderr, "dvo_eval: --crop must be none, garg, eigen or nyu\n");
+    return kBadArguments;
+  }
+  if (!(dp->min_depth > 0) || !(dp->max_depth > dp->min_depth)) {
+    std::fprintf(stderr, "dvo_eval: need 0 < --min-depth < --max-depth\n");
+    return kBadArguments;
+  }
+  return kDone;
+}
+
+bool create_output_folders(const Args& args) {
+  for (const std::string* dir : {&args.plots, &args.dump})
+    if (!dir->empty()) {
+      std::error_code ec;
+      fs::create_directories(*dir, ec);
+      if (ec) {
+        std::fprintf(stderr, "dvo_eval: cannot create %s: %s\n", dir->c_str(), ec.message().c_str());
+        return false;
+      }
+    }
+  return true;
+}
+
+// Which frames get a depth plot: evenly spread over those with ground-truth depth.
+std::vector<long> plot_frame_indices(const Args& args, const Sequence& seq, long n_frames) {
+  std::vector<long> with_depth, plot_at;
+  for (long i = 0; i < n_frames; ++i)
+    if (!seq.frames[i].gt_depth.empty()) with_depth.push_back(i);
+  if (args.plots.empty() || args.plot_frames <= 0 || with_depth.empty()) return plot_at;
+  const int np = std::min<int>(args.plot_frames, with_depth.size());
+  for (int k = 0; k < np; ++k) {
+    // frames 1.. rather than 0 in stream mode (frame 0 is decoded against itself)
+    const std::size_t j = np == 1 ? with_depth.size() / 2 : (with_depth.size() - 1) * (k + 1) / (np + 1) + 1;
+    plot_at.push_back(with_depth[std::min(j, with_depth.size() - 1)]);
+  }
+  return plot_at;
+}
+
+int prepare(const Args& args, Evaluation* ev) {
+  std::string error;
+  if (!load_sequence(args.data, &ev->seq, &error)) {
+    std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
+    return kFailed;
+  }
+  if (!args.mode.empty() && !parse_mode(args.mode, &ev->seq.mode)) {
+    std::fprintf(stderr, "dvo_eval: --mode must be stream, pairs or single\n");
+    return kBadArguments;
+  }
+  if (const int rc = depth_params(args, ev->seq.dataset, &ev->dp)) return rc;
+  const long size = static_cast<long>(ev->seq.frames.size());
+  ev->n_frames = args.max_frames >= 0 ? std::min<long>(args.max_frames, size) : size;
+  if (!create_output_folders(args)) return kFailed;
+  ev->plot_at = plot_frame_indices(args, ev->seq, ev->n_frames);
+  return kDone;
+}
+
 struct FrameRecord {
   long index = 0;
   double stamp = 0;
@@ -447,429 +452,495 @@ struct FrameRecord {
   double ms = 0;
 };
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  Args args;
-  if (!parse_args(argc, argv, &args)) {
-    usage();
-    return 2;
-  }
-  Sequence seq;
-  std::string error;
-  if (!load_sequence(args.data, &seq, &error)) {
-    std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
-    return 1;
-  }
-  if (!args.mode.empty() && !parse_mode(args.mode, &seq.mode)) {
-    std::fprintf(stderr, "dvo_eval: --mode must be stream, pairs or single\n");
-    return 2;
-  }
-  DepthParams dp;
-  dp.min_depth = args.min_depth;
-  dp.max_depth = args.max_depth > 0 ? args.max_depth : default_max_depth(seq.dataset);
-  dp.median_scaling = args.median_scaling;
-  if (!parse_crop(args.crop == "default" ? default_crop(seq.dataset) : args.crop, &dp.crop)) {
-    std::fprintf(stderr, "dvo_eval: --crop must be none, garg, eigen or nyu\n");
-    return 2;
-  }
-  if (!(dp.min_depth > 0) || !(dp.max_depth > dp.min_depth)) {
-    std::fprintf(stderr, "dvo_eval: need 0 < --min-depth < --max-depth\n");
-    return 2;
-  }
-  const long n_frames = args.max_frames >= 0 ? std::min<long>(args.max_frames, seq.frames.size())
-                                             : static_cast<long>(seq.frames.size());
-  for (const std::string* dir : {&args.plots, &args.dump})
-    if (!dir->empty()) {
-      std::error_code ec;
-      fs::create_directories(*dir, ec);
-      if (ec) {
-        std::fprintf(stderr, "dvo_eval: cannot create %s: %s\n", dir->c_str(), ec.message().c_str());
-        return 1;
-      }
-    }
-
-  // Which frames get a depth plot: evenly spread over those with ground-truth depth.
-  std::vector<long> with_depth;
-  for (long i = 0; i < n_frames; ++i)
-    if (!seq.frames[i].gt_depth.empty()) with_depth.push_back(i);
-  std::vector<long> plot_at;
-  if (!args.plots.empty() && args.plot_frames > 0 && !with_depth.empty()) {
-    const int np = std::min<int>(args.plot_frames, with_depth.size());
-    for (int k = 0; k < np; ++k) {
-      // frames 1.. rather than 0 in stream mode (frame 0 is decoded against itself)
-      const std::size_t j = np == 1 ? with_depth.size() / 2 : (with_depth.size() - 1) * (k + 1) / (np + 1) + 1;
-      plot_at.push_back(with_depth[std::min(j, with_depth.size() - 1)]);
-    }
-  }
-
+// What the model gave over the sequence (empty without --model).
+struct StreamRun {
   std::vector<FrameRecord> records;
   std::vector<PlotFrame> plot_frames;
-  std::vector<std::array<float, 16>> relative;
+  std::vector<std::array<float, 16>> relative;  // T_prev_cur per frame, for --dump
   Trajectory trajectory;
   dvo_model_info info{};
   dvo_arena_info arena{};
   bool self_check_on = false;
-  Intrinsics model_k;
+  Intrinsics model_k;  // what the self-check got, at the model's resolution
   double total_ms = 0;
-  int session_w = 0, session_h = 0;
+  std::size_t next_plot = 0;  // into Evaluation::plot_at
+  double mean_ms() const { return records.empty() ? 0.0 : total_ms / records.size(); }
+};
 
-  if (!args.model.empty()) {
-    dvo_model* model = nullptr;
-    if (!check(dvo_model_open_file(args.model.c_str(), &model), "opening the model")) return 1;
-    dvo_model_get_info(model, &info);
-    const cv::Mat first = cv::imread(seq.frames[0].image, cv::IMREAD_COLOR);
-    if (first.empty()) {
-      std::fprintf(stderr, "dvo_eval: cannot read %s\n", seq.frames[0].image.c_str());
-      return 1;
+// The sequence's images as the session takes them: BGR, at the first frame's size.
+class FrameReader {
+ public:
+  bool start(const std::string& first) {
+    const cv::Mat img = cv::imread(first, cv::IMREAD_COLOR);
+    if (img.empty()) {
+      std::fprintf(stderr, "dvo_eval: cannot read %s\n", first.c_str());
+      return false;
     }
-    session_w = first.cols;
-    session_h = first.rows;
-    dvo_session_options o = dvo_session_default_options();
-    o.num_threads = args.threads;
-    o.input_width = session_w;
-    o.input_height = session_h;
-    o.pixel_format = DVO_PIXEL_BGR8;
-    if (args.self_check || args.pose_refine) {
-      if (!seq.intrinsics.valid()) {
-        std::fprintf(stderr,
-                     "dvo_eval: %s needs the camera intrinsics (--intrinsics FILE 'fx fy cx cy width "
-                     "height', or intrinsics.txt in the sequence folder)\n",
-                     args.self_check ? "--self-check" : "--pose-refine");
-        return 1;
-      }
-      Intrinsics k = seq.intrinsics;
-      if (k.width <= 0) {
-        k.width = session_w;
-        k.height = session_h;
-      }
-      model_k = scale_intrinsics(k, info.width, info.height);
-      o.self_check = args.self_check ? 1 : 0;
-      o.pose_refine = args.pose_refine ? 1 : 0;
-      o.fx = static_cast<float>(model_k.fx);
-      o.fy = static_cast<float>(model_k.fy);
-      o.cx = static_cast<float>(model_k.cx);
-      o.cy = static_cast<float>(model_k.cy);
-      self_check_on = args.self_check;
-    }
-    if (!check(dvo_session_arena_size(model, &o, &arena), "sizing the arena")) return 1;
-    dvo_session* session = nullptr;
-    if (!check(dvo_session_create(model, &o, &session), "creating the session")) return 1;
-    if (!args.quiet)
-      std::fprintf(stderr, "dvo_eval: %s (%s) %dx%d on %s (%s, %ld frames, %s mode)%s%s\n", info.name, info.variant,
-                   info.width, info.height, args.data.input.c_str(), seq.dataset.c_str(), n_frames,
-                   mode_name(seq.mode), self_check_on ? ", self-check on" : "", args.pose_refine ? ", pose refinement on" : "");
-
-    auto load = [&](const std::string& path, cv::Mat* img) {
-      *img = cv::imread(path, cv::IMREAD_COLOR);
-      if (img->empty()) {
-        std::fprintf(stderr, "dvo_eval: cannot read %s\n", path.c_str());
-        return false;
-      }
-      if (img->cols != session_w || img->rows != session_h) {
-        cv::Mat r;
-        cv::resize(*img, r, cv::Size(session_w, session_h), 0, 0, cv::INTER_LINEAR);
-        *img = r;
-      }
-      if (!img->isContinuous()) *img = img->clone();
-      return true;
-    };
-    auto push = [&](const cv::Mat& img, dvo_frame_result* r) {
-      const dvo_image image{img.data, img.cols, img.rows, static_cast<int>(img.step[0])};
-      return check(dvo_session_push_frame(session, &image, r), "push_frame");
-    };
-
-    std::size_t next_plot = 0;
-    const bool progress = !args.quiet && isatty(fileno(stderr));
-    for (long i = 0; i < n_frames; ++i) {
-      const Frame& f = seq.frames[i];
-      cv::Mat img;
-      if (!load(f.image, &img)) return 1;
-      dvo_frame_result r;
-      const auto t0 = std::chrono::steady_clock::now();
-      if (seq.mode != Mode::Stream) {
-        dvo_session_reset(session);
-        if (seq.mode == Mode::Pairs && !f.prev_image.empty()) {
-          cv::Mat prev;
-          if (!load(f.prev_image, &prev) || !push(prev, &r)) return 1;
-        }
-      }
-      if (!push(img, &r)) return 1;
-      FrameRecord rec;
-      rec.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      total_ms += rec.ms;
-      rec.index = i;
-      rec.stamp = f.stamp;
-      rec.quality = r.quality;
-      std::array<float, 16> rel;
-      std::copy(r.pose, r.pose + 16, rel.begin());
-      relative.push_back(rel);
-      trajectory.push(f.stamp, r.pose);
-
-      if (!f.gt_depth.empty()) {
-        cv::Mat gt;
-        if (!read_depth_png(f.gt_depth, seq.depth_scale, &gt, &error)) {
-          std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
-          return 1;
-        }
-        const cv::Mat pred_model(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
-                                 std::size_t(r.depth_stride) * sizeof(float));
-        cv::Mat pred = resize_depth(pred_model, gt.cols, gt.rows);
-        rec.has_depth =
-            depth_metrics(pred.ptr<float>(), gt.ptr<float>(), gt.cols, gt.rows, dp, &rec.depth, &rec.scale, &rec.valid);
-        if (!args.dump.empty()) {
-          char name[64];
-          std::snprintf(name, sizeof(name), "pred_%06ld.npy", i);
-          bool ok = write_npy((fs::path(args.dump) / name).string(), pred);
-          std::snprintf(name, sizeof(name), "gt_%06ld.npy", i);
-          ok = ok && write_npy((fs::path(args.dump) / name).string(), gt);
-          if (!ok) {
-            std::fprintf(stderr, "dvo_eval: cannot write into %s\n", args.dump.c_str());
-            return 1;
-          }
-        }
-        if (next_plot < plot_at.size() && plot_at[next_plot] == i) {
-          while (next_plot < plot_at.size() && plot_at[next_plot] == i) ++next_plot;
-          if (rec.has_depth) {
-            PlotFrame pf;
-            pf.index = i;
-            cv::resize(img, pf.image, gt.size(), 0, 0, cv::INTER_AREA);
-            pf.gt = gt;
-            pf.pred_scaled = pred * rec.scale;
-            pf.pred_scaled = cv::min(cv::max(pf.pred_scaled, dp.min_depth), dp.max_depth);
-            pf.abs_rel = rec.depth.abs_rel;
-            if (r.confidence)
-              cv::Mat(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.confidence),
-                      std::size_t(r.depth_stride) * sizeof(float))
-                  .copyTo(pf.confidence);
-            plot_frames.push_back(pf);
-          }
-        }
-      }
-      records.push_back(rec);
-      if (progress) std::fprintf(stderr, "\rdvo_eval: frame %ld/%ld  %.1f ms   ", i + 1, n_frames, rec.ms);
-    }
-    if (progress) std::fprintf(stderr, "\n");
-    dvo_session_destroy(session);
-    dvo_model_close(model);
+    width_ = img.cols;
+    height_ = img.rows;
+    return true;
   }
 
-  // ---- aggregate ------------------------------------------------------------------------------
+  bool read(const std::string& path, cv::Mat* img) const {
+    *img = cv::imread(path, cv::IMREAD_COLOR);
+    if (img->empty()) {
+      std::fprintf(stderr, "dvo_eval: cannot read %s\n", path.c_str());
+      return false;
+    }
+    if (img->cols != width_ || img->rows != height_) {
+      cv::Mat r;
+      cv::resize(*img, r, cv::Size(width_, height_), 0, 0, cv::INTER_LINEAR);
+      *img = r;
+    }
+    if (!img->isContinuous()) *img = img->clone();
+    return true;
+  }
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+
+ private:
+  int width_ = 0, height_ = 0;
+};
+
+bool start_session(const Args& args, const Sequence& seq, const FrameReader& reader, ModelSession* session) {
+  SessionSettings s;
+  s.threads = args.threads;
+  s.input_width = reader.width();
+  s.input_height = reader.height();
+  s.pixel_format = DVO_PIXEL_BGR8;
+  s.self_check = args.self_check;
+  s.pose_refine = args.pose_refine;
+  s.intrinsics = seq.intrinsics;
+  s.intrinsics_hint = " (--intrinsics FILE 'fx fy cx cy width height', or intrinsics.txt in the sequence folder)";
+  return session->start_session(s);
+}
+
+bool push(const ModelSession& session, const cv::Mat& img, dvo_frame_result* r) {
+  const dvo_image image{img.data, img.cols, img.rows, static_cast<int>(img.step[0])};
+  return check_status(kProgram, dvo_session_push_frame(session.session(), &image, r), "push_frame");
+}
+
+// A frame through the session as the mode wants it: next in the stream, or after a reset alone
+// (single) or after the frame before it (pairs). *ms: the time it took, reading `prev` included.
+bool push_in_mode(const ModelSession& session, const FrameReader& reader, Mode mode, const Frame& f,
+                  const cv::Mat& img, dvo_frame_result* r, double* ms) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (mode != Mode::Stream) {
+    dvo_session_reset(session.session());
+    if (mode == Mode::Pairs && !f.prev_image.empty()) {
+      cv::Mat prev;
+      if (!reader.read(f.prev_image, &prev) || !push(session, prev, r)) return false;
+    }
+  }
+  if (!push(session, img, r)) return false;
+  *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return true;
+}
+
+// The prediction and the ground truth of frame i as .npy files in the --dump folder.
+bool dump_depth(const std::string& dir, long i, const cv::Mat& pred, const cv::Mat& gt) {
+  char name[64];
+  std::snprintf(name, sizeof(name), "pred_%06ld.npy", i);
+  bool ok = write_npy((fs::path(dir) / name).string(), pred);
+  std::snprintf(name, sizeof(name), "gt_%06ld.npy", i);
+  ok = ok && write_npy((fs::path(dir) / name).string(), gt);
+  if (!ok) std::fprintf(stderr, "dvo_eval: cannot write into %s\n", dir.c_str());
+  return ok;
+}
+
+PlotFrame plot_frame(long i, const cv::Mat& img, const cv::Mat& gt, const cv::Mat& pred, const FrameRecord& rec,
+                     const DepthParams& dp, const dvo_frame_result& r) {
+  PlotFrame pf;
+  pf.index = i;
+  cv::resize(img, pf.image, gt.size(), 0, 0, cv::INTER_AREA);
+  pf.gt = gt;
+  pf.pred_scaled = pred * rec.scale;
+  pf.pred_scaled = cv::min(cv::max(pf.pred_scaled, dp.min_depth), dp.max_depth);
+  pf.abs_rel = rec.depth.abs_rel;
+  if (r.confidence)
+    cv::Mat(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.confidence),
+            std::size_t(r.depth_stride) * sizeof(float))
+        .copyTo(pf.confidence);
+  return pf;
+}
+
+// Frame i's depth against its ground truth: the metrics into *rec, the arrays for --dump, the
+// plot when i is one of Evaluation::plot_at. False when a file fails.
+bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv::Mat& img, const dvo_frame_result& r,
+                       FrameRecord* rec, StreamRun* run) {
+  cv::Mat gt;
+  std::string error;
+  if (!read_depth_png(ev.seq.frames[i].gt_depth, ev.seq.depth_scale, &gt, &error)) {
+    std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
+    return false;
+  }
+  const cv::Mat pred_model(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
+                           std::size_t(r.depth_stride) * sizeof(float));
+  const cv::Mat pred = resize_depth(pred_model, gt.cols, gt.rows);
+  rec->has_depth =
+      depth_metrics(pred.ptr<float>(), gt.ptr<float>(), gt.cols, gt.rows, ev.dp, &rec->depth, &rec->scale, &rec->valid);
+  if (!args.dump.empty() && !dump_depth(args.dump, i, pred, gt)) return false;
+  const std::vector<long>& at = ev.plot_at;
+  if (run->next_plot < at.size() && at[run->next_plot] == i) {
+    while (run->next_plot < at.size() && at[run->next_plot] == i) ++run->next_plot;
+    if (rec->has_depth) run->plot_frames.push_back(plot_frame(i, img, gt, pred, *rec, ev.dp, r));
+  }
+  return true;
+}
+
+bool run_frame(const Args& args, const Evaluation& ev, const ModelSession& session, const FrameReader& reader, long i,
+               StreamRun* run) {
+  const Frame& f = ev.seq.frames[i];
+  cv::Mat img;
+  if (!reader.read(f.image, &img)) return false;
+  dvo_frame_result r;
+  FrameRecord rec;
+  if (!push_in_mode(session, reader, ev.seq.mode, f, img, &r, &rec.ms)) return false;
+  run->total_ms += rec.ms;
+  rec.index = i;
+  rec.stamp = f.stamp;
+  rec.quality = r.quality;
+  std::array<float, 16> rel;
+  std::copy(r.pose, r.pose + 16, rel.begin());
+  run->relative.push_back(rel);
+  run->trajectory.push(f.stamp, r.pose);
+  if (!f.gt_depth.empty() && !score_frame_depth(args, ev, i, img, r, &rec, run)) return false;
+  run->records.push_back(rec);
+  return true;
+}
+
+// The model over the first n_frames frames.
+bool run_model(const Args& args, const Evaluation& ev, StreamRun* run) {
+  ModelSession session(kProgram);
+  FrameReader reader;
+  if (!session.open_model(args.model) || !reader.start(ev.seq.frames[0].image) ||
+      !start_session(args, ev.seq, reader, &session))
+    return false;
+  run->info = session.info();
+  run->arena = session.arena();
+  run->self_check_on = args.self_check;
+  run->model_k = session.model_intrinsics();
+  const dvo_model_info& info = run->info;
+  if (!args.quiet)
+    std::fprintf(stderr, "dvo_eval: %s (%s) %dx%d on %s (%s, %ld frames, %s mode)%s%s\n", info.name, info.variant,
+                 info.width, info.height, args.data.input.c_str(), ev.seq.dataset.c_str(), ev.n_frames,
+                 mode_name(ev.seq.mode), run->self_check_on ? ", self-check on" : "",
+                 args.pose_refine ? ", pose refinement on" : "");
+  const bool progress = !args.quiet && isatty(fileno(stderr));
+  for (long i = 0; i < ev.n_frames; ++i) {
+    if (!run_frame(args, ev, session, reader, i, run)) return false;
+    if (progress)
+      std::fprintf(stderr, "\rdvo_eval: frame %ld/%ld  %.1f ms   ", i + 1, ev.n_frames, run->records.back().ms);
+  }
+  if (progress) std::fprintf(stderr, "\n");
+  return true;
+}
+
+// ---- scores -----------------------------------------------------------------------------------
+
+struct Scores {
   std::vector<DepthMetrics> per_image;
   double scale_sum = 0;
-  for (const FrameRecord& r : records)
-    if (r.has_depth) {
-      per_image.push_back(r.depth);
-      scale_sum += r.scale;
-    }
-  const DepthMetrics depth = mean_depth_metrics(per_image);
-
+  DepthMetrics depth;  // the mean over per_image
   OdometryMetrics odo;
   bool have_odo = false;
-  if (!records.empty() && seq.mode == Mode::Stream) {
-    std::vector<Mat4> est, gt;
-    for (std::size_t i = 0; i < records.size(); ++i)
-      if (seq.frames[i].gt_pose >= 0) {
-        est.push_back(trajectory.poses()[i]);
-        gt.push_back(seq.gt_poses[seq.frames[i].gt_pose]);
-      }
-    have_odo = odometry_metrics(est, gt, &odo);
-  }
-
-  std::vector<std::pair<long, double>> quality;
+  std::vector<std::pair<long, double>> quality;  // (frame, the model's self-check quality)
   double q_sum = 0, q_min = 1e30;
-  for (const FrameRecord& r : records)
-    if (r.quality >= 0) {
-      quality.push_back({r.index, r.quality});
-      q_sum += r.quality;
-      q_min = std::min<double>(q_min, r.quality);
-    }
   std::vector<OracleFrame> oracle;
-  if (args.oracle && !run_oracle(seq, n_frames, &oracle, &error)) {
-    std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
-    return 1;
-  }
   double o_sum = 0;
-  for (const OracleFrame& o : oracle) o_sum += o.score.quality;
+};
 
-  // ---- markdown ---------------------------------------------------------------------------------
+void score_depth(const StreamRun& run, Scores* s) {
+  for (const FrameRecord& r : run.records)
+    if (r.has_depth) {
+      s->per_image.push_back(r.depth);
+      s->scale_sum += r.scale;
+    }
+  s->depth = mean_depth_metrics(s->per_image);
+}
+
+// Stream mode only: the other modes reset the session, so their poses do not chain.
+void score_odometry(const Sequence& seq, const StreamRun& run, Scores* s) {
+  if (run.records.empty() || seq.mode != Mode::Stream) return;
+  std::vector<Mat4> est, gt;
+  for (std::size_t i = 0; i < run.records.size(); ++i)
+    if (seq.frames[i].gt_pose >= 0) {
+      est.push_back(run.trajectory.poses()[i]);
+      gt.push_back(seq.gt_poses[seq.frames[i].gt_pose]);
+    }
+  s->have_odo = odometry_metrics(est, gt, &s->odo);
+}
+
+void score_self_check(const StreamRun& run, Scores* s) {
+  for (const FrameRecord& r : run.records)
+    if (r.quality >= 0) {
+      s->quality.push_back({r.index, r.quality});
+      s->q_sum += r.quality;
+      s->q_min = std::min<double>(s->q_min, r.quality);
+    }
+}
+
+bool score(const Args& args, const Evaluation& ev, const StreamRun& run, Scores* s) {
+  score_depth(run, s);
+  score_odometry(ev.seq, run, s);
+  score_self_check(run, s);
+  std::string error;
+  if (args.oracle && !run_oracle(ev.seq, ev.n_frames, &s->oracle, &error)) {
+    std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
+    return false;
+  }
+  for (const OracleFrame& o : s->oracle) s->o_sum += o.score.quality;
+  return true;
+}
+
+// ---- the markdown report ----------------------------------------------------------------------
+
+void print_depth_table(const Args& args, const DepthParams& dp, const Scores& s) {
+  const DepthMetrics& d = s.depth;
+  std::printf("| depth: %zu images, %s, %g < gt < %g m, crop %s | AbsRel | SqRel | RMSE | RMSE log | d<1.25 | "
+              "d<1.25^2 | d<1.25^3 |\n|---|---|---|---|---|---|---|---|\n",
+              s.per_image.size(), dp.median_scaling ? "median-scaled" : "unscaled", dp.min_depth, dp.max_depth,
+              crop_name(dp.crop));
+  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f |\n\n",
+              args.model.empty() ? "" : fs::path(args.model).stem().c_str(), d.abs_rel, d.sq_rel, d.rmse, d.rmse_log,
+              d.a1, d.a2, d.a3);
+}
+
+void print_odometry_table(const Args& args, const OdometryMetrics& odo) {
+  std::printf("| odometry: %d poses, Sim(3)-aligned | ATE RMSE (m) | RPE trans RMSE (m) | RPE rot RMSE (deg) | "
+              "ground-plane trans (m) | ground-plane rot (deg) | scale |\n|---|---|---|---|---|---|---|\n",
+              odo.poses);
+  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4g |\n\n",
+              args.model.empty() ? "" : fs::path(args.model).stem().c_str(), odo.ate_rmse, odo.rpe_trans_rmse,
+              odo.rpe_rot_rmse_deg, odo.ground_trans_mean, odo.ground_rot_mean_deg, odo.scale);
+}
+
+void print_self_check_table(const Scores& s) {
+  std::printf("| self-check | frames | mean quality | min quality |\n|---|---|---|---|\n");
+  if (!s.quality.empty())
+    std::printf("| model depth and pose | %zu | %.4f | %.4f |\n", s.quality.size(), s.q_sum / s.quality.size(),
+                s.q_min);
+  if (!s.oracle.empty()) {
+    double m = 1e30;
+    for (const OracleFrame& o : s.oracle) m = std::min<double>(m, o.score.quality);
+    std::printf("| ground-truth depth and pose | %zu | %.4f | %.4f |\n", s.oracle.size(), s.o_sum / s.oracle.size(), m);
+  }
+  std::printf("\n");
+}
+
+void print_markdown(const Args& args, const Evaluation& ev, const StreamRun& run, const Scores& s) {
+  const dvo_model_info& info = run.info;
   std::printf("## dvo_eval: %s on %s\n\n", args.model.empty() ? "(no model)" : fs::path(args.model).filename().c_str(),
               args.data.input.c_str());
-  std::printf("dataset %s, %ld frames, %s mode", seq.dataset.c_str(), n_frames, mode_name(seq.mode));
+  std::printf("dataset %s, %ld frames, %s mode", ev.seq.dataset.c_str(), ev.n_frames, mode_name(ev.seq.mode));
   if (!args.model.empty())
     std::printf(", model %s (%s) at %dx%d, %d threads, %.1f ms/frame", info.name, info.variant, info.width, info.height,
-                args.threads, records.empty() ? 0.0 : total_ms / records.size());
+                args.threads, run.mean_ms());
   std::printf("\n\n");
-  if (!per_image.empty()) {
-    std::printf("| depth: %zu images, %s, %g < gt < %g m, crop %s | AbsRel | SqRel | RMSE | RMSE log | d<1.25 | "
-                "d<1.25^2 | d<1.25^3 |\n|---|---|---|---|---|---|---|---|\n",
-                per_image.size(), dp.median_scaling ? "median-scaled" : "unscaled", dp.min_depth, dp.max_depth,
-                crop_name(dp.crop));
-    std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f |\n\n",
-                args.model.empty() ? "" : fs::path(args.model).stem().c_str(), depth.abs_rel, depth.sq_rel, depth.rmse,
-                depth.rmse_log, depth.a1, depth.a2, depth.a3);
-  }
-  if (have_odo) {
-    std::printf("| odometry: %d poses, Sim(3)-aligned | ATE RMSE (m) | RPE trans RMSE (m) | RPE rot RMSE (deg) | "
-                "ground-plane trans (m) | ground-plane rot (deg) | scale |\n|---|---|---|---|---|---|---|\n",
-                odo.poses);
-    std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4g |\n\n",
-                args.model.empty() ? "" : fs::path(args.model).stem().c_str(), odo.ate_rmse, odo.rpe_trans_rmse,
-                odo.rpe_rot_rmse_deg, odo.ground_trans_mean, odo.ground_rot_mean_deg, odo.scale);
-  }
-  if (!quality.empty() || !oracle.empty()) {
-    std::printf("| self-check | frames | mean quality | min quality |\n|---|---|---|---|\n");
-    if (!quality.empty())
-      std::printf("| model depth and pose | %zu | %.4f | %.4f |\n", quality.size(), q_sum / quality.size(), q_min);
-    if (!oracle.empty()) {
-      double m = 1e30;
-      for (const OracleFrame& o : oracle) m = std::min<double>(m, o.score.quality);
-      std::printf("| ground-truth depth and pose | %zu | %.4f | %.4f |\n", oracle.size(), o_sum / oracle.size(), m);
-    }
-    std::printf("\n");
-  }
-  if (self_check_on && quality.empty()) std::printf("self-check: no frame had a previous frame (%s mode)\n\n",
-                                                    mode_name(seq.mode));
+  if (!s.per_image.empty()) print_depth_table(args, ev.dp, s);
+  if (s.have_odo) print_odometry_table(args, s.odo);
+  if (!s.quality.empty() || !s.oracle.empty()) print_self_check_table(s);
+  if (run.self_check_on && s.quality.empty())
+    std::printf("self-check: no frame had a previous frame (%s mode)\n\n", mode_name(ev.seq.mode));
+}
 
-  // ---- JSON -------------------------------------------------------------------------------------
-  if (!args.json.empty()) {
-    std::ostringstream j;
-    j << "{\n  \"model\": " << json_string(args.model) << ",\n  \"input\": " << json_string(args.data.input)
-      << ",\n  \"dataset\": " << json_string(seq.dataset) << ",\n  \"mode\": " << json_string(mode_name(seq.mode))
-      << ",\n  \"frames\": " << n_frames << ",\n";
-    if (!args.model.empty())
-      j << "  \"model_info\": {\"name\": " << json_string(info.name) << ", \"variant\": " << json_string(info.variant)
-        << ", \"width\": " << info.width << ", \"height\": " << info.height << ", \"threads\": " << args.threads
-        << ", \"pose_refine\": " << (args.pose_refine ? "true" : "false") << ", \"arena_bytes\": " << arena.arena_bytes << ", \"mean_ms\": "
-        << fmt(records.empty() ? 0.0 : total_ms / records.size()) << "},\n";
-    j << "  \"depth\": {\"images\": " << per_image.size() << ", \"min_depth\": " << fmt(dp.min_depth)
-      << ", \"max_depth\": " << fmt(dp.max_depth) << ", \"crop\": " << json_string(crop_name(dp.crop))
-      << ", \"median_scaling\": " << (dp.median_scaling ? "true" : "false");
-    if (!per_image.empty()) {
-      for (int k = 0; k < kNumDepthMetrics; ++k) j << ", \"" << kDepthMetricNames[k] << "\": " << fmt(depth_metric(depth, k));
-      j << ", \"median_scale_mean\": " << fmt(scale_sum / per_image.size());
-    }
-    j << "},\n  \"odometry\": ";
-    if (have_odo) {
-      j << "{\"poses\": " << odo.poses << ", \"pairs\": " << odo.pairs << ", \"scale\": " << fmt(odo.scale)
-        << ", \"ate_rmse\": " << fmt(odo.ate_rmse) << ", \"ate_mean\": " << fmt(odo.ate_mean)
-        << ", \"ate_median\": " << fmt(odo.ate_median) << ", \"rpe_trans_rmse\": " << fmt(odo.rpe_trans_rmse)
-        << ", \"rpe_trans_mean\": " << fmt(odo.rpe_trans_mean) << ", \"rpe_rot_rmse_deg\": " << fmt(odo.rpe_rot_rmse_deg)
-        << ", \"rpe_rot_mean_deg\": " << fmt(odo.rpe_rot_mean_deg)
-        << ", \"ground_scale\": " << fmt(odo.ground_scale) << ", \"ground_trans_mean\": " << fmt(odo.ground_trans_mean)
-        << ", \"ground_rot_mean_deg\": " << fmt(odo.ground_rot_mean_deg) << "}";
-    } else {
-      j << "null";
-    }
-    j << ",\n  \"self_check\": ";
-    if (self_check_on) {
-      j << "{\"fx\": " << fmt(model_k.fx) << ", \"fy\": " << fmt(model_k.fy) << ", \"cx\": " << fmt(model_k.cx)
-        << ", \"cy\": " << fmt(model_k.cy) << ", \"frames\": " << quality.size()
-        << ", \"mean_quality\": " << fmt(quality.empty() ? NAN : q_sum / quality.size()) << "}";
-    } else {
-      j << "null";
-    }
-    j << ",\n  \"self_check_oracle\": ";
-    if (args.oracle) {
-      j << "{\"frames\": " << oracle.size() << ", \"mean_quality\": " << fmt(oracle.empty() ? NAN : o_sum / oracle.size())
-        << ", \"per_frame\": [";
-      for (std::size_t i = 0; i < oracle.size(); ++i)
-        j << (i ? ", " : "") << "{\"index\": " << oracle[i].index << ", \"quality\": " << fmt(oracle[i].score.quality)
-          << ", \"valid_fraction\": " << fmt(oracle[i].score.valid_fraction)
-          << ", \"photometric\": " << fmt(oracle[i].score.photometric) << ", \"ddiff\": " << fmt(oracle[i].score.ddiff)
-          << ", \"consistent_fraction\": " << fmt(oracle[i].score.consistent_fraction) << "}";
-      j << "]}";
-    } else {
-      j << "null";
-    }
-    j << ",\n  \"per_frame\": [\n";
-    for (std::size_t i = 0; i < records.size(); ++i) {
-      const FrameRecord& r = records[i];
-      j << "    {\"index\": " << r.index << ", \"stamp\": " << fmt(r.stamp) << ", \"ms\": " << fmt(r.ms)
-        << ", \"quality\": " << fmt(r.quality);
-      if (r.has_depth) {
-        j << ", \"scale\": " << fmt(r.scale) << ", \"valid_pixels\": " << r.valid;
-        for (int k = 0; k < kNumDepthMetrics; ++k) j << ", \"" << kDepthMetricNames[k] << "\": " << fmt(depth_metric(r.depth, k));
-      }
-      j << "}" << (i + 1 < records.size() ? ",\n" : "\n");
-    }
-    j << "  ]\n}\n";
-    std::ofstream out(args.json);
-    out << j.str();
-    if (!out) {
-      std::fprintf(stderr, "dvo_eval: cannot write %s\n", args.json.c_str());
-      return 1;
-    }
-  }
+// ---- the JSON report (--json) -----------------------------------------------------------------
 
-  // ---- dump (tests/python/eval_reference.py) ----------------------------------------------------
-  if (!args.dump.empty()) {
-    const fs::path d(args.dump);
-    FILE* f = std::fopen((d / "relative_poses.txt").c_str(), "w");
-    if (!f) {
-      std::fprintf(stderr, "dvo_eval: cannot write into %s\n", args.dump.c_str());
-      return 1;
-    }
-    std::fprintf(f, "# index timestamp T_prev_cur (16 floats, row-major, as dvo_frame_result.pose)\n");
-    for (std::size_t i = 0; i < relative.size(); ++i) {
-      std::fprintf(f, "%zu %.17g", i, records[i].stamp);
-      for (float v : relative[i]) std::fprintf(f, " %.9g", v);
-      std::fprintf(f, "\n");
-    }
-    std::fclose(f);
-    std::ostringstream m;
-    m << "{\n  \"dataset\": " << json_string(seq.dataset) << ",\n  \"mode\": " << json_string(mode_name(seq.mode))
-      << ",\n  \"min_depth\": " << fmt(dp.min_depth) << ",\n  \"max_depth\": " << fmt(dp.max_depth)
-      << ",\n  \"crop\": " << json_string(crop_name(dp.crop))
-      << ",\n  \"median_scaling\": " << (dp.median_scaling ? "true" : "false")
-      << ",\n  \"groundtruth\": " << json_string(seq.gt_pose_file.empty() ? "" : fs::absolute(seq.gt_pose_file).string())
-      << ",\n  \"groundtruth_format\": " << json_string(seq.gt_pose_format)
-      << ",\n  \"association\": " << json_string(seq.association) << ",\n  \"max_dt\": " << fmt(seq.max_dt)
-      << ",\n  \"depth_frames\": [";
-    bool first = true;
-    for (const FrameRecord& r : records)
-      if (!seq.frames[r.index].gt_depth.empty()) {
-        char name[64];
-        std::snprintf(name, sizeof(name), "%06ld", r.index);
-        m << (first ? "" : ", ") << "{\"index\": " << r.index << ", \"pred\": \"pred_" << name << ".npy\", \"gt\": \"gt_"
-          << name << ".npy\"}";
-        first = false;
-      }
-    m << "]\n}\n";
-    std::ofstream out(d / "meta.json");
-    out << m.str();
-  }
+// Every number with 17 significant digits: tests/python/test_eval_crosscheck.py compares them to
+// 1e-6 relative, and scripts read them back.
+constexpr int kJsonDigits = 17;
+constexpr Json::Layout kOneLine = Json::Layout::OneLine;
 
-  // ---- plots ------------------------------------------------------------------------------------
-  if (!args.plots.empty()) {
-    const fs::path d(args.plots);
-    bool ok = true;
-    std::vector<std::string> written;
-    if (have_odo) {
-      const std::string p = (d / (args.plot_prefix + "trajectory.png")).string();
-      ok = plot_trajectory(odo, "top view: x-z plane of the first camera (y down)", p) && ok;
-      written.push_back(p);
+void depth_metrics_json(Json& j, const DepthMetrics& m) {
+  for (int k = 0; k < kNumDepthMetrics; ++k) j.num(kDepthMetricNames[k], depth_metric(m, k));
+}
+
+void model_info_json(Json& j, const Args& args, const StreamRun& run) {
+  const dvo_model_info& info = run.info;
+  j.begin_object("model_info", kOneLine).str("name", info.name).str("variant", info.variant);
+  j.integer("width", info.width).integer("height", info.height).integer("threads", args.threads);
+  j.boolean("pose_refine", args.pose_refine).integer("arena_bytes", (long long)run.arena.arena_bytes);
+  j.num("mean_ms", run.mean_ms()).end_object();
+}
+
+void depth_json(Json& j, const DepthParams& dp, const Scores& s) {
+  j.begin_object("depth", kOneLine).integer("images", (long long)s.per_image.size());
+  j.num("min_depth", dp.min_depth).num("max_depth", dp.max_depth).str("crop", crop_name(dp.crop));
+  j.boolean("median_scaling", dp.median_scaling);
+  if (!s.per_image.empty()) {
+    depth_metrics_json(j, s.depth);
+    j.num("median_scale_mean", s.scale_sum / s.per_image.size());
+  }
+  j.end_object();
+}
+
+void odometry_json(Json& j, const Scores& s) {
+  if (!s.have_odo) {
+    j.null("odometry");
+    return;
+  }
+  const OdometryMetrics& o = s.odo;
+  j.begin_object("odometry", kOneLine).integer("poses", o.poses).integer("pairs", o.pairs).num("scale", o.scale);
+  j.num("ate_rmse", o.ate_rmse).num("ate_mean", o.ate_mean).num("ate_median", o.ate_median);
+  j.num("rpe_trans_rmse", o.rpe_trans_rmse).num("rpe_trans_mean", o.rpe_trans_mean);
+  j.num("rpe_rot_rmse_deg", o.rpe_rot_rmse_deg).num("rpe_rot_mean_deg", o.rpe_rot_mean_deg);
+  j.num("ground_scale", o.ground_scale).num("ground_trans_mean", o.ground_trans_mean);
+  j.num("ground_rot_mean_deg", o.ground_rot_mean_deg).end_object();
+}
+
+void self_check_json(Json& j, const StreamRun& run, const Scores& s) {
+  if (!run.self_check_on) {
+    j.null("self_check");
+    return;
+  }
+  const Intrinsics& k = run.model_k;
+  j.begin_object("self_check", kOneLine).num("fx", k.fx).num("fy", k.fy).num("cx", k.cx).num("cy", k.cy);
+  j.integer("frames", (long long)s.quality.size());
+  j.num("mean_quality", s.quality.empty() ? NAN : s.q_sum / s.quality.size()).end_object();
+}
+
+void oracle_json(Json& j, const Args& args, const Scores& s) {
+  if (!args.oracle) {
+    j.null("self_check_oracle");
+    return;
+  }
+  j.begin_object("self_check_oracle", kOneLine).integer("frames", (long long)s.oracle.size());
+  j.num("mean_quality", s.oracle.empty() ? NAN : s.o_sum / s.oracle.size()).begin_array("per_frame");
+  for (const OracleFrame& o : s.oracle) {
+    j.begin_object().integer("index", o.index).num("quality", o.score.quality);
+    j.num("valid_fraction", o.score.valid_fraction).num("photometric", o.score.photometric);
+    j.num("ddiff", o.score.ddiff).num("consistent_fraction", o.score.consistent_fraction).end_object();
+  }
+  j.end_array().end_object();
+}
+
+void per_frame_json(Json& j, const StreamRun& run) {
+  j.begin_array("per_frame");
+  for (const FrameRecord& r : run.records) {
+    j.begin_object(nullptr, kOneLine).integer("index", r.index).num("stamp", r.stamp).num("ms", r.ms);
+    j.num("quality", r.quality);
+    if (r.has_depth) {
+      j.num("scale", r.scale).integer("valid_pixels", r.valid);
+      depth_metrics_json(j, r.depth);
     }
-    for (const PlotFrame& pf : plot_frames) {
+    j.end_object();
+  }
+  j.end_array();
+}
+
+bool write_json_report(const Args& args, const Evaluation& ev, const StreamRun& run, const Scores& s) {
+  Json j(Json::Layout::Pretty, kJsonDigits);
+  j.begin_object().str("model", args.model).str("input", args.data.input).str("dataset", ev.seq.dataset);
+  j.str("mode", mode_name(ev.seq.mode)).integer("frames", ev.n_frames);
+  if (!args.model.empty()) model_info_json(j, args, run);
+  depth_json(j, ev.dp, s);
+  odometry_json(j, s);
+  self_check_json(j, run, s);
+  oracle_json(j, args, s);
+  per_frame_json(j, run);
+  j.end_object();
+  std::ofstream out(args.json);
+  out << j.text() << "\n";
+  if (!out) std::fprintf(stderr, "dvo_eval: cannot write %s\n", args.json.c_str());
+  return bool(out);
+}
+
+// ---- the raw predictions (--dump, what tests/python/eval_reference.py reads) --------------------
+
+bool write_relative_poses(const fs::path& file, const StreamRun& run) {
+  FILE* f = std::fopen(file.c_str(), "w");
+  if (!f) return false;
+  std::fprintf(f, "# index timestamp T_prev_cur (16 floats, row-major, as dvo_frame_result.pose)\n");
+  for (std::size_t i = 0; i < run.relative.size(); ++i) {
+    std::fprintf(f, "%zu %.17g", i, run.records[i].stamp);
+    for (float v : run.relative[i]) std::fprintf(f, " %.9g", v);
+    std::fprintf(f, "\n");
+  }
+  std::fclose(f);
+  return true;
+}
+
+// meta.json: the settings and the files dump_depth wrote. (Unchecked, as it always was: the .npy
+// files beside it have been written by then.)
+void write_dump_meta(const fs::path& file, const Evaluation& ev, const StreamRun& run) {
+  const Sequence& seq = ev.seq;
+  Json m(Json::Layout::Pretty, kJsonDigits);
+  m.begin_object().str("dataset", seq.dataset).str("mode", mode_name(seq.mode));
+  m.num("min_depth", ev.dp.min_depth).num("max_depth", ev.dp.max_depth).str("crop", crop_name(ev.dp.crop));
+  m.boolean("median_scaling", ev.dp.median_scaling);
+  m.str("groundtruth", seq.gt_pose_file.empty() ? "" : fs::absolute(seq.gt_pose_file).string());
+  m.str("groundtruth_format", seq.gt_pose_format).str("association", seq.association).num("max_dt", seq.max_dt);
+  m.begin_array("depth_frames", kOneLine);
+  for (const FrameRecord& r : run.records)
+    if (!seq.frames[r.index].gt_depth.empty()) {
       char name[64];
-      std::snprintf(name, sizeof(name), "depth_%06ld.png", pf.index);
-      const std::string p = (d / (args.plot_prefix + name)).string();
-      ok = plot_depth(pf, dp, p) && ok;
-      written.push_back(p);
+      std::snprintf(name, sizeof(name), "%06ld", r.index);
+      m.begin_object().integer("index", r.index);
+      m.str("pred", std::string("pred_") + name + ".npy").str("gt", std::string("gt_") + name + ".npy").end_object();
     }
-    if (!quality.empty() || !oracle.empty()) {
-      std::vector<std::pair<long, double>> o;
-      for (const OracleFrame& x : oracle) o.push_back({x.index, x.score.quality});
-      const std::string p = (d / (args.plot_prefix + "self_check.png")).string();
-      ok = plot_quality(quality, o, p) && ok;
-      written.push_back(p);
-    }
-    if (!ok) {
-      std::fprintf(stderr, "dvo_eval: cannot write the plots into %s\n", args.plots.c_str());
-      return 1;
-    }
-    if (!args.quiet)
-      for (const std::string& p : written) std::fprintf(stderr, "dvo_eval: wrote %s\n", p.c_str());
+  m.end_array().end_object();
+  std::ofstream(file) << m.text() << "\n";
+}
+
+bool write_dump(const Args& args, const Evaluation& ev, const StreamRun& run) {
+  const fs::path d(args.dump);
+  if (!write_relative_poses(d / "relative_poses.txt", run)) {
+    std::fprintf(stderr, "dvo_eval: cannot write into %s\n", args.dump.c_str());
+    return false;
   }
-  return 0;
+  write_dump_meta(d / "meta.json", ev, run);
+  return true;
+}
+
+// ---- plots (--plots) --------------------------------------------------------------------------
+
+bool write_plots(const Args& args, const Evaluation& ev, const StreamRun& run, const Scores& s) {
+  const fs::path d(args.plots);
+  bool ok = true;
+  std::vector<std::string> written;
+  if (s.have_odo) {
+    const std::string p = (d / (args.plot_prefix + "trajectory.png")).string();
+    ok = plot_trajectory(s.odo, "top view: x-z plane of the first camera (y down)", p) && ok;
+    written.push_back(p);
+  }
+  for (const PlotFrame& pf : run.plot_frames) {
+    char name[64];
+    std::snprintf(name, sizeof(name), "depth_%06ld.png", pf.index);
+    const std::string p = (d / (args.plot_prefix + name)).string();
+    ok = plot_depth(pf, ev.dp, p) && ok;
+    written.push_back(p);
+  }
+  if (!s.quality.empty() || !s.oracle.empty()) {
+    std::vector<std::pair<long, double>> o;
+    for (const OracleFrame& x : s.oracle) o.push_back({x.index, x.score.quality});
+    const std::string p = (d / (args.plot_prefix + "self_check.png")).string();
+    ok = plot_quality(s.quality, o, p) && ok;
+    written.push_back(p);
+  }
+  if (!ok) {
+    std::fprintf(stderr, "dvo_eval: cannot write the plots into %s\n", args.plots.c_str());
+    return false;
+  }
+  if (!args.quiet)
+    for (const std::string& p : written) std::fprintf(stderr, "dvo_eval: wrote %s\n", p.c_str());
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args args;
+  if (!parse_args(argc, argv, &args)) return kBadArguments;
+  Evaluation ev;
+  if (const int rc = prepare(args, &ev)) return rc;
+  StreamRun run;
+  if (!args.model.empty() && !run_model(args, ev, &run)) return kFailed;
+  Scores scores;
+  if (!score(args, ev, run, &scores)) return kFailed;
+  print_markdown(args, ev, run, scores);
+  if (!args.json.empty() && !write_json_report(args, ev, run, scores)) return kFailed;
+  if (!args.dump.empty() && !write_dump(args, ev, run)) return kFailed;
+  if (!args.plots.empty() && !write_plots(args, ev, run, scores)) return kFailed;
+  return kDone;
 }
