@@ -147,33 +147,22 @@ double wrap_deg(double d) {
 
 constexpr double kRadToDeg = 57.29577951308232;
 
-}  // namespace
+// The poses relative to the first one: world = the first camera.
+std::vector<Mat4> anchored(const std::vector<Mat4>& poses) {
+  const Mat4 first_inverse = inverse_rigid(poses[0]);
+  std::vector<Mat4> out(poses.size());
+  for (std::size_t i = 0; i < poses.size(); ++i) out[i] = multiply4(first_inverse, poses[i]);
+  return out;
+}
 
-bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& gt_in, OdometryMetrics* out) {
-  const std::size_t n = est_in.size();
-  if (n < 2 || gt_in.size() != n) return false;
-  OdometryMetrics m;
-  m.poses = static_cast<int>(n);
-  std::vector<Mat4> est(n), gt(n);
-  const Mat4 e0 = inverse_rigid(est_in[0]), g0 = inverse_rigid(gt_in[0]);
-  for (std::size_t i = 0; i < n; ++i) {
-    est[i] = multiply4(e0, est_in[i]);
-    gt[i] = multiply4(g0, gt_in[i]);
-  }
-  std::vector<Vec3> ps(n), pg(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    ps[i] = position(est[i]);
-    pg[i] = position(gt[i]);
-  }
-  Sim3 a;
-  if (!umeyama(ps, pg, true, &a)) return false;
-  m.alignment = a;
-  m.scale = a.s;
-
-  // ATE
+// ATE: the estimate's positions ps through the Sim(3) alignment a against the ground truth's pg;
+// also the aligned poses (the rotation block rotated by a.R) for the plots.
+void absolute_trajectory_error(const std::vector<Mat4>& est, const std::vector<Vec3>& ps, const std::vector<Vec3>& pg,
+                               const Sim3& a, OdometryMetrics* m) {
+  const std::size_t n = est.size();
   std::vector<double> err(n);
   double se = 0, sum = 0;
-  m.est_aligned.resize(n);
+  m->est_aligned.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3 q = a.apply(ps[i]);
     const double dx = q[0] - pg[i][0], dy = q[1] - pg[i][1], dz = q[2] - pg[i][2];
@@ -189,23 +178,19 @@ bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& 
       }
       al[4 * r + 3] = q[r];
     }
-    m.est_aligned[i] = al;
+    m->est_aligned[i] = al;
   }
-  m.ate_rmse = std::sqrt(se / n);
-  m.ate_mean = sum / n;
-  {
-    std::vector<double> v = err;
-    const std::size_t h = n / 2;
-    std::nth_element(v.begin(), v.begin() + h, v.end());
-    const double hi = v[h];
-    m.ate_median = n % 2 ? hi : (*std::max_element(v.begin(), v.begin() + h) + hi) / 2.0;
-  }
+  m->ate_rmse = std::sqrt(se / n);
+  m->ate_mean = sum / n;
+  m->ate_median = median(err);
+}
 
-  // RPE, delta 1, on the scale-corrected estimate
+// RPE, delta 1, on the estimate with its translation scaled by `scale`.
+void relative_pose_error(const std::vector<Mat4>& est, const std::vector<Mat4>& gt, double scale, OdometryMetrics* m) {
   double tse = 0, tsum = 0, rse = 0, rsum = 0;
-  for (std::size_t i = 0; i + 1 < n; ++i) {
+  for (std::size_t i = 0; i + 1 < est.size(); ++i) {
     Mat4 de = multiply4(inverse_rigid(est[i]), est[i + 1]);
-    for (int r = 0; r < 3; ++r) de[4 * r + 3] *= a.s;
+    for (int r = 0; r < 3; ++r) de[4 * r + 3] *= scale;
     const Mat4 dg = multiply4(inverse_rigid(gt[i]), gt[i + 1]);
     const Mat4 e = multiply4(inverse_rigid(dg), de);
     const double t = std::sqrt(e[3] * e[3] + e[7] * e[7] + e[11] * e[11]);
@@ -215,33 +200,59 @@ bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& 
     rse += r * r;
     rsum += r;
   }
-  m.pairs = static_cast<int>(n - 1);
-  m.rpe_trans_rmse = std::sqrt(tse / m.pairs);
-  m.rpe_trans_mean = tsum / m.pairs;
-  m.rpe_rot_rmse_deg = std::sqrt(rse / m.pairs);
-  m.rpe_rot_mean_deg = rsum / m.pairs;
+  m->pairs = static_cast<int>(est.size() - 1);
+  m->rpe_trans_rmse = std::sqrt(tse / m->pairs);
+  m->rpe_trans_mean = tsum / m->pairs;
+  m->rpe_rot_rmse_deg = std::sqrt(rse / m->pairs);
+  m->rpe_rot_mean_deg = rsum / m->pairs;
+}
 
-  // Ground plane (x-z of the first camera): both trajectories start at the identity, so they share
-  // the first camera's frame; only the estimate's scale is fitted (least squares, no rotation).
+// Ground plane (x-z of the first camera): both trajectories start at the identity, so they share
+// the first camera's frame; only the estimate's scale is fitted (least squares, no rotation).
+void ground_plane_error(const std::vector<Mat4>& est, const std::vector<Mat4>& gt, const std::vector<Vec3>& ps,
+                        const std::vector<Vec3>& pg, OdometryMetrics* m) {
+  const std::size_t n = est.size();
   double num = 0, den = 0;
   for (std::size_t i = 0; i < n; ++i)
     for (int r = 0; r < 3; ++r) {
       num += pg[i][r] * ps[i][r];
       den += ps[i][r] * ps[i][r];
     }
-  m.ground_scale = den > 0 ? num / den : 0.0;
+  m->ground_scale = den > 0 ? num / den : 0.0;
   double gt_sum = 0, gr_sum = 0;
-  m.est_ground = est;
+  m->est_ground = est;
   for (std::size_t i = 0; i < n; ++i) {
-    Mat4& e = m.est_ground[i];
-    for (int r = 0; r < 3; ++r) e[4 * r + 3] *= m.ground_scale;
+    Mat4& e = m->est_ground[i];
+    for (int r = 0; r < 3; ++r) e[4 * r + 3] *= m->ground_scale;
     const double dx = e[3] - gt[i][3], dz = e[11] - gt[i][11];
     gt_sum += std::sqrt(dx * dx + dz * dz);
     const double d = wrap_deg((yaw(e[2], e[10]) - yaw(gt[i][2], gt[i][10])) * kRadToDeg);
     gr_sum += std::fabs(d);
   }
-  m.ground_trans_mean = gt_sum / n;
-  m.ground_rot_mean_deg = gr_sum / n;
+  m->ground_trans_mean = gt_sum / n;
+  m->ground_rot_mean_deg = gr_sum / n;
+}
+
+}  // namespace
+
+bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& gt_in, OdometryMetrics* out) {
+  const std::size_t n = est_in.size();
+  if (n < 2 || gt_in.size() != n) return false;
+  OdometryMetrics m;
+  m.poses = static_cast<int>(n);
+  const std::vector<Mat4> est = anchored(est_in), gt = anchored(gt_in);
+  std::vector<Vec3> ps(n), pg(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    ps[i] = position(est[i]);
+    pg[i] = position(gt[i]);
+  }
+  Sim3 a;
+  if (!umeyama(ps, pg, true, &a)) return false;
+  m.alignment = a;
+  m.scale = a.s;
+  absolute_trajectory_error(est, ps, pg, a, &m);
+  relative_pose_error(est, gt, a.s, &m);
+  ground_plane_error(est, gt, ps, pg, &m);
   m.gt_anchored = gt;
   *out = m;
   return true;
