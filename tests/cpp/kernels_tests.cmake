@@ -5,7 +5,17 @@ if(NOT TARGET GTest::gtest_main)
 endif()
 include(GoogleTest)
 
-add_executable(test_reference_kernels ${DVO_ROOT}/tests/cpp/test_reference_kernels.cc)
+# One source per op family (kernels/reference/*.cc); shared helpers in ref_kernels_util.h.
+add_executable(test_reference_kernels
+  ${DVO_ROOT}/tests/cpp/test_ref_attention.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_conv.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_depth.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_gemm.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_norm_elementwise.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_patchify.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_pos_embed.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_resize.cc
+  ${DVO_ROOT}/tests/cpp/test_ref_rope.cc)
 target_link_libraries(test_reference_kernels PRIVATE dvo_kernels GTest::gtest_main)
 target_compile_features(test_reference_kernels PRIVATE cxx_std_17)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
