@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "cpu_flags.h"
 #include "dvo/kernels/cpu.h"
 #include "dvo/kernels/linear.h"
 #include "internal/impl.h"
@@ -58,8 +59,8 @@ struct Variant {
   bool fp16_sums = false;  // native fp16 arithmetic: the looser bound of docs/KERNELS.md
 };
 
-std::vector<Variant> variants(WeightType t) {
-  const auto& f = dvo::kernels::cpu_features();
+// `f`: the CPU's features (default: the kernels' detection).
+std::vector<Variant> variants(WeightType t, const dvo::kernels::CpuFeatures& f = dvo::kernels::cpu_features()) {
   std::vector<Variant> v;
 #if defined(__x86_64__)
   const bool zmm = f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni;
@@ -106,12 +107,23 @@ struct PathReset {
   }
 };
 
-// Which variants this machine tests (the rest are skipped): printed for the log.
+// Which variants this machine tests (the rest are skipped), printed for the log, and checked: each
+// runs exactly when the CPU features the operating system reports (cpu_flags.h, read without the
+// kernels' detection) give it what it needs and its kernels are in this build.
 TEST(Families, ListWhatRunsHere) {
-  for (WeightType t : {WeightType::kS8, WeightType::kF16})
-    for (const Variant& v : variants(t))
+  dvo::kernels::CpuFeatures os;
+  std::string source, error;
+  ASSERT_TRUE(dvo_test::os_cpu_features(&os, &source, &error)) << error;
+  for (WeightType t : {WeightType::kS8, WeightType::kF16}) {
+    const std::vector<Variant> detected = variants(t), reported = variants(t, os);
+    ASSERT_EQ(detected.size(), reported.size());
+    for (std::size_t i = 0; i < detected.size(); ++i) {
+      const Variant& v = detected[i];
       std::printf("  %s %-20s %s\n", t == WeightType::kS8 ? "int8" : "fp16", v.name.c_str(),
                   v.runs ? "runs here" : "not on this CPU / build");
+      EXPECT_EQ(v.runs, reported[i].runs) << v.name << ": the kernels' CPU detection and " << source << " disagree";
+    }
+  }
 }
 
 // ---- problem generation ----------------------------------------------------------------------

@@ -3,7 +3,8 @@
 // implementations written here and against the reference family.
 //
 // Every family this machine runs is tested; a family the CPU (or this build) lacks is skipped with
-// GTEST_SKIP and the reason. The first test prints which families run here.
+// GTEST_SKIP and the reason. The first test checks which families run here against the CPU flags
+// the operating system reports, and prints them.
 //
 // Tolerance. Element (m, j) of a Linear is compared with the exact value E (double) relative to
 //   S = |alpha| * (sum_i |a[m][i] * w[j][i]| + |bias[j]|) + (accumulate ? |c_old| : 0):
@@ -36,6 +37,9 @@
 #include <thread>
 #include <vector>
 
+#include "cpu_flags.h"
+#include "dvo/dvo.h"
+#include "dvo/kernels/cpu.h"
 #include "dvo/kernels/linear.h"
 #include "dvo/kernels/reference.h"
 #include "internal/impl.h"
@@ -276,12 +280,67 @@ class FamilyTest : public ::testing::TestWithParam<Family> {
 std::string param_name(const ::testing::TestParamInfo<Family>& info) { return dk::family_name(info.param); }
 
 // ---- which families run -----------------------------------------------------------------------------
+// What the dispatcher reports, checked: the families that run here are exactly those of this
+// architecture (all in every build for it) whose CPU features the operating system reports
+// (cpu_flags.h, read without the kernels' detection); the reference always runs; best_family()
+// runs and is the first that runs in the order of preference; every family name round-trips
+// through parse_family; a model opened with DVO_KERNELS_AUTO runs on best_family().
 TEST(KernelFamilies, ReportWhichRun) {
   std::string ran, skipped;
   for (Family f : kSimdFamilies) (dk::family_runs_here(f) ? ran : skipped) += std::string(" ") + dk::family_name(f);
   std::printf("[ families ] run here:%s; skipped:%s; best: %s\n", ran.empty() ? " none" : ran.c_str(),
               skipped.empty() ? " none" : skipped.c_str(), dk::family_name(dk::best_family()));
-  SUCCEED();
+
+  dk::CpuFeatures os;
+  std::string source, error;
+  ASSERT_TRUE(dvo_test::os_cpu_features(&os, &source, &error)) << error;
+  const std::vector<Family> built = families_of_this_arch();
+  EXPECT_TRUE(dk::family_runs_here(Family::kReference));
+  for (int i = 0; i < dk::kNumFamilies; ++i) {
+    const Family f = static_cast<Family>(i);
+    const bool in_build = std::find(built.begin(), built.end(), f) != built.end();
+    EXPECT_EQ(dk::family_runs_here(f), in_build && dvo_test::cpu_has_what_family_needs(f, os))
+        << dk::family_name(f) << ": the dispatcher and " << source << " disagree";
+    Family back = Family::kReference;
+    EXPECT_TRUE(dk::parse_family(dk::family_name(f), &back)) << dk::family_name(f);
+    EXPECT_EQ(back, f) << dk::family_name(f);
+  }
+  Family unchanged = Family::kX86Avx2;
+  EXPECT_FALSE(dk::parse_family("unknown", &unchanged));
+  EXPECT_FALSE(dk::parse_family(nullptr, &unchanged));
+  EXPECT_EQ(unchanged, Family::kX86Avx2);
+
+  // The order of preference (docs/KERNELS.md): the fastest first, the reference last.
+  const Family preference[] = {Family::kX86Vnni, Family::kX86Avx2, Family::kArmDotprod, Family::kArmNeon,
+                               Family::kReference};
+  Family want_best = Family::kReference;
+  for (Family f : preference) {
+    if (dk::family_runs_here(f)) {
+      want_best = f;
+      break;
+    }
+  }
+  const Family best = dk::best_family();
+  EXPECT_TRUE(dk::family_runs_here(best)) << dk::family_name(best);
+  EXPECT_EQ(best, want_best) << dk::family_name(best) << " vs " << dk::family_name(want_best);
+
+  // DVO_KERNELS would override AUTO: unset for the open, restored after.
+  const char* env = std::getenv("DVO_KERNELS");
+  const bool had_env = env != nullptr;
+  const std::string saved = had_env ? env : "";
+  unsetenv("DVO_KERNELS");
+  dvo_model_options options = dvo_model_default_options();
+  options.kernels = DVO_KERNELS_AUTO;
+  dvo_model* model = nullptr;
+  const std::string path = std::string(DVO_GOLDEN_DIR) + "/dvo-rope/model.dvo";
+  const dvo_status opened = dvo_model_open_file_ex(path.c_str(), &options, &model);
+  if (had_env) setenv("DVO_KERNELS", saved.c_str(), 1);
+  ASSERT_EQ(opened, DVO_OK) << path << ": " << dvo_last_error();
+  dvo_model_info info;
+  const dvo_status got_info = dvo_model_get_info(model, &info);
+  dvo_model_close(model);
+  ASSERT_EQ(got_info, DVO_OK) << dvo_last_error();
+  EXPECT_STREQ(info.kernels, dk::family_name(best));
 }
 
 // ---- fp32 Linear ---------------------------------------------------------------------------------
