@@ -115,7 +115,7 @@ void soak(const char* case_name, int threads) {
 }
 
 // DVO_SOAK_CASE / DVO_SOAK_THREADS pick another golden case or thread count.
-TEST(Soak, TenThousandFramesConstantMemoryNoDrift) {
+TEST(Soak, LongStreamConstantMemoryNoDrift) {
   const char* name = std::getenv("DVO_SOAK_CASE");
   const char* threads = std::getenv("DVO_SOAK_THREADS");
   soak(name ? name : "dvo_dpt_ad-rope", threads ? std::max(1, std::atoi(threads)) : 2);
