@@ -180,8 +180,11 @@ TEST(PoseRefineKernel, GradientIsTheCostsDerivative) {
   }
   // The gradient check on the whole vector (its smallest component is a near-cancellation).
   EXPECT_LT(std::sqrt(diff2 / norm2), 0.02);
-  for (int i = 0; i < 6; ++i)
-    if (std::fabs(fd[i]) > 0.1 * std::sqrt(norm2)) EXPECT_NEAR(s.g[i], fd[i], 0.02 * std::fabs(fd[i])) << i;
+  for (int i = 0; i < 6; ++i) {
+    if (std::fabs(fd[i]) > 0.1 * std::sqrt(norm2)) {
+      EXPECT_NEAR(s.g[i], fd[i], 0.02 * std::fabs(fd[i])) << i;
+    }
+  }
   // H is J^T W J: symmetric positive definite on a textured view.
   double step[6];
   EXPECT_TRUE(k::pose_refine_step(s, step));

@@ -36,13 +36,6 @@ std::vector<const std::vector<uint8_t>*> long_stream() {
   return {&f[0], &f[1], &f[2], &f[1], &f[0]};
 }
 
-const GoldenCase& find_case(const std::string& name) {
-  for (const GoldenCase& c : golden().cases)
-    if (c.name == name) return c;
-  ADD_FAILURE() << "no golden case " << name;
-  return golden().cases[0];
-}
-
 struct Fixture {
   ModelHandle model;
   explicit Fixture(const GoldenCase& c) {

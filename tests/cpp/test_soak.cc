@@ -51,7 +51,9 @@ void soak(const char* case_name, int threads) {
   bool have_ref[3] = {false, false, false};
   int prev = -1;  // -1: no previous frame, 0: A, 1: B
   long rss_warm = 0, rss_max = 0;
-  long long heap_warm = 0, heap_max = 0;  // live heap bytes (sanitizer builds)
+#ifdef DVO_SOAK_UNDER_SANITIZER
+  long long heap_warm = 0, heap_max = 0;  // live heap bytes
+#endif
   int mismatches = 0, resets = 0;
   dvo_frame_result r;
   // The loop allocates nothing once the three references exist: each frame is captured into
