@@ -456,7 +456,7 @@ std::vector<std::string> split(const std::string& s, char sep) {
   std::fprintf(stderr,
                "%s\nusage: dvo_gemm_bench [--threads T] [--reps R] [--warmup W] [--shapes vit|decoder|all|MxKxN,...]\n"
                "                      [--families f1,f2] [--chunk ROWS] [--split static|dynamic] [--reference]\n"
-               "                      [--json FILE]\n",
+               "                      [--sections fp32,conv] [--json FILE]\n",
                msg);
   std::exit(2);
 }
@@ -497,8 +497,8 @@ Options parse(int argc, char** argv) {
     }
   }
   if (families.empty()) {
-    for (Family f : {Family::kX86Avx2, Family::kX86Vnni, Family::kArmNeon, Family::kArmDotprod})
-      if (dvo::kernels::family_runs_here(f)) o.families.push_back(f);
+    for (Family f : dvo::kernels::kAllFamilies)
+      if (f != Family::kReference && dvo::kernels::family_runs_here(f)) o.families.push_back(f);
   } else {
     for (const std::string& name : split(families, ',')) {
       Family f;

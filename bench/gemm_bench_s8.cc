@@ -190,16 +190,18 @@ int run_gemm_bench_s8(pthreadpool_t pool, int threads, int reps, int warmup, int
     Family f;
     int path;
   };
+  // Every family with int8 kernels of its own that runs here (the family table, dispatch.cc).
   std::vector<Fam> fams;
+  for (Family f : dvo::kernels::kAllFamilies)
+    if (f != Family::kReference && dvo::kernels::family_runs_here(f) &&
+        dvo::kernels::family_has_linear(f, dvo::kernels::WeightType::kS8))
+      fams.push_back({dvo::kernels::family_name(f), f, 0});
 #if defined(__x86_64__)
-  if (cpu.avx2 && cpu.fma && cpu.f16c) fams.push_back({"x86_avx2", Family::kX86Avx2, 0});
+  // x86_vnni's second path: AVX-VNNI on ymm, what it runs on CPUs without AVX-512.
   const bool zmm = cpu.avx512f && cpu.avx512bw && cpu.avx512vl && cpu.avx512vnni;
-  if (zmm || cpu.avxvnni) fams.push_back({zmm ? "x86_vnni" : "x86_vnni/avxvnni", Family::kX86Vnni, 0});
+  for (Fam& fam : fams)
+    if (fam.f == Family::kX86Vnni && !zmm) fam.name = "x86_vnni/avxvnni";
   if (zmm && cpu.avxvnni) fams.push_back({"x86_vnni/avxvnni", Family::kX86Vnni, 2});
-#endif
-#if defined(__aarch64__)
-  if (cpu.neon) fams.push_back({"arm_neon", Family::kArmNeon, 0});
-  if (cpu.neon && cpu.dotprod) fams.push_back({"arm_dotprod", Family::kArmDotprod, 0});
 #endif
 
   for (const Shape& s : parse_shapes(shapes)) {
@@ -329,8 +331,20 @@ int main(int argc, char** argv) {
   int threads = 2, reps = 30, warmup = 5, chunk = 0;
   double peak = 1.0;
   std::string shapes = "all", json_path;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string k = argv[i], v = argv[i + 1];
+  const char* usage =
+      "usage: dvo_gemm_bench_s8 [--threads T] [--reps R] [--warmup W] [--chunk ROWS] [--shapes all|MxKxN,...]\n"
+      "                         [--peak GOPS] [--json FILE]\n";
+  for (int i = 1; i < argc; i += 2) {
+    const std::string k = argv[i];
+    if (k == "--help" || k == "-h") {
+      std::fputs(usage, stdout);
+      return 0;
+    }
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "%s needs a value\n%s", k.c_str(), usage);
+      return 2;
+    }
+    const std::string v = argv[i + 1];
     if (k == "--threads") threads = std::max(1, std::atoi(v.c_str()));
     else if (k == "--reps") reps = std::max(1, std::atoi(v.c_str()));
     else if (k == "--warmup") warmup = std::max(0, std::atoi(v.c_str()));
@@ -339,7 +353,7 @@ int main(int argc, char** argv) {
     else if (k == "--peak") peak = std::atof(v.c_str());
     else if (k == "--json") json_path = v;
     else {
-      std::fprintf(stderr, "unknown argument %s\n", k.c_str());
+      std::fprintf(stderr, "unknown argument %s\n%s", k.c_str(), usage);
       return 2;
     }
   }

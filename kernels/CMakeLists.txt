@@ -1,6 +1,6 @@
 # Kernels: the portable reference of every op (kernels/reference/), the kernel families of
-# linear.h (kernels/x86/, kernels/arm/) and the run-time dispatcher (dispatch.cc). Added by the
-# top-level CMakeLists.txt. docs/KERNELS.md.
+# linear.h (kernels/x86/, kernels/arm/), the family table and run-time dispatch (dispatch.cc) and
+# the packed layouts (layout.cc). Added by the top-level CMakeLists.txt. docs/KERNELS.md.
 cmake_minimum_required(VERSION 3.16)
 
 find_library(DVO_CPUINFO cpuinfo REQUIRED)
@@ -8,6 +8,7 @@ find_path(DVO_CPUINFO_INCLUDE cpuinfo.h REQUIRED)
 
 add_library(dvo_kernels STATIC
   dispatch.cc
+  layout.cc
   reference/attention.cc
   reference/conv.cc
   reference/depth.cc
@@ -33,7 +34,6 @@ endif()
 
 # Each family's files are compiled for its ISA only; the dispatcher picks them at run time from
 # the CPU's features, so the library still runs on a CPU without them.
-target_sources(dvo_kernels PRIVATE x86/registry.cc arm/registry.cc)
 if(DVO_ARCH_X86)
   set(DVO_X86_AVX2_SOURCES x86/avx2_float_ops.cc x86/avx2_pose_refine.cc x86/avx2_f32.cc x86/avx2_f16.cc x86/avx2_s8.cc x86/avx2_conv.cc)
   set(DVO_X86_VNNI_SOURCES x86/vnni_float_ops.cc x86/vnni_f32.cc x86/vnni_f16.cc x86/vnni_s8.cc x86/vnni_conv.cc)

@@ -1,8 +1,12 @@
-// Family names, CPU detection and the per-(family, type) dispatch of linear.h.
+// The kernel families: one table (kFamilies below) says, per family, its name, which CPUs can run
+// it, its kernels per weight type and its float ops. Everything else here reads that table:
+// the family names, CPU detection, the choice of the best family, and packing (the kernel a
+// layer runs is resolved once, when it is packed or viewed, and stored in the packed layer).
+// Adding a family means one row here, its tables in its own files (internal/impl.h), and its
+// enumerator in linear.h, dvo.h and the schema (static_asserts in runtime/src/family_enums.h).
 #include <cpuinfo.h>
 
 #include <cstring>
-#include <initializer_list>
 
 #include "dvo/kernels/cpu.h"
 #include "dvo/kernels/float_ops.h"
@@ -13,10 +17,112 @@
 #include <cpuid.h>
 #endif
 
+// A table that exists only in builds for one architecture (kernels/CMakeLists.txt compiles the
+// family files of the target's architecture only).
+#if defined(__x86_64__)
+#define DVO_X86_ONLY(table) &(table)
+#else
+#define DVO_X86_ONLY(table) nullptr
+#endif
+#if defined(__aarch64__)
+#define DVO_ARM64_ONLY(table) &(table)
+#else
+#define DVO_ARM64_ONLY(table) nullptr
+#endif
+
 namespace dvo::kernels {
 namespace {
 
-constexpr const char* kNames[kNumFamilies] = {"reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod"};
+using detail::ConvImpl;
+using detail::LinearImpl;
+using detail::PanelLayout;
+using namespace detail;  // the layouts and tables of internal/impl.h
+
+// One weight type of a family: the layout its kernels read (an architecture-independent fact, so
+// the converter can pack for any family anywhere) and the kernels, when this build has them.
+struct LinearEntry {
+  PanelLayout layout;
+  const LinearImpl* impl;
+};
+struct ConvEntry {
+  PanelLayout layout;
+  const ConvImpl* impl;
+};
+
+struct FamilyEntry {
+  Family family;
+  const char* name;
+  int preference;  // best_family() takes the lowest that runs here
+  bool (*cpu_can_run)(const CpuFeatures&);
+  LinearEntry linear[kNumWeightTypes];  // by WeightType; impl null: the reference's kernels
+  ConvEntry conv[kNumWeightTypes];
+  const FloatOps* (*float_ops)(const CpuFeatures&);
+};
+
+bool any_cpu(const CpuFeatures&) { return true; }
+bool avx2_cpu(const CpuFeatures& c) { return c.avx2 && c.fma && c.f16c; }
+bool vnni_cpu(const CpuFeatures& c) {
+  return c.f16c && ((c.avx512f && c.avx512bw && c.avx512vl && c.avx512vnni) || (c.avxvnni && c.fma));
+}
+bool neon_cpu(const CpuFeatures& c) { return c.neon; }
+bool dotprod_cpu(const CpuFeatures& c) { return c.neon && c.dotprod; }
+
+const FloatOps* reference_float_ops(const CpuFeatures&) { return &detail::kReferenceFloatOps; }
+const FloatOps* avx2_float_ops(const CpuFeatures&) { return DVO_X86_ONLY(detail::kX86Avx2FloatOps); }
+// AVX-512 attention where there is AVX-512F, else (AVX-VNNI only) AVX2's.
+const FloatOps* vnni_float_ops(const CpuFeatures& c) {
+  return c.avx512f ? DVO_X86_ONLY(detail::kX86VnniFloatOps) : DVO_X86_ONLY(detail::kX86Avx2FloatOps);
+}
+const FloatOps* neon_float_ops(const CpuFeatures&) { return DVO_ARM64_ONLY(detail::kArmNeonFloatOps); }
+
+const FamilyEntry kFamilies[kNumFamilies] = {
+    {Family::kReference, "reference", 4, any_cpu,
+     {{kReferenceF32Layout, &kReferenceLinear[0]},
+      {kReferenceF16Layout, &kReferenceLinear[1]},
+      {kReferenceS8Layout, &kReferenceLinear[2]}},
+     {{kReferenceF32Layout, &kReferenceConvF32}, {kReferenceF16Layout, &kReferenceConvF16}, {}},
+     reference_float_ops},
+    {Family::kX86Avx2, "x86_avx2", 1, avx2_cpu,
+     {{kX86Avx2F32Layout, DVO_X86_ONLY(kX86Avx2LinearF32)},
+      {kX86Avx2F16Layout, DVO_X86_ONLY(kX86Avx2LinearF16)},
+      {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2LinearS8)}},
+     {{kX86Avx2F32Layout, DVO_X86_ONLY(kX86Avx2ConvF32)}, {kX86Avx2F16Layout, DVO_X86_ONLY(kX86Avx2ConvF16)}, {}},
+     avx2_float_ops},
+    {Family::kX86Vnni, "x86_vnni", 0, vnni_cpu,
+     {{kX86VnniF32Layout, DVO_X86_ONLY(kX86VnniLinearF32)},
+      {kX86VnniF16Layout, DVO_X86_ONLY(kX86VnniLinearF16)},
+      {kX86VnniS8Layout, DVO_X86_ONLY(kX86VnniLinearS8)}},
+     {{kX86VnniConvF32Layout, DVO_X86_ONLY(kX86VnniConvF32)},
+      {kX86VnniConvF16Layout, DVO_X86_ONLY(kX86VnniConvF16)},
+      {}},
+     vnni_float_ops},
+    {Family::kArmNeon, "arm_neon", 3, neon_cpu,
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
+      {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonLinearF16)},
+      {kArmNeonS8Layout, DVO_ARM64_ONLY(kArmNeonLinearS8)}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {}},
+     neon_float_ops},
+    // arm_dotprod shares arm_neon's fp32 kernels and convolutions: only its int8 and fp16 differ.
+    {Family::kArmDotprod, "arm_dotprod", 2, dotprod_cpu,
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
+      {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
+      {kArmDotprodS8Layout, DVO_ARM64_ONLY(kArmDotprodLinearS8)}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {}},
+     neon_float_ops},
+};
+
+constexpr bool rows_in_enum_order() {
+  for (int i = 0; i < kNumFamilies; ++i)
+    if (static_cast<int>(kAllFamilies[i]) != i) return false;
+  return true;
+}
+static_assert(rows_in_enum_order(), "kAllFamilies lists the families in enum order");
+static_assert(static_cast<int>(WeightType::kS8) == kNumWeightTypes - 1, "weight types index the kernel columns");
+
+const FamilyEntry& entry(Family f) {
+  const int i = static_cast<int>(f);
+  return kFamilies[i >= 0 && i < kNumFamilies ? i : 0];
+}
 
 CpuFeatures detect() {
   CpuFeatures f;
@@ -42,74 +148,47 @@ CpuFeatures detect() {
   return f;
 }
 
-bool cpu_can_run(Family fam) {
-  const CpuFeatures& c = cpu_features();
-  switch (fam) {
-    case Family::kReference: return true;
-    case Family::kX86Avx2: return c.avx2 && c.fma && c.f16c;
-    case Family::kX86Vnni:
-      return c.f16c && ((c.avx512f && c.avx512bw && c.avx512vl && c.avx512vnni) || (c.avxvnni && c.fma));
-    case Family::kArmNeon: return c.neon;
-    case Family::kArmDotprod: return c.neon && c.dotprod;
-  }
-  return false;
+const LinearEntry& linear_entry(Family f, WeightType t) { return entry(f).linear[static_cast<int>(t)]; }
+const ConvEntry& conv_entry(Family f, WeightType t) { return entry(f).conv[static_cast<int>(t)]; }
+// The family's own kernels for t, or null (not in this build, or no kernel of that type).
+const LinearImpl* own_linear(Family f, WeightType t) { return linear_entry(f, t).impl; }
+const ConvImpl* own_conv(Family f, WeightType t) { return conv_entry(f, t).impl; }
+
+// A family without a table of its own for some type falls back to the reference table: every
+// family gives reference-equivalent results, so this is correct, only slower.
+Family linear_family(Family f, WeightType t) { return own_linear(f, t) ? f : Family::kReference; }
+Family conv_family(Family f, WeightType t) { return own_conv(f, t) ? f : Family::kReference; }
+
+void resolve(const LinearImpl& impl, Family f, WeightType t, int n, int k, PackedLinear* r) {
+  r->family = f;
+  r->type = t;
+  r->n = n;
+  r->k = k;
+  r->run = impl.run;
+  r->scratch_bytes = impl.scratch_bytes;
 }
 
-const detail::LinearImpl* linear_impl(Family f, WeightType t) {
-  switch (f) {
-    case Family::kReference: return detail::reference_linear(t);
-    case Family::kX86Avx2: return detail::x86_avx2_linear(t);
-    case Family::kX86Vnni: return detail::x86_vnni_linear(t);
-    case Family::kArmNeon: return detail::arm_neon_linear(t);
-    case Family::kArmDotprod: return detail::arm_dotprod_linear(t);
-  }
-  return nullptr;
-}
-
-const detail::ConvImpl* conv_impl(Family f, WeightType t) {
-  switch (f) {
-    case Family::kReference: return detail::reference_conv(t);
-    case Family::kX86Avx2: return detail::x86_avx2_conv(t);
-    case Family::kX86Vnni: return detail::x86_vnni_conv(t);
-    case Family::kArmNeon: return detail::arm_neon_conv(t);
-    case Family::kArmDotprod: return detail::arm_dotprod_conv(t);
-  }
-  return nullptr;
-}
-
-// A family a layer asks for but whose table is missing falls back to the reference table of the
-// same type: every family must give reference-equivalent results, so this is correct, only slower.
-const detail::LinearImpl* linear_or_reference(Family f, WeightType t) {
-  const detail::LinearImpl* impl = linear_impl(f, t);
-  return impl ? impl : detail::reference_linear(t);
-}
-
-const detail::ConvImpl* conv_or_reference(Family f, WeightType t) {
-  const detail::ConvImpl* impl = conv_impl(f, t);
-  return impl ? impl : detail::reference_conv(t);
+void resolve(const ConvImpl& impl, Family f, WeightType t, int out_c, int kernel, int in_c, PackedConv* r) {
+  r->family = f;
+  r->type = t;
+  r->out_c = out_c;
+  r->kernel = kernel;
+  r->in_c = in_c;
+  r->run = impl.run;
+  r->scratch_bytes = impl.scratch_bytes;
 }
 
 // The reference needs one row of scores per call.
 std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
 
-const FloatOps kReferenceFloatOps = {"reference", ref::attention_f32, reference_attention_scratch_floats,
-                                     ref::layer_norm_f32, ref::gelu_f32, ref::pose_refine_rows};
-
 }  // namespace
 
-const FloatOps& float_ops(Family f) {
-  const FloatOps* table = nullptr;
-  switch (f) {
-    case Family::kReference: break;
-    case Family::kX86Avx2: table = cpu_can_run(f) ? detail::x86_avx2_float_ops() : nullptr; break;
-    case Family::kX86Vnni:  // AVX-512 attention where there is AVX-512F, else (AVX-VNNI only) AVX2's
-      if (cpu_can_run(f)) table = cpu_features().avx512f ? detail::x86_vnni_float_ops() : detail::x86_avx2_float_ops();
-      break;
-    case Family::kArmNeon:
-    case Family::kArmDotprod: table = cpu_can_run(Family::kArmNeon) ? detail::arm_neon_float_ops() : nullptr; break;
-  }
-  return table ? *table : kReferenceFloatOps;
-}
+namespace detail {
+const FloatOps kReferenceFloatOps = {"reference", ref::attention_f32, reference_attention_scratch_floats,
+                                     ref::layer_norm_f32, ref::gelu_f32, ref::pose_refine_rows};
+std::size_t no_linear_scratch(const PackedLinear&, int) { return 0; }
+std::size_t no_conv_scratch(const PackedConv&, int) { return 0; }
+}  // namespace detail
 
 const CpuFeatures& cpu_features() {
   static const CpuFeatures f = detect();
@@ -118,14 +197,14 @@ const CpuFeatures& cpu_features() {
 
 const char* family_name(Family f) {
   const int i = static_cast<int>(f);
-  return i >= 0 && i < kNumFamilies ? kNames[i] : "unknown";
+  return i >= 0 && i < kNumFamilies ? kFamilies[i].name : "unknown";
 }
 
 bool parse_family(const char* name, Family* out) {
   if (!name) return false;
-  for (int i = 0; i < kNumFamilies; ++i) {
-    if (std::strcmp(name, kNames[i]) == 0) {
-      *out = static_cast<Family>(i);
+  for (const FamilyEntry& e : kFamilies) {
+    if (std::strcmp(name, e.name) == 0) {
+      *out = e.family;
       return true;
     }
   }
@@ -134,72 +213,91 @@ bool parse_family(const char* name, Family* out) {
 
 bool family_runs_here(Family f) {
   // A family counts as present when at least its fp32 Linear kernels are in this build.
-  return cpu_can_run(f) && linear_impl(f, WeightType::kF32) != nullptr;
+  return entry(f).cpu_can_run(cpu_features()) && own_linear(f, WeightType::kF32) != nullptr;
 }
 
 Family best_family() {
-  for (Family f : {Family::kX86Vnni, Family::kX86Avx2, Family::kArmDotprod, Family::kArmNeon})
-    if (family_runs_here(f)) return f;
-  return Family::kReference;
+  const FamilyEntry* best = &entry(Family::kReference);
+  for (const FamilyEntry& e : kFamilies)
+    if (e.preference < best->preference && family_runs_here(e.family)) best = &e;
+  return best->family;
+}
+
+bool family_cpu_check(Family f, const CpuFeatures& cpu) { return entry(f).cpu_can_run(cpu); }
+
+bool family_has_linear(Family f, WeightType t) { return own_linear(f, t) != nullptr; }
+bool family_has_conv(Family f, WeightType t) { return own_conv(f, t) != nullptr; }
+
+const FloatOps& float_ops(Family f) {
+  const FloatOps* table = family_runs_here(f) ? entry(f).float_ops(cpu_features()) : nullptr;
+  return table ? *table : detail::kReferenceFloatOps;
 }
 
 std::size_t packed_linear_bytes(Family f, WeightType t, int n, int k) {
-  return linear_or_reference(f, t)->packed_bytes(n, k);
+  return layout_bytes(linear_entry(linear_family(f, t), t).layout, n, k);
 }
 
 void pack_linear(Family f, WeightType t, const void* weights, const float* scales, const float* bias, int n, int k,
                  void* out, PackedLinear* result) {
-  const detail::LinearImpl* impl = linear_impl(f, t);
-  if (!impl) f = Family::kReference;
-  linear_or_reference(f, t)->pack(weights, scales, bias, n, k, out, result);
-  result->family = f;
-  result->type = t;
-  result->n = n;
-  result->k = k;
+  f = linear_family(f, t);
+  const LinearEntry& e = linear_entry(f, t);
+  layout_pack(e.layout, weights, scales, n, k, out);
+  layout_view(e.layout, out, n, k, result);
+  result->bias = bias;
+  resolve(*e.impl, f, t, n, k, result);
 }
 
 bool view_packed_linear(Family f, WeightType t, const void* packed, const float* bias, int n, int k,
                         PackedLinear* result) {
-  const detail::LinearImpl* impl = linear_impl(f, t);
-  if (!impl || !impl->view) return false;
-  impl->view(packed, bias, n, k, result);
-  result->family = f;
-  result->type = t;
-  result->n = n;
-  result->k = k;
+  const LinearEntry& e = linear_entry(f, t);
+  if (!e.impl) return false;
+  layout_view(e.layout, packed, n, k, result);
+  result->bias = bias;
+  resolve(*e.impl, f, t, n, k, result);
   return true;
 }
 
-std::size_t linear_scratch_bytes(const PackedLinear& w, int rows) {
-  return linear_or_reference(w.family, w.type)->scratch_bytes(w, rows);
+void view_reference_linear(WeightType t, const void* weights, const float* scales, const float* bias, int n, int k,
+                           PackedLinear* result) {
+  result->weights = weights;
+  result->scales = t == WeightType::kS8 ? scales : nullptr;
+  result->col_sums = nullptr;
+  result->weight_max_half = nullptr;
+  result->bias = bias;
+  resolve(*own_linear(Family::kReference, t), Family::kReference, t, n, k, result);
 }
 
-void linear_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
-                int m_begin, int m_end, void* scratch) {
-  linear_or_reference(w.family, w.type)->run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);
+std::size_t file_linear_bytes(Family f, WeightType t, int n, int k) {
+  return layout_bytes(linear_entry(f, t).layout, n, k);
+}
+
+void file_pack_linear(Family f, WeightType t, const void* weights, const float* scales, int n, int k, void* out) {
+  layout_pack(linear_entry(f, t).layout, weights, scales, n, k, out);
+}
+
+void unpack_linear(Family f, WeightType t, const void* packed, int n, int k, void* weights, float* scales) {
+  layout_unpack(linear_entry(f, t).layout, packed, n, k, weights, scales);
 }
 
 std::size_t packed_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c) {
-  return conv_or_reference(f, t)->packed_bytes(out_c, kernel, in_c);
+  return layout_bytes(conv_entry(conv_family(f, t), t).layout, out_c, kernel * kernel * in_c);
 }
 
 void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
                void* out, PackedConv* result) {
-  if (!conv_impl(f, t)) f = Family::kReference;
-  conv_or_reference(f, t)->pack(weights_ohwi, bias, out_c, kernel, in_c, out, result);
-  result->family = f;
-  result->type = t;
-  result->out_c = out_c;
-  result->kernel = kernel;
-  result->in_c = in_c;
+  f = conv_family(f, t);
+  const ConvEntry& e = conv_entry(f, t);
+  layout_pack(e.layout, weights_ohwi, nullptr, out_c, kernel * kernel * in_c, out);
+  result->weights = out;
+  result->bias = bias;
+  resolve(*e.impl, f, t, out_c, kernel, in_c, result);
 }
 
-std::size_t conv_scratch_bytes(const PackedConv& w, int in_w) {
-  return conv_or_reference(w.family, w.type)->scratch_bytes(w, in_w);
-}
-
-void conv2d_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch) {
-  conv_or_reference(w.family, w.type)->run(w, io, oy_begin, oy_end, scratch);
+void view_reference_conv(WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
+                         PackedConv* result) {
+  result->weights = weights_ohwi;
+  result->bias = bias;
+  resolve(*own_conv(Family::kReference, t), Family::kReference, t, out_c, kernel, in_c, result);
 }
 
 }  // namespace dvo::kernels

@@ -3,11 +3,10 @@
 // accumulators (docs/QUANTIZATION.md, "fp16 arithmetic"). Compiled with -march=armv8.2-a+dotprod+fp16, run only after the
 // dispatcher saw dotprod; the fp16 instructions only after cpu_features().fp16_arith.
 //
-// Packed layout (arm_dotprod, kF16): arm_neon's kF16 panels, then a 64-byte side block:
-//   [P = ceil(n/16)][k][16 columns] half                   (arm_f16_pack_panels)
-//   half wmax = max |w| over the layer (itself a half value, exact), at byte
-//   arm_f16_panel_bytes(n, k); the rest of the block is 0. (Stored as a half so the whole tensor
-//   stays a valid array of halves for the model file's NaN/Inf scan.)
+// Packed layout: kArmDotprodF16Layout (internal/layouts.h): arm_neon's kF16 panels, then a 64-byte
+// side block holding wmax = max |w| over the layer as a half (itself a half value, exact; the rest
+// of the block is 0: the whole tensor stays a valid array of halves for the model file's NaN/Inf
+// scan). PackedLinear::weight_max_half points at it.
 //
 // The native path, per call:
 //   1. each activation row is scaled by a power of two s_r (exact) chosen from its max |a| and
@@ -41,8 +40,6 @@ namespace dvo::kernels::detail {
 // neon_f16.cc
 void arm_f16_widen_run(const uint16_t* w, int n, int k, const float* bias, const float* a, int lda, float* c, int ldc,
                        float alpha, bool accumulate, int m_begin, int m_end);
-std::size_t arm_f16_panel_bytes(int n, int k);
-void arm_f16_pack_panels(const uint16_t* src, int n, int k, uint16_t* dst);
 
 // Test hook: 0 = by CPU features, 1 = native fp16 (only honoured where the CPU has it), 2 = widen.
 std::atomic<int> g_arm_dotprod_f16_path{0};
@@ -50,31 +47,12 @@ void arm_dotprod_f16_force_path(int path) { g_arm_dotprod_f16_path.store(path); 
 
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kArmDotprodF16Layout.nr;
 constexpr int kMr = 4;
 constexpr int kBlock = 16;  // fp16 multiply-adds per output before the fp32 flush
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
+int panels(int n) { return ceil_div(n, kPanel); }
 std::size_t act_stride(int k) { return align64(std::size_t((k + 7) / 8 * 8) * sizeof(uint16_t)); }
-
-std::size_t f16_bytes(int n, int k) { return arm_f16_panel_bytes(n, k) + 64; }
-
-void f16_view(const void* packed, const float* bias, int, int, PackedLinear* r) {
-  r->weights = packed;
-  r->bias = bias;
-}
-
-void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  const uint16_t* src = static_cast<const uint16_t*>(w);
-  uint8_t* base = static_cast<uint8_t*>(out);
-  std::memset(base + arm_f16_panel_bytes(n, k), 0, 64);
-  arm_f16_pack_panels(src, n, k, reinterpret_cast<uint16_t*>(base));
-  uint16_t wmax = 0;  // |h| orders like its magnitude (sign bit cleared); NaN/Inf are refused at open
-  for (std::size_t i = 0; i < std::size_t(n) * k; ++i) wmax = std::max<uint16_t>(wmax, src[i] & 0x7FFFu);
-  std::memcpy(base + arm_f16_panel_bytes(n, k), &wmax, sizeof(wmax));
-  f16_view(out, bias, n, k, r);
-}
 
 std::size_t f16_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
@@ -250,9 +228,7 @@ void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
     arm_f16_widen_run(half, w.n, w.k, w.bias, a, lda, c, ldc, alpha, accumulate, m_begin, m_end);
     return;
   }
-  uint16_t wmax_half;
-  std::memcpy(&wmax_half, reinterpret_cast<const uint8_t*>(w.weights) + arm_f16_panel_bytes(w.n, w.k), 2);
-  const float wmax = half_to_float(wmax_half);
+  const float wmax = half_to_float(*w.weight_max_half);
   const int rows = m_end - m_begin;
   const std::size_t qs = act_stride(w.k) / sizeof(uint16_t);
   __fp16* qa = static_cast<__fp16*>(scratch);
@@ -281,6 +257,6 @@ static_assert(kMr == 4, "f16_run covers row tails up to 3");
 
 }  // namespace
 
-extern const LinearImpl kArmDotprodLinearF16{f16_bytes, f16_pack, f16_scratch, f16_run, f16_view};
+extern const LinearImpl kArmDotprodLinearF16{f16_scratch, f16_run};
 
 }  // namespace dvo::kernels::detail

@@ -1,7 +1,7 @@
 // arm_dotprod int8 Linear: sdot (s8 x s8 -> s32, 4 products per 32-bit lane), no offset needed
 // since both operands are signed (docs/KERNELS.md, "int8").
 //
-// Packed layout (arm_dotprod, kS8): the 16-column panels of the x86 int8 layout, with k-groups
+// Packed layout (kArmDotprodS8Layout, internal/layouts.h): the 16-column panels of the x86 int8 layout, with k-groups
 // padded to a multiple of 4 (16 k) so the kernel always consumes whole 16-byte activation loads:
 //   weights  [P = ceil(n/16)][G4 = 4*ceil(k/16)][16 columns][4]  int8, q[p*16 + c][g*4 + i], 0 padded
 //   scales   [P*16] float (0 padded), at byte align64(P*G4*64)
@@ -26,39 +26,14 @@ void arm_s8_epilogue4(int32x4_t acc, float sa, const float* scales, const float*
 
 namespace {
 
-constexpr int kPanel = 16;
+constexpr PanelLayout kLayout = kArmDotprodS8Layout;
+constexpr int kPanel = kLayout.nr;
 constexpr int kMr = 4;
+static_assert(kLayout.kb == 4 && kLayout.k_blocks_multiple == 4, "sdot reads 4-byte groups, 4 groups per step");
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
-int kgroups4(int k) { return (k + 15) / 16 * 4; }  // k-groups, padded to a multiple of 4
-std::size_t weight_bytes(int n, int k) { return std::size_t(panels(n)) * kgroups4(k) * 64; }
+int panels(int n) { return ceil_div(n, kPanel); }
+int kgroups4(int k) { return layout_k_blocks(kLayout, k); }  // k-groups, padded to a multiple of 4
 std::size_t act_stride(int k) { return align64(std::size_t(kgroups4(k)) * 4); }
-
-std::size_t s8_bytes(int n, int k) {
-  return align64(weight_bytes(n, k)) + align64(std::size_t(panels(n)) * kPanel * sizeof(float));
-}
-
-void s8_view(const void* packed, const float* bias, int n, int k, PackedLinear* r) {
-  const uint8_t* base = static_cast<const uint8_t*>(packed);
-  r->weights = base;
-  r->scales = reinterpret_cast<const float*>(base + align64(weight_bytes(n, k)));
-  r->col_sums = nullptr;
-  r->bias = bias;
-}
-
-void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  const int8_t* q = static_cast<const int8_t*>(w);
-  int8_t* dst = static_cast<int8_t*>(out);
-  std::memset(out, 0, s8_bytes(n, k));
-  const int G = kgroups4(k);
-  for (int j = 0; j < n; ++j) {
-    const int p = j / kPanel, c = j % kPanel;
-    for (int i = 0; i < k; ++i) dst[(std::size_t(p) * G + i / 4) * 64 + c * 4 + i % 4] = q[std::size_t(j) * k + i];
-  }
-  s8_view(out, bias, n, k, r);
-  std::memcpy(const_cast<float*>(r->scales), scales, std::size_t(n) * sizeof(float));
-}
 
 std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
@@ -158,6 +133,6 @@ static_assert(kMr == 4, "s8_run covers row tails up to 3");
 
 }  // namespace
 
-extern const LinearImpl kArmDotprodLinearS8{s8_bytes, s8_pack, s8_scratch, s8_run, s8_view};
+extern const LinearImpl kArmDotprodLinearS8{s8_scratch, s8_run};
 
 }  // namespace dvo::kernels::detail

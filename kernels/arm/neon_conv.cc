@@ -1,27 +1,16 @@
 // arm_neon convolutions of the DPT head (aarch64 NEON; NHWC input, OHWI weights), fp32 and fp16
-// weights; arm_dotprod uses the same tables. The scheme of kernels/x86/avx2_conv.cc with float32x4.
+// weights; arm_dotprod uses the same tables. The micro-tile of the shared convolution driver
+// (internal/conv_driver.h has the loops, the padding and the determinism argument).
 //
-// Packed layout (docs/KERNELS.md, "Kernel families"): output channels in panels of 16; panel p holds
-// channels [16p, 16p + 16) as [ky][kx][ci][16], the last panel zero-padded. fp32: floats; fp16: IEEE
-// halves, kept half in memory and widened in the kernel (fcvtl / fcvtl2, baseline ARMv8). Bytes:
-// ceil(out_c / 16) * 16 * kernel^2 * in_c * (4 | 2), 64-aligned.
+// Packed layout: kArmNeonF32Layout / kArmNeonF16Layout (internal/layouts.h): panels of 16 output
+// channels as [ky][kx][ci][16]; fp16 kept half in memory and widened in the kernel (fcvtl /
+// fcvtl2, baseline ARMv8).
 //
-// No im2col: a tile of up to 4 output pixels x 16 channels keeps 16 float32x4 accumulators while it
-// runs through every valid tap and input channel: 4 input channels of a pixel are loaded at once and
-// applied lane by lane (vfmaq_laneq_f32), a channel tail (in_c % 4) with the value duplicated — the
-// same fused multiply-add. Rank-1 updates straight from the NHWC input: the tap's input pixel at
-// in[(oy*s - pad + ky)][(ox*s - pad + kx)][:]. Zero padding: taps that fall outside the input are
-// skipped (adding fma(0, w, acc) would give the same bits, since the accumulator starts at +0). Pixels of a tile have the same valid taps and a constant input
-// stride: the interior of an output row (stride s * in_c), or a border column across rows (stride
-// s * in_w * in_c).
-// Loops, outer to inner: groups of output rows (~168 pixels; their input rows stay in L2) ->
-// panels (the panel's kernel^2 * in_c x 16 weights stay in L2 for the whole group) -> pixel tiles
-// -> taps -> input channels. Epilogue per element: v = acc + bias; v += residual; the reference's
-// order.
-//
-// Determinism: one output element is always the FMA chain over its valid taps in (ky, kx) order and
-// the input channels in order, from +0, then the epilogue: independent of the tile, the row range
-// and the channel tail, so any split of the output rows gives the same bits.
+// Micro-tile: up to 4 output pixels x 16 channels, 16 float32x4 accumulators: 4 input channels of
+// a pixel are loaded at once and applied lane by lane (vfmaq_laneq_f32), a channel tail
+// (in_c % 4) with the value duplicated — the same fused multiply-add, so the chain per element is
+// the driver's.
+#include "internal/conv_driver.h"
 #include "internal/impl.h"
 
 #if defined(__aarch64__)
@@ -34,11 +23,8 @@
 namespace dvo::kernels::detail {
 namespace {
 
-constexpr int kNr = 16;  // output channels of a tile (4 q registers)
-constexpr int kMr = 4;   // pixels of a tile
-constexpr int kGroupPixels = 168;
-
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
+using conv::Geometry;
+using conv::Tile;
 
 // The 16 weights of one (tap, ci), widened to fp32.
 inline void load_w(const float* p, float32x4_t* b) {
@@ -64,232 +50,91 @@ inline void fma_lane(float32x4_t* acc, const float32x4_t* b, float32x4_t av) {
   acc[3] = vfmaq_laneq_f32(acc[3], b[3], av, L);
 }
 
-// The geometry of one tile: MR pixels, pixel r's tap (ky0, kx0) input at in0 + r * pix_in.
-struct Tile {
-  const float* in0;
-  std::ptrdiff_t pix_in;
-  int ky_n, kx_n;
-  float* out0;  // pixel 0, channel 0 of the half-panel
-  const float* res0;
-  std::ptrdiff_t pix_out;
-};
+struct NeonConvKernel {
+  static constexpr int kNr = 16;  // output channels of a tile (4 q registers)
+  static constexpr int kMr = 4;   // pixels of a tile
+  static constexpr int kGroupPixels = 168;
 
-struct Geometry {
-  std::ptrdiff_t row_in;  // in_w * in_c
-  int in_c, kernel;
-  const float* bias;  // at the half-panel's first channel, or null
-  int ncols;          // 1..16 valid channels
-};
-
-template <int MR, int PS, typename WT>
-inline void conv_tile(const Tile& t, const Geometry& g, const WT* __restrict w0) {
-  float32x4_t acc[MR][4];
+  template <int MR, int PS, typename WT>
+  static void tile(const Tile& t, const Geometry& g, const WT* __restrict w0) {
+    float32x4_t acc[MR][4];
 #pragma GCC unroll 4
-  for (int r = 0; r < MR; ++r)
+    for (int r = 0; r < MR; ++r)
 #pragma GCC unroll 4
-    for (int j = 0; j < 4; ++j) acc[r][j] = vdupq_n_f32(0.0f);
-  const int cin = g.in_c;
-  for (int ky = 0; ky < t.ky_n; ++ky) {
-    for (int kx = 0; kx < t.kx_n; ++kx) {
-      const float* ar[MR];
+      for (int j = 0; j < 4; ++j) acc[r][j] = vdupq_n_f32(0.0f);
+    const int cin = g.in_c;
+    for (int ky = 0; ky < t.ky_n; ++ky) {
+      for (int kx = 0; kx < t.kx_n; ++kx) {
+        const float* ar[MR];
 #pragma GCC unroll 4
-      for (int r = 0; r < MR; ++r) ar[r] = t.in0 + r * t.pix_in + ky * g.row_in + std::ptrdiff_t(kx) * cin;
-      const WT* b = w0 + (std::ptrdiff_t(ky) * g.kernel + kx) * cin * PS;
-      int i = 0;
-      for (; i + 4 <= cin; i += 4) {
-        float32x4_t av[MR];
+        for (int r = 0; r < MR; ++r) ar[r] = t.in0 + r * t.pix_in + ky * g.row_in + std::ptrdiff_t(kx) * cin;
+        const WT* b = w0 + (std::ptrdiff_t(ky) * g.kernel + kx) * cin * PS;
+        int i = 0;
+        for (; i + 4 <= cin; i += 4) {
+          float32x4_t av[MR];
 #pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) av[r] = vld1q_f32(ar[r] + i);
-        float32x4_t bv[4];
-        load_w(b + std::ptrdiff_t(i) * PS, bv);
+          for (int r = 0; r < MR; ++r) av[r] = vld1q_f32(ar[r] + i);
+          float32x4_t bv[4];
+          load_w(b + std::ptrdiff_t(i) * PS, bv);
 #pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) fma_lane<0>(acc[r], bv, av[r]);
-        load_w(b + std::ptrdiff_t(i + 1) * PS, bv);
+          for (int r = 0; r < MR; ++r) fma_lane<0>(acc[r], bv, av[r]);
+          load_w(b + std::ptrdiff_t(i + 1) * PS, bv);
 #pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) fma_lane<1>(acc[r], bv, av[r]);
-        load_w(b + std::ptrdiff_t(i + 2) * PS, bv);
+          for (int r = 0; r < MR; ++r) fma_lane<1>(acc[r], bv, av[r]);
+          load_w(b + std::ptrdiff_t(i + 2) * PS, bv);
 #pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) fma_lane<2>(acc[r], bv, av[r]);
-        load_w(b + std::ptrdiff_t(i + 3) * PS, bv);
+          for (int r = 0; r < MR; ++r) fma_lane<2>(acc[r], bv, av[r]);
+          load_w(b + std::ptrdiff_t(i + 3) * PS, bv);
 #pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) fma_lane<3>(acc[r], bv, av[r]);
-      }
-      for (; i < cin; ++i) {
-        float32x4_t bv[4];
-        load_w(b + std::ptrdiff_t(i) * PS, bv);
-#pragma GCC unroll 4
-        for (int r = 0; r < MR; ++r) {
-          const float32x4_t av = vld1q_dup_f32(ar[r] + i);
-#pragma GCC unroll 4
-          for (int j = 0; j < 4; ++j) acc[r][j] = vfmaq_f32(acc[r][j], bv[j], av);
+          for (int r = 0; r < MR; ++r) fma_lane<3>(acc[r], bv, av[r]);
         }
-      }
-    }
-  }
-  // Epilogue through 16-float buffers when the panel is a tail (only the valid channels touched).
-  const int nc = g.ncols;
-  float bias_t[kNr] = {0.0f};
-  if (g.bias) std::memcpy(bias_t, g.bias, nc * sizeof(float));
-  float32x4_t bias[4];
+        for (; i < cin; ++i) {
+          float32x4_t bv[4];
+          load_w(b + std::ptrdiff_t(i) * PS, bv);
 #pragma GCC unroll 4
-  for (int j = 0; j < 4; ++j) bias[j] = vld1q_f32(bias_t + 4 * j);
+          for (int r = 0; r < MR; ++r) {
+            const float32x4_t av = vld1q_dup_f32(ar[r] + i);
 #pragma GCC unroll 4
-  for (int r = 0; r < MR; ++r) {
-    float* o = t.out0 + r * t.pix_out;
-    float res[kNr] = {0.0f}, v[kNr];
-    if (t.res0) std::memcpy(res, t.res0 + r * t.pix_out, nc * sizeof(float));
-#pragma GCC unroll 4
-    for (int j = 0; j < 4; ++j) {
-      float32x4_t x = vaddq_f32(acc[r][j], bias[j]);
-      if (t.res0) x = vaddq_f32(x, vld1q_f32(res + 4 * j));
-      vst1q_f32(v + 4 * j, x);
-    }
-    std::memcpy(o, v, nc * sizeof(float));
-  }
-}
-
-template <int PS, typename WT>
-inline void conv_tile_n(int n, const Tile& t, const Geometry& g, const WT* w0) {
-  switch (n) {
-    case 4: conv_tile<4, PS>(t, g, w0); break;
-    case 3: conv_tile<3, PS>(t, g, w0); break;
-    case 2: conv_tile<2, PS>(t, g, w0); break;
-    case 1: conv_tile<1, PS>(t, g, w0); break;
-    default: break;
-  }
-}
-
-// A run of n pixels with the same valid taps, split into tiles of balanced size <= kMr.
-template <int PS, typename WT>
-inline void conv_segment(int n, Tile t, std::ptrdiff_t pix_in_step, const Geometry& g, const WT* w0) {
-  const int tiles = (n + kMr - 1) / kMr;
-  for (int i = 0, done = 0; i < tiles; ++i) {
-    const int cnt = (n - done) / (tiles - i);  // balanced: sizes differ by at most one
-    conv_tile_n<PS>(cnt, t, g, w0);
-    t.in0 += cnt * pix_in_step;
-    t.out0 += cnt * t.pix_out;
-    if (t.res0) t.res0 += cnt * t.pix_out;
-    done += cnt;
-  }
-}
-
-// Output rows [oy_begin, oy_end) for panel width PS (= kNr) and weight type WT.
-template <int PS, typename WT>
-void conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
-  const int k = w.kernel, s = io.stride, pad = io.pad, cin = w.in_c, cout = w.out_c;
-  if (oy_end <= oy_begin || io.out_w <= 0 || cout <= 0) return;
-  const WT* packed = static_cast<const WT*>(w.weights);
-  const std::size_t panel_elems = std::size_t(k) * k * cin * PS;
-  // Interior columns [ox_lo, ox_hi): every kx valid.
-  const int ox_lo = std::min(io.out_w, (pad + s - 1) / s);
-  const int span = io.in_w + pad - k;
-  const int ox_hi = std::max(ox_lo, std::min(io.out_w, span >= 0 ? span / s + 1 : 0));
-  auto ky_range = [&](int oy, int* ky0, int* ky1) {
-    const int iy = oy * s - pad;
-    *ky0 = std::max(0, -iy);
-    *ky1 = std::max(*ky0, std::min(k, io.in_h - iy));
-  };
-  auto kx_range = [&](int ox, int* kx0, int* kx1) {
-    const int ix = ox * s - pad;
-    *kx0 = std::max(0, -ix);
-    *kx1 = std::max(*kx0, std::min(k, io.in_w - ix));
-  };
-  auto in_at = [&](int oy, int ox, int ky0, int kx0) {
-    return io.in + (std::ptrdiff_t(oy * s - pad + ky0) * io.in_w + (ox * s - pad + kx0)) * cin;
-  };
-  const std::ptrdiff_t pix_out_row = std::ptrdiff_t(cout);             // next pixel along a row
-  const std::ptrdiff_t pix_out_col = std::ptrdiff_t(io.out_w) * cout;  // next pixel down a column
-  const int group_rows = std::max(1, kGroupPixels / io.out_w);
-  for (int g0 = oy_begin; g0 < oy_end; g0 += group_rows) {
-    const int g1 = std::min(oy_end, g0 + group_rows);
-    for (int p = 0; p < (cout + PS - 1) / PS; ++p) {
-      for (int h = 0; h < PS / kNr; ++h) {
-        const int c0 = p * PS + h * kNr;
-        if (c0 >= cout) break;
-        const WT* wp = packed + p * panel_elems + h * kNr;
-        const Geometry geo{std::ptrdiff_t(io.in_w) * cin, cin, k, w.bias ? w.bias + c0 : nullptr,
-                           std::min(kNr, cout - c0)};
-        auto out_at = [&](int oy, int ox) { return io.out + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0; };
-        auto res_at = [&](int oy, int ox) {
-          return io.residual ? io.residual + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0 : nullptr;
-        };
-        // Interior of every row: pixels along the row.
-        for (int oy = g0; oy < g1 && ox_hi > ox_lo; ++oy) {
-          int ky0, ky1;
-          ky_range(oy, &ky0, &ky1);
-          const Tile t{in_at(oy, ox_lo, ky0, 0), std::ptrdiff_t(s) * cin, ky1 - ky0, k, out_at(oy, ox_lo),
-                       res_at(oy, ox_lo), pix_out_row};
-          conv_segment<PS>(ox_hi - ox_lo, t, t.pix_in, geo, wp + std::ptrdiff_t(ky0) * k * cin * PS);
-        }
-        // Border columns: runs of rows with the same valid ky, pixels down the column.
-        for (int ox = 0; ox < io.out_w; ++ox) {
-          if (ox == ox_lo && ox_hi > ox_lo) ox = ox_hi;
-          if (ox >= io.out_w) break;
-          int kx0, kx1;
-          kx_range(ox, &kx0, &kx1);
-          for (int oy = g0; oy < g1;) {
-            int ky0, ky1;
-            ky_range(oy, &ky0, &ky1);
-            int run = 1;
-            for (; oy + run < g1; ++run) {
-              int a, b;
-              ky_range(oy + run, &a, &b);
-              if (a != ky0 || b != ky1) break;
-            }
-            const std::ptrdiff_t step = std::ptrdiff_t(s) * io.in_w * cin;
-            const Tile t{in_at(oy, ox, ky0, kx0), step, ky1 - ky0, kx1 - kx0, out_at(oy, ox), res_at(oy, ox),
-                         pix_out_col};
-            conv_segment<PS>(run, t, step, geo, wp + (std::ptrdiff_t(ky0) * k + kx0) * cin * PS);
-            oy += run;
+            for (int j = 0; j < 4; ++j) acc[r][j] = vfmaq_f32(acc[r][j], bv[j], av);
           }
         }
       }
     }
-  }
-}
-
-// ---- packing and the tables ------------------------------------------------------------------------
-template <typename WT>
-std::size_t conv_bytes(int out_c, int kernel, int in_c) {
-  return align64(std::size_t((out_c + kNr - 1) / kNr) * kNr * kernel * kernel * in_c * sizeof(WT));
-}
-
-template <typename WT>
-void conv_pack(const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c, void* out,
-               PackedConv* r) {
-  const WT* src = static_cast<const WT*>(weights_ohwi);
-  WT* dst = static_cast<WT*>(out);
-  const std::size_t taps = std::size_t(kernel) * kernel * in_c;  // per output channel, OHWI order
-  for (int p = 0; p < (out_c + kNr - 1) / kNr; ++p) {
-    WT* panel = dst + std::size_t(p) * taps * kNr;
-    for (int j = 0; j < kNr; ++j) {
-      const int co = p * kNr + j;
-      for (std::size_t t = 0; t < taps; ++t) panel[t * kNr + j] = co < out_c ? src[std::size_t(co) * taps + t] : WT(0);
+    // Epilogue through 16-float buffers when the panel is a tail (only the valid channels touched).
+    const int nc = g.ncols;
+    float bias_t[kNr] = {0.0f};
+    if (g.bias) std::memcpy(bias_t, g.bias, nc * sizeof(float));
+    float32x4_t bias[4];
+#pragma GCC unroll 4
+    for (int j = 0; j < 4; ++j) bias[j] = vld1q_f32(bias_t + 4 * j);
+#pragma GCC unroll 4
+    for (int r = 0; r < MR; ++r) {
+      float* o = t.out0 + r * t.pix_out;
+      float res[kNr] = {0.0f}, v[kNr];
+      if (t.res0) std::memcpy(res, t.res0 + r * t.pix_out, nc * sizeof(float));
+#pragma GCC unroll 4
+      for (int j = 0; j < 4; ++j) {
+        float32x4_t x = vaddq_f32(acc[r][j], bias[j]);
+        if (t.res0) x = vaddq_f32(x, vld1q_f32(res + 4 * j));
+        vst1q_f32(v + 4 * j, x);
+      }
+      std::memcpy(o, v, nc * sizeof(float));
     }
   }
-  r->weights = out;
-  r->bias = bias;
-}
+};
+static_assert(NeonConvKernel::kNr == kArmNeonF32Layout.nr && NeonConvKernel::kNr == kArmNeonF16Layout.nr,
+              "the tile is one panel of the layout");
 
-std::size_t no_scratch(const PackedConv&, int) { return 0; }
-
-void run_f32(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
-  conv_run<kNr, float>(w, io, oy_begin, oy_end);
-}
-void run_f16(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
-  conv_run<kNr, uint16_t>(w, io, oy_begin, oy_end);
+template <typename WT>
+void run_rows(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
+  conv::run<NeonConvKernel, NeonConvKernel::kNr, WT>(w, io, oy_begin, oy_end);
 }
 
 }  // namespace
 
-extern const ConvImpl kArmNeonConvF32{conv_bytes<float>, conv_pack<float>, no_scratch, run_f32};
-extern const ConvImpl kArmNeonConvF16{conv_bytes<uint16_t>, conv_pack<uint16_t>, no_scratch, run_f16};
+extern const ConvImpl kArmNeonConvF32{no_conv_scratch, run_rows<float>};
+extern const ConvImpl kArmNeonConvF16{no_conv_scratch, run_rows<uint16_t>};
 
 }  // namespace dvo::kernels::detail
 
-#else  // not aarch64: the file is only built for aarch64 (kernels/CMakeLists.txt); keep it inert elsewhere.
-namespace dvo::kernels::detail {
-extern const ConvImpl kArmNeonConvF32{};
-extern const ConvImpl kArmNeonConvF16{};
-}  // namespace dvo::kernels::detail
-#endif
+#endif  // __aarch64__

@@ -1,8 +1,8 @@
 // arm_neon fp16-weight Linear: weights stored as IEEE half, widened to fp32 in registers
 // (fcvtl / fcvtl2, base ARMv8-A) and multiplied with fp32 FMA (docs/KERNELS.md, "fp16").
 //
-// Packed layout (arm_neon, kF16): the 16-column panels of the x86 fp16 layout:
-//   [P = ceil(n/16)][k][16 columns] half, element (p, i, c) = W[p*16 + c][i] (0 padded columns)
+// Packed layout: kArmNeonF16Layout (internal/layouts.h), k-major panels of 16 columns, [P][k][16]
+// half, as x86's.
 // Micro-kernel: 4 rows x 16 columns (16 float32x4 accumulators). k in steps of 4: one float32x4
 // of each row's activations, then per k the panel's 16 halves widened to four float32x4 and 16
 // fmla-by-lane. Every output is accumulated with FMA in k order, then (+ bias) * alpha (+ c) as in
@@ -20,16 +20,14 @@ namespace dvo::kernels::detail {
 // Also called by dotprod_f16.cc (same layout, whose side block this kernel ignores).
 void arm_f16_widen_run(const uint16_t* w, int n, int k, const float* bias, const float* a, int lda, float* c, int ldc,
                        float alpha, bool accumulate, int m_begin, int m_end);
-std::size_t arm_f16_panel_bytes(int n, int k);
-void arm_f16_pack_panels(const uint16_t* src, int n, int k, uint16_t* dst);
 
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kArmNeonF16Layout.nr;
+static_assert(kArmDotprodF16Layout.nr == kPanel, "arm_dotprod's fp16 panels are these (plus a side block)");
 constexpr int kMr = 4;
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
+int panels(int n) { return ceil_div(n, kPanel); }
 
 struct Args {
   const float* a;
@@ -130,20 +128,6 @@ void tile(const Args& r, int row0, int p) {
   }
 }
 
-std::size_t f16_bytes(int n, int k) { return arm_f16_panel_bytes(n, k); }
-
-void f16_view(const void* packed, const float* bias, int, int, PackedLinear* r) {
-  r->weights = packed;
-  r->bias = bias;
-}
-
-void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  arm_f16_pack_panels(static_cast<const uint16_t*>(w), n, k, static_cast<uint16_t*>(out));
-  f16_view(out, bias, n, k, r);
-}
-
-std::size_t no_scratch(const PackedLinear&, int) { return 0; }
-
 void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
              int m_begin, int m_end, void*) {
   arm_f16_widen_run(static_cast<const uint16_t*>(w.weights), w.n, w.k, w.bias, a, lda, c, ldc, alpha, accumulate,
@@ -151,18 +135,6 @@ void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 }
 
 }  // namespace
-
-std::size_t arm_f16_panel_bytes(int n, int k) {
-  return align64(std::size_t(panels(n)) * k * kPanel * sizeof(uint16_t));
-}
-
-void arm_f16_pack_panels(const uint16_t* src, int n, int k, uint16_t* dst) {
-  std::memset(dst, 0, arm_f16_panel_bytes(n, k));
-  for (int j = 0; j < n; ++j) {
-    const int p = j / kPanel, c = j % kPanel;
-    for (int i = 0; i < k; ++i) dst[(std::size_t(p) * k + i) * kPanel + c] = src[std::size_t(j) * k + i];
-  }
-}
 
 void arm_f16_widen_run(const uint16_t* w, int n, int k, const float* bias, const float* a, int lda, float* c, int ldc,
                        float alpha, bool accumulate, int m_begin, int m_end) {
@@ -182,6 +154,6 @@ void arm_f16_widen_run(const uint16_t* w, int n, int k, const float* bias, const
 }
 static_assert(kMr == 4, "arm_f16_widen_run covers row tails up to 3");
 
-extern const LinearImpl kArmNeonLinearF16{f16_bytes, f16_pack, no_scratch, f16_run, f16_view};
+extern const LinearImpl kArmNeonLinearF16{no_linear_scratch, f16_run};
 
 }  // namespace dvo::kernels::detail

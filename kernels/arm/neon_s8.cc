@@ -1,7 +1,7 @@
 // arm_neon int8 Linear without the dot-product extension: smull/smlal2 into int16, sadalp into
 // int32 (docs/KERNELS.md, "int8"). Also the NEON twin of quantize_row_s8 used by arm_dotprod.
 //
-// Packed layout (arm_neon, kS8): panels of 4 output columns, k in blocks of 16 bytes:
+// Packed layout (kArmNeonS8Layout, internal/layouts.h): panels of 4 output columns, k in blocks of 16 bytes:
 //   weights  [P = ceil(n/4)][B = ceil(k/16)][4 columns][16]  int8, q[p*4 + c][b*16 + i], 0 padded
 //   scales   [P*4] float (0 padded), at byte align64(P*B*64)
 // Micro-kernel: 3 rows x 4 columns, one int32x4 accumulator per (row, column). Per 16-k block and
@@ -85,39 +85,14 @@ void arm_s8_epilogue4(int32x4_t acc, float sa, const float* scales, const float*
 
 namespace {
 
-constexpr int kCols = 4;  // columns per panel
-constexpr int kMr = 3;    // rows per micro-tile (4 spills accumulators: 16 + 4 + 4 + temps > 32)
+constexpr PanelLayout kLayout = kArmNeonS8Layout;
+constexpr int kCols = kLayout.nr;  // columns per panel
+constexpr int kMr = 3;             // rows per micro-tile (4 spills accumulators: 16 + 4 + 4 + temps > 32)
+static_assert(kLayout.kb == 16, "one 16-byte activation load per k block");
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kCols - 1) / kCols; }
-int kblocks(int k) { return (k + 15) / 16; }
-std::size_t weight_bytes(int n, int k) { return std::size_t(panels(n)) * kblocks(k) * 64; }
+int panels(int n) { return ceil_div(n, kCols); }
+int kblocks(int k) { return layout_k_blocks(kLayout, k); }
 std::size_t act_stride(int k) { return align64(std::size_t(kblocks(k)) * 16); }
-
-std::size_t s8_bytes(int n, int k) {
-  return align64(weight_bytes(n, k)) + align64(std::size_t(panels(n)) * kCols * sizeof(float));
-}
-
-void s8_view(const void* packed, const float* bias, int n, int k, PackedLinear* r) {
-  const uint8_t* base = static_cast<const uint8_t*>(packed);
-  r->weights = base;
-  r->scales = reinterpret_cast<const float*>(base + align64(weight_bytes(n, k)));
-  r->col_sums = nullptr;
-  r->bias = bias;
-}
-
-void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  const int8_t* q = static_cast<const int8_t*>(w);
-  int8_t* dst = static_cast<int8_t*>(out);
-  std::memset(out, 0, s8_bytes(n, k));
-  const int B = kblocks(k);
-  for (int j = 0; j < n; ++j) {
-    const int p = j / kCols, c = j % kCols;
-    for (int i = 0; i < k; ++i) dst[((std::size_t(p) * B + i / 16) * kCols + c) * 16 + i % 16] = q[std::size_t(j) * k + i];
-  }
-  s8_view(out, bias, n, k, r);
-  std::memcpy(const_cast<float*>(r->scales), scales, std::size_t(n) * sizeof(float));
-}
 
 std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
@@ -208,6 +183,6 @@ static_assert(kMr == 3, "s8_run covers row tails up to 2");
 
 }  // namespace
 
-extern const LinearImpl kArmNeonLinearS8{s8_bytes, s8_pack, s8_scratch, s8_run, s8_view};
+extern const LinearImpl kArmNeonLinearS8{s8_scratch, s8_run};
 
 }  // namespace dvo::kernels::detail

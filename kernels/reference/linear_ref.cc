@@ -12,22 +12,7 @@ namespace {
 
 constexpr int kF16Block = 64;  // output channels widened at a time
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-
-// memcpy from a null pointer is undefined even for 0 bytes, and a k = 0 (bias only) layer may pass
-// null weights: copy only when there is something to copy.
-void copy_bytes(void* out, const void* in, std::size_t bytes) {
-  if (bytes) std::memcpy(out, in, bytes);
-}
-
 // ---- fp32 ----------------------------------------------------------------------------------------
-std::size_t f32_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(float)); }
-void f32_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  copy_bytes(out, w, std::size_t(n) * k * sizeof(float));
-  r->weights = out;
-  r->bias = bias;
-}
-std::size_t no_scratch(const PackedLinear&, int) { return 0; }
 void f32_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
              int m_begin, int m_end, void*) {
   ref::GemmArgs g;
@@ -46,12 +31,6 @@ void f32_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 }
 
 // ---- fp16 ----------------------------------------------------------------------------------------
-std::size_t f16_bytes(int n, int k) { return align64(std::size_t(n) * k * sizeof(uint16_t)); }
-void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  copy_bytes(out, w, std::size_t(n) * k * sizeof(uint16_t));
-  r->weights = out;
-  r->bias = bias;
-}
 std::size_t f16_scratch(const PackedLinear& w, int) { return std::size_t(kF16Block) * w.k * sizeof(float); }
 void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
              int m_begin, int m_end, void* scratch) {
@@ -77,17 +56,7 @@ void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 }
 
 // ---- int8 ----------------------------------------------------------------------------------------
-// Layout: q [n][k] int8, then (64-aligned) scales [n] float.
-std::size_t s8_bytes(int n, int k) { return align64(std::size_t(n) * k) + align64(std::size_t(n) * sizeof(float)); }
-void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  uint8_t* base = static_cast<uint8_t*>(out);
-  copy_bytes(base, w, std::size_t(n) * k);
-  float* s = reinterpret_cast<float*>(base + align64(std::size_t(n) * k));
-  std::memcpy(s, scales, std::size_t(n) * sizeof(float));
-  r->weights = base;
-  r->scales = s;
-  r->bias = bias;
-}
+// Layout: q [n][k] int8, then (64-aligned) scales [n] float (kReferenceS8Layout).
 std::size_t s8_scratch(const PackedLinear& w, int) { return align64(std::size_t(w.k)); }
 void s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
             int m_begin, int m_end, void* scratch) {
@@ -109,20 +78,7 @@ void s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, f
   }
 }
 
-const LinearImpl kF32{f32_bytes, f32_pack, no_scratch, f32_run};
-const LinearImpl kF16{f16_bytes, f16_pack, f16_scratch, f16_run};
-const LinearImpl kS8{s8_bytes, s8_pack, s8_scratch, s8_run};
-
 // ---- convolutions --------------------------------------------------------------------------------
-std::size_t conv_f32_bytes(int out_c, int kernel, int in_c) {
-  return align64(std::size_t(out_c) * kernel * kernel * in_c * sizeof(float));
-}
-void conv_f32_pack(const void* w, const float* bias, int out_c, int kernel, int in_c, void* out, PackedConv* r) {
-  std::memcpy(out, w, std::size_t(out_c) * kernel * kernel * in_c * sizeof(float));
-  r->weights = out;
-  r->bias = bias;
-}
-std::size_t conv_no_scratch(const PackedConv&, int) { return 0; }
 void conv_f32_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
   ref::Conv2dArgs a;
   a.in = io.in;
@@ -140,14 +96,6 @@ void conv_f32_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_en
   ref::conv2d_nhwc_f32(a, oy_begin, oy_end);
 }
 
-std::size_t conv_f16_bytes(int out_c, int kernel, int in_c) {
-  return align64(std::size_t(out_c) * kernel * kernel * in_c * sizeof(uint16_t));
-}
-void conv_f16_pack(const void* w, const float* bias, int out_c, int kernel, int in_c, void* out, PackedConv* r) {
-  std::memcpy(out, w, std::size_t(out_c) * kernel * kernel * in_c * sizeof(uint16_t));
-  r->weights = out;
-  r->bias = bias;
-}
 // One output channel's widened weights at a time.
 std::size_t conv_f16_scratch(const PackedConv& w, int) {
   return std::size_t(w.kernel) * w.kernel * w.in_c * sizeof(float);
@@ -181,27 +129,11 @@ void conv_f16_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_en
   }
 }
 
-const ConvImpl kConvF32{conv_f32_bytes, conv_f32_pack, conv_no_scratch, conv_f32_run};
-const ConvImpl kConvF16{conv_f16_bytes, conv_f16_pack, conv_f16_scratch, conv_f16_run};
-
 }  // namespace
 
-const LinearImpl* reference_linear(WeightType t) {
-  switch (t) {
-    case WeightType::kF32: return &kF32;
-    case WeightType::kF16: return &kF16;
-    case WeightType::kS8: return &kS8;
-  }
-  return nullptr;
-}
-
-const ConvImpl* reference_conv(WeightType t) {
-  switch (t) {
-    case WeightType::kF32: return &kConvF32;
-    case WeightType::kF16: return &kConvF16;
-    case WeightType::kS8: return nullptr;
-  }
-  return nullptr;
-}
+extern const LinearImpl kReferenceLinear[kNumWeightTypes] = {
+    {no_linear_scratch, f32_run}, {f16_scratch, f16_run}, {s8_scratch, s8_run}};
+extern const ConvImpl kReferenceConvF32{no_conv_scratch, conv_f32_run};
+extern const ConvImpl kReferenceConvF16{conv_f16_scratch, conv_f16_run};
 
 }  // namespace dvo::kernels::detail

@@ -1,9 +1,9 @@
 // x86_avx2 fp16-weight Linear: weights stored as IEEE half, widened with F16C (vcvtph2ps) in
 // registers and multiplied in fp32 with FMA (docs/KERNELS.md, "fp16").
 //
-// Packed layout (x86_avx2, kF16): panels of 16 output columns, k-major inside a panel:
-//   [P = ceil(n/16)][k][16 columns] half, element (p, i, c) = W[p*16 + c][i] (0 padded columns)
-// so one k step of a panel is 32 contiguous bytes: two vcvtph2ps ymm.
+// Packed layout: kX86Avx2F16Layout (internal/layouts.h), panels of 16 output columns, k-major
+// inside a panel: [P = ceil(n/16)][k][16] half, so one k step of a panel is 32 contiguous bytes:
+// two vcvtph2ps ymm.
 // Micro-kernel: 6 rows x 16 columns (12 ymm accumulators), activations broadcast from the rows as
 // they are (no scratch). Each output is sum_i a[i] * w[i] accumulated with FMA in k order, then
 // (+ bias) * alpha (+ c) as in the reference; it differs from the reference's fp32 sum only by
@@ -18,31 +18,10 @@
 namespace dvo::kernels::detail {
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kX86Avx2F16Layout.nr;
 constexpr int kMr = 6;
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
-
-std::size_t f16_bytes(int n, int k) { return align64(std::size_t(panels(n)) * k * kPanel * sizeof(uint16_t)); }
-
-void f16_view(const void* packed, const float* bias, int, int, PackedLinear* r) {
-  r->weights = packed;
-  r->bias = bias;
-}
-
-void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  const uint16_t* src = static_cast<const uint16_t*>(w);
-  uint16_t* dst = static_cast<uint16_t*>(out);
-  std::memset(out, 0, f16_bytes(n, k));
-  for (int j = 0; j < n; ++j) {
-    const int p = j / kPanel, c = j % kPanel;
-    for (int i = 0; i < k; ++i) dst[(std::size_t(p) * k + i) * kPanel + c] = src[std::size_t(j) * k + i];
-  }
-  f16_view(out, bias, n, k, r);
-}
-
-std::size_t no_scratch(const PackedLinear&, int) { return 0; }
+int panels(int n) { return ceil_div(n, kPanel); }
 
 struct Args {
   const float* a;
@@ -129,6 +108,13 @@ static_assert(kMr == 6, "f16_run covers row tails up to 5");
 
 }  // namespace
 
-extern const LinearImpl kX86Avx2LinearF16{f16_bytes, f16_pack, no_scratch, f16_run, f16_view};
+// The same layout as x86_vnni's fp16 (16-column panels): that family runs this kernel on CPUs with
+// AVX-VNNI but no AVX-512 (kernels/x86/vnni_f16.cc).
+void x86_avx2_f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
+                      bool accumulate, int m_begin, int m_end, void* scratch) {
+  f16_run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);
+}
+
+extern const LinearImpl kX86Avx2LinearF16{no_linear_scratch, f16_run};
 
 }  // namespace dvo::kernels::detail

@@ -1,8 +1,8 @@
 // x86_avx2 int8 Linear (vpmaddubsw / vpmaddwd), plus the AVX-VNNI (ymm, VEX-encoded vpdpbusd)
 // kernel that x86_vnni runs on CPUs without AVX-512 (docs/KERNELS.md, "int8").
 //
-// Packed layout (x86_avx2, kS8), shared by every x86 int8 kernel: panels of 16 output columns,
-// k in groups of 4 bytes:
+// Packed layout (kX86Avx2S8Layout, internal/layouts.h; x86_vnni's adds column sums): panels of 16
+// output columns, k in groups of 4 bytes:
 //   weights  [P = ceil(n/16)][G = ceil(k/4)][16 columns][4]  int8   q[p*16 + c][g*4 + i], 0 padded
 //   scales   [P*16] float (0 padded), at byte align64(P*G*64)
 // One 32-bit lane of a 64-byte row (g) holds 4 consecutive k of one column, which is what
@@ -31,9 +31,6 @@
 
 namespace dvo::kernels::detail {
 
-// Shared with vnni_s8.cc (same layout of the int8 weight panels).
-void x86_s8_pack_panels(const int8_t* q, int n, int k, uint8_t* out);
-std::size_t x86_s8_panel_bytes(int n, int k);
 // The AVX-VNNI path of x86_vnni (its table lives in vnni_s8.cc).
 void x86_avxvnni_s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
                         bool accumulate, int m_begin, int m_end, void* scratch);
@@ -43,11 +40,12 @@ float x86_quantize_row_avx2(const float* a, int k, float static_scale, uint8_t x
 
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kX86Avx2S8Layout.nr;
+static_assert(kX86VnniS8Layout.nr == kPanel && kX86Avx2S8Layout.kb == 4 && kX86VnniS8Layout.kb == 4,
+              "every x86 int8 kernel reads the same 16-column panels of 4-byte k groups");
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int kgroups(int k) { return (k + 3) / 4; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
+int kgroups(int k) { return layout_k_blocks(kX86Avx2S8Layout, k); }
+int panels(int n) { return ceil_div(n, kPanel); }
 
 // ---- activation quantisation (AVX2) --------------------------------------------------------------
 inline void store_bytes8(uint8_t* dst, __m256 r, uint8_t xor_mask) {
@@ -98,22 +96,6 @@ float x86_quantize_row_avx2(const float* a, int k, float static_scale, uint8_t x
     q[i] = static_cast<uint8_t>(static_cast<int8_t>(v)) ^ xor_mask;
   }
   return scale;
-}
-
-std::size_t x86_s8_panel_bytes(int n, int k) { return std::size_t(panels(n)) * kgroups(k) * 64; }
-
-void x86_s8_pack_panels(const int8_t* q, int n, int k, uint8_t* out) {
-  const int P = panels(n), G = kgroups(k);
-  std::memset(out, 0, x86_s8_panel_bytes(n, k));
-  for (int p = 0; p < P; ++p)
-    for (int c = 0; c < kPanel; ++c) {
-      const int j = p * kPanel + c;
-      if (j >= n) break;
-      const int8_t* row = q + std::size_t(j) * k;
-      for (int g = 0; g < G; ++g)
-        for (int i = 0; i < 4 && g * 4 + i < k; ++i)
-          out[(std::size_t(p) * G + g) * 64 + c * 4 + i] = static_cast<uint8_t>(row[g * 4 + i]);
-    }
 }
 
 // Bytes per quantised activation row in scratch: whole k-groups, 64-byte rows.
@@ -220,27 +202,6 @@ void sweep(const RunArgs& r, int rows, int mr, Tile tile) {
   const int P = panels(r.n);
   for (int p = 0; p < P; ++p)
     for (int m = 0; m < rows; m += mr) tile(r, m, p, std::min(mr, rows - m));
-}
-
-std::size_t avx2_bytes(int n, int k) {
-  return align64(x86_s8_panel_bytes(n, k)) + align64(std::size_t(panels(n)) * kPanel * sizeof(float));
-}
-
-void avx2_view(const void* packed, const float* bias, int n, int k, PackedLinear* r) {
-  const uint8_t* base = static_cast<const uint8_t*>(packed);
-  r->weights = base;
-  r->scales = reinterpret_cast<const float*>(base + align64(x86_s8_panel_bytes(n, k)));
-  r->col_sums = nullptr;
-  r->bias = bias;
-}
-
-void avx2_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  uint8_t* base = static_cast<uint8_t*>(out);
-  std::memset(base, 0, avx2_bytes(n, k));
-  x86_s8_pack_panels(static_cast<const int8_t*>(w), n, k, base);
-  float* s = reinterpret_cast<float*>(base + align64(x86_s8_panel_bytes(n, k)));
-  std::memcpy(s, scales, std::size_t(n) * sizeof(float));
-  avx2_view(out, bias, n, k, r);
 }
 
 std::size_t scratch_bytes(const PackedLinear& w, int rows) {
@@ -358,6 +319,6 @@ void x86_avxvnni_s8_run(const PackedLinear& w, const float* a, int lda, float* c
   avxvnni_sweep(r, m_end - m_begin);
 }
 
-extern const LinearImpl kX86Avx2LinearS8{avx2_bytes, avx2_pack, scratch_bytes, avx2_run, avx2_view};
+extern const LinearImpl kX86Avx2LinearS8{scratch_bytes, avx2_run};
 
 }  // namespace dvo::kernels::detail

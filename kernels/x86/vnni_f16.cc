@@ -1,9 +1,8 @@
 // x86_vnni fp16-weight Linear: weights stored as IEEE half, widened with vcvtph2ps zmm (AVX-512F)
 // and multiplied in fp32 with FMA (docs/KERNELS.md, "fp16").
 //
-// Packed layout (x86_vnni, kF16): the same panels as x86_avx2 kF16:
-//   [P = ceil(n/16)][k][16 columns] half, element (p, i, c) = W[p*16 + c][i] (0 padded columns)
-// one k step of a panel is 32 bytes = one vcvtph2ps zmm.
+// Packed layout: kX86VnniF16Layout (internal/layouts.h), the 16-column k-major panels of x86_avx2
+// kF16: one k step of a panel is 32 bytes = one vcvtph2ps zmm.
 // Micro-kernel: 8 rows x 3 panels (48 columns, 24 zmm accumulators); activations are broadcast
 // from the rows in place (no scratch). Every output is accumulated with FMA in k order, then
 // (+ bias) * alpha (+ c) as in the reference.
@@ -12,37 +11,23 @@
 #include <algorithm>
 #include <cstring>
 
+#include "dvo/kernels/cpu.h"
 #include "internal/impl.h"
 
 namespace dvo::kernels::detail {
+
+// kernels/x86/avx2_f16.cc: the same layout with AVX2 registers, for CPUs with AVX-VNNI and no AVX-512.
+void x86_avx2_f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
+                      bool accumulate, int m_begin, int m_end, void* scratch);
+static_assert(kX86VnniF16Layout.nr == kX86Avx2F16Layout.nr, "x86_avx2's fp16 kernel reads x86_vnni's layout");
+
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kX86VnniF16Layout.nr;
 constexpr int kMr = 8;
 constexpr int kNv = 3;
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
-
-std::size_t f16_bytes(int n, int k) { return align64(std::size_t(panels(n)) * k * kPanel * sizeof(uint16_t)); }
-
-void f16_view(const void* packed, const float* bias, int, int, PackedLinear* r) {
-  r->weights = packed;
-  r->bias = bias;
-}
-
-void f16_pack(const void* w, const float*, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  const uint16_t* src = static_cast<const uint16_t*>(w);
-  uint16_t* dst = static_cast<uint16_t*>(out);
-  std::memset(out, 0, f16_bytes(n, k));
-  for (int j = 0; j < n; ++j) {
-    const int p = j / kPanel, c = j % kPanel;
-    for (int i = 0; i < k; ++i) dst[(std::size_t(p) * k + i) * kPanel + c] = src[std::size_t(j) * k + i];
-  }
-  f16_view(out, bias, n, k, r);
-}
-
-std::size_t no_scratch(const PackedLinear&, int) { return 0; }
+int panels(int n) { return ceil_div(n, kPanel); }
 
 struct Args {
   const float* a;
@@ -126,8 +111,12 @@ void rows_sweep(const Args& r, int rows, int p0) {
 static_assert(kMr == 8 && kNv == 3, "rows_sweep / f16_run cover tails of these sizes");
 
 void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
-             int m_begin, int m_end, void*) {
+             int m_begin, int m_end, void* scratch) {
   if (m_end <= m_begin || w.n <= 0) return;
+  if (!cpu_features().avx512f) {
+    x86_avx2_f16_run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);
+    return;
+  }
   Args r{a + std::size_t(m_begin) * lda, lda, static_cast<const uint16_t*>(w.weights), w.k, w.bias,
          c + std::size_t(m_begin) * ldc, ldc, alpha, accumulate, w.n};
   const int rows = m_end - m_begin, P = panels(w.n);
@@ -142,6 +131,6 @@ void f16_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
 
 }  // namespace
 
-extern const LinearImpl kX86VnniLinearF16{f16_bytes, f16_pack, no_scratch, f16_run, f16_view};
+extern const LinearImpl kX86VnniLinearF16{no_linear_scratch, f16_run};
 
 }  // namespace dvo::kernels::detail

@@ -1,7 +1,7 @@
 // x86_vnni int8 Linear: vpdpbusd (u8 x s8 -> s32), AVX-512 VNNI on zmm when the CPU has it,
 // else AVX-VNNI on ymm (that kernel is compiled in avx2_s8.cc, see there for why).
 //
-// Packed layout (x86_vnni, kS8), one layout for both paths (a file pre-packed for x86_vnni runs
+// Packed layout (kX86VnniS8Layout, internal/layouts.h), one layout for both paths (a file pre-packed for x86_vnni runs
 // on either kind of CPU):
 //   weights   [P = ceil(n/16)][G = ceil(k/4)][16 columns][4]  int8, q[p*16 + c][g*4 + i], 0 padded
 //   col_sums  [P*16] int32  sum_k q[j][k] (0 padded), at byte W = P*G*64 (a multiple of 64)
@@ -32,8 +32,6 @@
 namespace dvo::kernels::detail {
 
 // Defined in avx2_s8.cc.
-void x86_s8_pack_panels(const int8_t* q, int n, int k, uint8_t* out);
-std::size_t x86_s8_panel_bytes(int n, int k);
 std::size_t x86_s8_act_stride(int k);
 void x86_avxvnni_s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
                         bool accumulate, int m_begin, int m_end, void* scratch);
@@ -79,13 +77,12 @@ float x86_quantize_row_avx512(const float* a, int k, float static_scale, uint8_t
 
 namespace {
 
-constexpr int kPanel = 16;
+constexpr int kPanel = kX86VnniS8Layout.nr;
 constexpr int kMr = 6;  // rows per micro-tile
 constexpr int kNv = 4;  // 16-column panels per micro-tile (64 columns)
 
-std::size_t align64(std::size_t n) { return (n + 63) / 64 * 64; }
-int kgroups(int k) { return (k + 3) / 4; }
-int panels(int n) { return (n + kPanel - 1) / kPanel; }
+int kgroups(int k) { return layout_k_blocks(kX86VnniS8Layout, k); }
+int panels(int n) { return ceil_div(n, kPanel); }
 
 struct Args {
   const uint8_t* qa;  // quantised rows (u8), stride qs
@@ -219,37 +216,6 @@ bool use_zmm() {
 }
 
 // ---- table ---------------------------------------------------------------------------------------
-std::size_t side_offset(int n, int k) { return x86_s8_panel_bytes(n, k); }  // a multiple of 64
-
-std::size_t s8_bytes(int n, int k) {
-  return side_offset(n, k) + 2 * align64(std::size_t(panels(n)) * kPanel * 4);
-}
-
-void s8_view(const void* packed, const float* bias, int n, int k, PackedLinear* r) {
-  const uint8_t* base = static_cast<const uint8_t*>(packed);
-  const std::size_t side = side_offset(n, k);
-  r->weights = base;
-  r->col_sums = reinterpret_cast<const int32_t*>(base + side);
-  r->scales = reinterpret_cast<const float*>(base + side + align64(std::size_t(panels(n)) * kPanel * 4));
-  r->bias = bias;
-}
-
-void s8_pack(const void* w, const float* scales, const float* bias, int n, int k, void* out, PackedLinear* r) {
-  uint8_t* base = static_cast<uint8_t*>(out);
-  std::memset(base, 0, s8_bytes(n, k));
-  const int8_t* q = static_cast<const int8_t*>(w);
-  x86_s8_pack_panels(q, n, k, base);
-  s8_view(out, bias, n, k, r);
-  int32_t* cs = const_cast<int32_t*>(r->col_sums);
-  float* sc = const_cast<float*>(r->scales);
-  for (int j = 0; j < n; ++j) {
-    int32_t s = 0;
-    for (int i = 0; i < k; ++i) s += q[std::size_t(j) * k + i];
-    cs[j] = s;
-    sc[j] = scales[j];
-  }
-}
-
 std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * x86_s8_act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
 }
@@ -265,6 +231,6 @@ void s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, f
 
 }  // namespace
 
-extern const LinearImpl kX86VnniLinearS8{s8_bytes, s8_pack, s8_scratch, s8_run, s8_view};
+extern const LinearImpl kX86VnniLinearS8{s8_scratch, s8_run};
 
 }  // namespace dvo::kernels::detail

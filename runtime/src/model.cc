@@ -6,12 +6,20 @@
 
 #include "dvo_model_generated.h"
 #include "errors.h"
+#include "family_enums.h"
 
 namespace dvo {
 
 namespace {
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// "reference, x86_avx2, ..., auto": what DVO_KERNELS accepts.
+std::string family_choices() {
+  std::string s;
+  for (kernels::Family f : kernels::kAllFamilies) s += std::string(kernels::family_name(f)) + ", ";
+  return s + "auto";
 }
 }  // namespace
 
@@ -37,15 +45,14 @@ dvo_status Model::open_memory(const void* data, std::size_t size, const dvo_mode
 dvo_status Model::choose_family(const dvo_model_options& options) {
   using kernels::Family;
   const int requested = raw_enum_value(options.kernels);
-  if (requested < DVO_KERNELS_AUTO || requested > DVO_KERNELS_ARM_DOTPROD)
+  if (requested < DVO_KERNELS_AUTO || requested > DVO_KERNELS_AUTO + kernels::kNumFamilies)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown kernels option %d", requested);
   if (options.kernels != DVO_KERNELS_AUTO) {
-    family_ = static_cast<Family>(options.kernels - DVO_KERNELS_REFERENCE);
+    family_ = family_of(options.kernels);
   } else if (const char* env = std::getenv("DVO_KERNELS"); env && *env && std::strcmp(env, "auto") != 0) {
     if (!kernels::parse_family(env, &family_))
-      return fail(DVO_ERROR_INVALID_ARGUMENT,
-                  "DVO_KERNELS=%s is not a kernel family (reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod, auto)",
-                  env);
+      return fail(DVO_ERROR_INVALID_ARGUMENT, "DVO_KERNELS=%s is not a kernel family (%s)", env,
+                  family_choices().c_str());
   } else {
     family_ = kernels::best_family();
   }

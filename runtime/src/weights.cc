@@ -6,6 +6,7 @@
 
 #include "dvo_model_generated.h"
 #include "errors.h"
+#include "family_enums.h"
 
 namespace dvo {
 namespace {
@@ -66,13 +67,7 @@ class Binder {
     WeightType type;
     if (!weight_type(prefix, t, /*allow_int8=*/false, &type) || !plain_layout(prefix, t)) return c;
     if (family_ == Family::kReference) {
-      c.packed.family = family_;
-      c.packed.type = type;
-      c.packed.out_c = out_c;
-      c.packed.kernel = kernel;
-      c.packed.in_c = in_c;
-      c.packed.weights = t->data;
-      c.packed.bias = b;
+      kernels::view_reference_conv(type, t->data, b, out_c, kernel, in_c, &c.packed);  // zero copy
     } else {
       void* dst = allocate(kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
       if (!dst) return c;
@@ -205,16 +200,10 @@ class Binder {
     const float* scales = type == WeightType::kS8 ? int8_scales(prefix, t, out, &input_scale) : nullptr;
     if (status_ != DVO_OK) return l;
     const fb::Packing file_packing = packing(t);
-    const Family file_family = static_cast<Family>(file_packing);
+    const Family file_family = family_of(file_packing);
     if (file_packing == fb::Packing::Reference && family_ == Family::kReference) {
       // Zero copy: the reference kernels read the file's row-major weights in place.
-      l.packed.family = family_;
-      l.packed.type = type;
-      l.packed.n = out;
-      l.packed.k = in;
-      l.packed.weights = t->data;
-      l.packed.bias = b;
-      l.packed.scales = scales;
+      kernels::view_reference_linear(type, t->data, scales, b, out, in, &l.packed);
     } else if (file_family == family_) {
       const std::size_t want = kernels::packed_linear_bytes(family_, type, out, in);
       if (t->bytes != want) {

@@ -60,8 +60,8 @@ others=$(echo "$exported" | grep -v '^dvo_' || true)
 [ "$n_exported" -ge 10 ] || fail "libdvo.so exports only $n_exported symbols"
 step "libdvo.so exports $n_exported symbols, all dvo_*"
 "$nm" --defined-only "$libdir/libdvo.a" > "$work/libdvo.a.nm" 2>/dev/null || true
-grep -q ' T .*kernels.*linear_run' "$work/libdvo.a.nm" ||
-  fail "libdvo.a does not carry the kernels (no dvo::kernels::linear_run)"
+grep -q ' T .*kernels.*pack_linear' "$work/libdvo.a.nm" ||
+  fail "libdvo.a does not carry the kernels (no dvo::kernels::pack_linear)"
 step "libdvo.a carries the runtime and the kernels"
 
 golden=$root/tests/golden

@@ -33,21 +33,12 @@ using dk::Family;
 
 namespace {
 
-std::vector<Family> families_of_this_arch() {
-#if defined(__x86_64__)
-  return {Family::kX86Avx2, Family::kX86Vnni};
-#elif defined(__aarch64__)
-  return {Family::kArmNeon, Family::kArmDotprod};
-#else
-  return {};
-#endif
-}
-
-// The families of this architecture that run here and have their own float ops.
+// Every family of the family table (kernels/dispatch.cc) that runs here, the reference aside: each
+// has float ops of its own, so a new family is tested without editing this file.
 std::vector<Family> tested_families() {
   std::vector<Family> v;
-  for (Family f : families_of_this_arch())
-    if (dk::family_runs_here(f)) v.push_back(f);
+  for (Family f : dk::kAllFamilies)
+    if (f != Family::kReference && dk::family_runs_here(f)) v.push_back(f);
   return v;
 }
 

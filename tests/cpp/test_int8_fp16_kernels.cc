@@ -60,30 +60,26 @@ struct Variant {
 };
 
 // `f`: the CPU's features (default: the kernels' detection).
+// Every family of the family table (kernels/dispatch.cc) with kernels of its own for t in this
+// build, so a new family is tested without editing this file; the families whose kernel has two
+// code paths by CPU feature are tested on each path.
 std::vector<Variant> variants(WeightType t, const dvo::kernels::CpuFeatures& f = dvo::kernels::cpu_features()) {
   std::vector<Variant> v;
-#if defined(__x86_64__)
-  const bool zmm = f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni;
-  const bool avx2 = f.avx2 && f.fma && f.f16c;
-  v.push_back({"x86_avx2", Family::kX86Avx2, 0, avx2 && detail::x86_avx2_linear(t) != nullptr});
-  if (t == WeightType::kS8) {
-    v.push_back({"x86_vnni/zmm", Family::kX86Vnni, 1, zmm && detail::x86_vnni_linear(t) != nullptr});
-    v.push_back({"x86_vnni/ymm", Family::kX86Vnni, 2, f.avxvnni && detail::x86_vnni_linear(t) != nullptr});
-  } else {
-    v.push_back({"x86_vnni", Family::kX86Vnni, 0, f.avx512f && f.f16c && detail::x86_vnni_linear(t) != nullptr});
+  for (Family fam : dvo::kernels::kAllFamilies) {
+    if (fam == Family::kReference || !dvo::kernels::family_has_linear(fam, t)) continue;
+    const bool runs = dvo::kernels::family_cpu_check(fam, f);
+    const std::string name = dvo::kernels::family_name(fam);
+    if (fam == Family::kX86Vnni && t == WeightType::kS8) {
+      const bool zmm = f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni;
+      v.push_back({name + "/zmm", fam, 1, runs && zmm});
+      v.push_back({name + "/ymm", fam, 2, runs && f.avxvnni});
+    } else if (fam == Family::kArmDotprod && t == WeightType::kF16) {
+      v.push_back({name + "/widen", fam, 2, runs});
+      v.push_back({name + "/fp16", fam, 1, runs && f.fp16_arith, true});
+    } else {
+      v.push_back({name, fam, 0, runs});
+    }
   }
-#endif
-#if defined(__aarch64__)
-  v.push_back({"arm_neon", Family::kArmNeon, 0, f.neon && detail::arm_neon_linear(t) != nullptr});
-  const bool dot = f.neon && f.dotprod && detail::arm_dotprod_linear(t) != nullptr;
-  if (t == WeightType::kF16) {
-    v.push_back({"arm_dotprod/widen", Family::kArmDotprod, 2, dot});
-    v.push_back({"arm_dotprod/fp16", Family::kArmDotprod, 1, dot && f.fp16_arith, true});
-  } else {
-    v.push_back({"arm_dotprod", Family::kArmDotprod, 0, dot});
-  }
-#endif
-  (void)f;
   return v;
 }
 

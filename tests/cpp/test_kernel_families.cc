@@ -61,10 +61,17 @@ namespace {
 constexpr double kTol = 1e-5;
 constexpr uint32_t kSentinelBits = 0x7fc0beefu;  // a quiet NaN no kernel produces
 
-const Family kSimdFamilies[] = {Family::kX86Avx2, Family::kX86Vnni, Family::kArmNeon, Family::kArmDotprod};
+// The families the tests below run on: every row of the family table (kernels/dispatch.cc) that
+// has kernels in this build, so a new family is tested without editing this file.
+std::vector<Family> families_in_this_build() {
+  std::vector<Family> v;
+  for (Family f : dk::kAllFamilies)
+    if (dk::family_has_linear(f, WeightType::kF32)) v.push_back(f);
+  return v;
+}
 
-// The families instantiated here: the reference and this architecture's SIMD families (the other
-// architecture's are never in the build; ReportWhichRun lists them as skipped).
+// What a build for this architecture must contain, written independently of the table:
+// the reference and this architecture's SIMD families (ReportWhichRun checks the two agree).
 std::vector<Family> families_of_this_arch() {
   std::vector<Family> v{Family::kReference};
 #if defined(__x86_64__)
@@ -287,7 +294,7 @@ std::string param_name(const ::testing::TestParamInfo<Family>& info) { return dk
 // through parse_family; a model opened with DVO_KERNELS_AUTO runs on best_family().
 TEST(KernelFamilies, ReportWhichRun) {
   std::string ran, skipped;
-  for (Family f : kSimdFamilies) (dk::family_runs_here(f) ? ran : skipped) += std::string(" ") + dk::family_name(f);
+  for (Family f : dk::kAllFamilies) (dk::family_runs_here(f) ? ran : skipped) += std::string(" ") + dk::family_name(f);
   std::printf("[ families ] run here:%s; skipped:%s; best: %s\n", ran.empty() ? " none" : ran.c_str(),
               skipped.empty() ? " none" : skipped.c_str(), dk::family_name(dk::best_family()));
 
@@ -295,6 +302,7 @@ TEST(KernelFamilies, ReportWhichRun) {
   std::string source, error;
   ASSERT_TRUE(dvo_test::os_cpu_features(&os, &source, &error)) << error;
   const std::vector<Family> built = families_of_this_arch();
+  EXPECT_EQ(families_in_this_build(), built) << "the family table's kernels are not this architecture's";
   EXPECT_TRUE(dk::family_runs_here(Family::kReference));
   for (int i = 0; i < dk::kNumFamilies; ++i) {
     const Family f = static_cast<Family>(i);
@@ -534,15 +542,13 @@ TEST_P(LinearF32, ViewOfPackedBytes) {
   const LinearData d = make_linear(c);
   const Packed p = pack(f, d);
   dk::PackedLinear v;
-  if (!dk::view_packed_linear(f, WeightType::kF32, p.w.weights, d.bias.data(), c.n, c.k, &v)) {
-    // The reference family has no view (the runtime points it at the model file directly).
-    EXPECT_EQ(f, Family::kReference) << family_label(f) << " cannot view its own fp32 layout";
-    return;
-  }
+  ASSERT_TRUE(dk::view_packed_linear(f, WeightType::kF32, p.w.weights, d.bias.data(), c.n, c.k, &v))
+      << family_label(f) << " cannot view its own fp32 layout";
+  EXPECT_EQ(v.run, p.w.run) << family_label(f) << ": the view resolves another kernel than the pack";
   EXPECT_TRUE(same_bits(run_linear(v, d, 0, c.m), run_linear(p.w, d, 0, c.m)));
 }
 
-INSTANTIATE_TEST_SUITE_P(Families, LinearF32, ::testing::ValuesIn(families_of_this_arch()), param_name);
+INSTANTIATE_TEST_SUITE_P(Families, LinearF32, ::testing::ValuesIn(families_in_this_build()), param_name);
 
 #if defined(__x86_64__)
 // x86_avx2, x86_vnni and x86_vnni's AVX2 path (CPUs with AVX-VNNI, without AVX-512) agree bit for bit.
@@ -794,7 +800,7 @@ TEST_P(Conv, DptShapes) {
 
 std::vector<ConvParam> conv_params() {
   std::vector<ConvParam> v;
-  for (Family f : families_of_this_arch())
+  for (Family f : families_in_this_build())
     for (WeightType t : {WeightType::kF32, WeightType::kF16}) v.push_back({f, t});
   return v;
 }

@@ -2,6 +2,8 @@
 // AVX-VNNI bit that Debian's cpuinfo does not know).
 #pragma once
 
+#include <cstdint>
+
 namespace dvo::kernels {
 
 struct CpuFeatures {
@@ -14,5 +16,10 @@ struct CpuFeatures {
 };
 
 const CpuFeatures& cpu_features();
+
+enum class Family : uint8_t;
+// The family table's CPU check for family f on a CPU with features `cpu` (whether this build has
+// f's kernels is family_has_linear's question).
+bool family_cpu_check(Family f, const CpuFeatures& cpu);
 
 }  // namespace dvo::kernels

@@ -1,9 +1,10 @@
-// Kernel families and the packed Linear / 3x3-conv interface (XNNPACK style: create = pack the
+// Kernel families and the packed Linear / convolution interface (XNNPACK style: create = pack the
 // weights once, run = no allocation). The runtime builds one PackedLinear per layer when a model
-// is opened and calls linear_run per frame; which code runs is decided by the family it was
-// packed for and, inside a family, by the CPU's features.
+// is opened and calls linear_run per frame; the kernel is resolved then, once, and stored in the
+// packed layer, so a call is one indirect jump.
 //
-// A family is a packed-weight layout plus the kernels that read it (docs/KERNELS.md):
+// A family is a packed-weight layout plus the kernels that read it (docs/KERNELS.md). The list of
+// families, with each one's CPU check and kernel tables, is one table: kernels/dispatch.cc.
 //   reference    portable C++ (kernels/reference/), the ground truth; weights used in place
 //   x86_avx2     AVX2 + FMA fp32 / F16C fp16 / vpmaddubsw int8        (kernels/x86/)
 //   x86_vnni     AVX-512F fp32 / F16C fp16 / vpdpbusd int8 (AVX-512 VNNI or AVX-VNNI)
@@ -11,11 +12,14 @@
 //   arm_dotprod  NEON + sdot int8 (+ native fp16 arithmetic when the CPU has it)
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 
 namespace dvo::kernels {
 
+// The values are the file's `Packing` enum and dvo_kernels - 1 (static_asserts in
+// runtime/src/family_enums.h tie the three together).
 enum class Family : uint8_t {
   kReference = 0,
   kX86Avx2 = 1,
@@ -24,6 +28,8 @@ enum class Family : uint8_t {
   kArmDotprod = 4,
 };
 constexpr int kNumFamilies = 5;
+constexpr std::array<Family, kNumFamilies> kAllFamilies = {Family::kReference, Family::kX86Avx2, Family::kX86Vnni,
+                                                           Family::kArmNeon, Family::kArmDotprod};
 
 const char* family_name(Family f);                 // "reference", "x86_avx2", ...
 bool parse_family(const char* name, Family* out);  // inverse of family_name
@@ -38,12 +44,23 @@ enum class WeightType : uint8_t {
   kF16 = 1,  // IEEE half, computed in fp32 (x86: F16C) or natively (Arm fp16 arithmetic)
   kS8 = 2,   // symmetric per-output-channel int8: w[n][k] = scales[n] * q[n][k]
 };
+constexpr int kNumWeightTypes = 3;
+
+// True when family f has kernels of its own for type t in this build (else layers of that type
+// run the reference kernels and layout: same results, slower).
+bool family_has_linear(Family f, WeightType t);
+bool family_has_conv(Family f, WeightType t);
 
 // Activations feeding an int8 layer are quantised to int8 per row (token) at run time
 // (dynamic, the default) or with one calibrated scale for the whole tensor (static).
 struct ActivationQuant {
   float static_scale = 0.0f;  // 0: dynamic per-row scales
 };
+
+struct PackedLinear;
+using LinearRunFn = void (*)(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
+                             bool accumulate, int m_begin, int m_end, void* scratch);
+using LinearScratchFn = std::size_t (*)(const PackedLinear& w, int rows);
 
 // A Linear layer ready to run: out[n_out] = in[k] . W[n]^T + bias.
 struct PackedLinear {
@@ -54,49 +71,56 @@ struct PackedLinear {
   const float* bias = nullptr;       // [n] fp32, or null
   const float* scales = nullptr;     // [n], kS8 only
   const int32_t* col_sums = nullptr; // [n] sum_k q[n][k], kS8 families that need it (u8 x s8)
+  const uint16_t* weight_max_half = nullptr;  // max |w| as half bits, arm_dotprod kF16
   ActivationQuant act;
+  // The family's kernel for this layer, resolved by pack_linear / view_packed_linear.
+  LinearRunFn run = nullptr;
+  LinearScratchFn scratch_bytes = nullptr;
 };
 
 // Bytes pack_linear writes for (family, type, n, k), including any per-family side tables
-// (column sums) that pack_linear lays out after the weights.
+// (scales, column sums) that the layout places after the weights (internal/layout.h).
 std::size_t packed_linear_bytes(Family f, WeightType t, int n, int k);
 
 // Packs row-major weights [n][k] (float, uint16_t half bits or int8_t, by `t`) into `out`
-// (packed_linear_bytes long, 64-byte aligned) and fills `result` to point into it.
-// For kReference the layout is the row-major input itself: pack_linear copies it, but the runtime
-// normally points `weights` at the model file instead (zero copy).
+// (packed_linear_bytes long, 64-byte aligned) and fills `result` to point into it. A family
+// without kernels of its own for `t` packs the reference layout (result->family says which).
+// The runtime normally points reference-layout weights at the model file instead (zero copy).
 void pack_linear(Family f, WeightType t, const void* weights, const float* scales, const float* bias, int n, int k,
                  void* out, PackedLinear* result);
 
 // Points `result` at bytes already laid out by pack_linear for (f, t) — a model file pre-packed
-// at conversion time — without copying. False when the family cannot view its layout in place.
+// at conversion time — without copying. False when f has no kernels of its own for t here.
 bool view_packed_linear(Family f, WeightType t, const void* packed, const float* bias, int n, int k,
                         PackedLinear* result);
 
+// Points `result` at a reference-layout layer's row-major weights and (kS8) scales where they
+// lie, e.g. in the model file (zero copy).
+void view_reference_linear(WeightType t, const void* weights, const float* scales, const float* bias, int n, int k,
+                           PackedLinear* result);
+
+// The bytes a model file holds for a layer pre-packed for family f: f's own layout for t, whether
+// or not this build has f's kernels (the converter packs for any family on any machine). For a
+// type f has no kernels of its own for, the file keeps the reference layout.
+std::size_t file_linear_bytes(Family f, WeightType t, int n, int k);
+void file_pack_linear(Family f, WeightType t, const void* weights, const float* scales, int n, int k, void* out);
+// The inverse of file_pack_linear: row-major weights [n][k] into `weights`, and for kS8 the
+// scales [n] into `scales` (may be null).
+void unpack_linear(Family f, WeightType t, const void* packed, int n, int k, void* weights, float* scales);
+
 // Per-thread scratch bytes linear_run needs for up to `rows` rows at a time (activation
 // quantisation, fp16 conversion). 0 for fp32 families that need none.
-std::size_t linear_scratch_bytes(const PackedLinear& w, int rows);
+inline std::size_t linear_scratch_bytes(const PackedLinear& w, int rows) { return w.scratch_bytes(w, rows); }
 
 // c[m][j] = alpha * (sum_i a[m][i] * W[j][i] + bias[j]) + (accumulate ? c[m][j] : 0)
 // for m in [m_begin, m_end), j in [0, n). `scratch` holds linear_scratch_bytes(w, m_end - m_begin).
 // Rows are independent: any split of [0, M) gives the same bits.
-void linear_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
-                int m_begin, int m_end, void* scratch);
+inline void linear_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
+                       bool accumulate, int m_begin, int m_end, void* scratch) {
+  w.run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);
+}
 
 // ---- 3x3 / strided convolutions of the DPT head (NHWC, OHWI weights) ----------------------------
-struct PackedConv {
-  Family family = Family::kReference;
-  WeightType type = WeightType::kF32;  // kF32 or kF16
-  int out_c = 0, kernel = 0, in_c = 0;
-  const void* weights = nullptr;
-  const float* bias = nullptr;
-};
-
-std::size_t packed_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c);
-void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
-               void* out, PackedConv* result);
-std::size_t conv_scratch_bytes(const PackedConv& w, int in_w);
-
 struct ConvIo {
   const float* in = nullptr;
   int in_h = 0, in_w = 0;
@@ -105,7 +129,32 @@ struct ConvIo {
   int stride = 1, pad = 0;
   const float* residual = nullptr;  // [out_h][out_w][out_c], added when not null
 };
+
+struct PackedConv;
+using ConvRunFn = void (*)(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch);
+using ConvScratchFn = std::size_t (*)(const PackedConv& w, int in_w);
+
+struct PackedConv {
+  Family family = Family::kReference;
+  WeightType type = WeightType::kF32;  // kF32 or kF16
+  int out_c = 0, kernel = 0, in_c = 0;
+  const void* weights = nullptr;
+  const float* bias = nullptr;
+  ConvRunFn run = nullptr;
+  ConvScratchFn scratch_bytes = nullptr;
+};
+
+std::size_t packed_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c);
+void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
+               void* out, PackedConv* result);
+// Points `result` at the file's OHWI weights of a reference-layout convolution (zero copy).
+void view_reference_conv(WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
+                         PackedConv* result);
+inline std::size_t conv_scratch_bytes(const PackedConv& w, int in_w) { return w.scratch_bytes(w, in_w); }
+
 // Output rows [oy_begin, oy_end), same semantics as reference conv2d_nhwc_f32.
-void conv2d_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch);
+inline void conv2d_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch) {
+  w.run(w, io, oy_begin, oy_end, scratch);
+}
 
 }  // namespace dvo::kernels
