@@ -1,82 +1,62 @@
-// dvo_pack: raw Linear weights -> the bytes pack_linear writes for a kernel family, so the
-// converter's Python mirror of the packed layouts (converter/dvo_packing.py) can be checked
-// against the C++ kernels byte for byte (tests/python/test_quantize.py).
+// libdvo_pack: the runtime's own weight packing (kernels/internal/layouts.h) behind a small C ABI,
+// so the converter writes pre-packed files with the exact bytes the runtime reads in place, and
+// reads them back, without a second copy of the layouts (converter/dvo_packing.py loads it with
+// ctypes). Any family's layout packs on any build machine: an x86-64 host pre-packs files for
+// arm_dotprod.
 //
-//   dvo_pack FAMILY TYPE N K WEIGHTS OUT [SCALES]
-//     FAMILY   reference | x86_avx2 | x86_vnni | arm_neon | arm_dotprod
-//     TYPE     f32 | f16 | s8       (WEIGHTS: row-major [N][K] float32 / half bits / int8, little endian)
-//     SCALES   s8 only: N float32
-//   Prints "FAMILY TYPE N K BYTES" on success. Exit status 2 on bad arguments, 3 when this build /
-//   CPU does not have the family's kernels for TYPE (pack_linear would fall back to the reference
-//   layout, which is not what was asked for).
-#include <cstdio>
-#include <cstdlib>
-#include <cstring>
-#include <memory>
-#include <string>
-#include <vector>
+//   type: 0 fp32, 1 fp16 (half bits), 2 int8 (with per-row scales), as kernels::WeightType.
+//   family: kernels::Family (= the schema's Packing enum).
+// Every function returns 0 (or a byte count) on success and -1 / 0 for arguments out of range.
+#include <cstddef>
+#include <cstdint>
 
 #include "dvo/kernels/linear.h"
 
 namespace {
 
-bool read_all(const char* path, std::vector<unsigned char>* out) {
-  FILE* f = std::fopen(path, "rb");
-  if (!f) return false;
-  unsigned char buf[1 << 16];
-  std::size_t got;
-  while ((got = std::fread(buf, 1, sizeof(buf), f)) > 0) out->insert(out->end(), buf, buf + got);
-  std::fclose(f);
-  return true;
-}
+using dvo::kernels::Family;
+using dvo::kernels::WeightType;
 
-int usage(const char* msg) {
-  std::fprintf(stderr, "dvo_pack: %s\nusage: dvo_pack FAMILY f32|f16|s8 N K WEIGHTS OUT [SCALES]\n", msg);
-  return 2;
+bool valid(int family, int type, int n, int k) {
+  return family >= 0 && family < dvo::kernels::kNumFamilies && type >= 0 && type < dvo::kernels::kNumWeightTypes &&
+         n > 0 && k >= 0;
 }
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  using dvo::kernels::Family;
-  using dvo::kernels::WeightType;
-  if (argc < 7) return usage("missing arguments");
-  Family fam;
-  if (!dvo::kernels::parse_family(argv[1], &fam)) return usage("unknown family");
-  const std::string type = argv[2];
-  WeightType t;
-  std::size_t esize;
-  if (type == "f32") t = WeightType::kF32, esize = 4;
-  else if (type == "f16") t = WeightType::kF16, esize = 2;
-  else if (type == "s8") t = WeightType::kS8, esize = 1;
-  else return usage("unknown type");
-  const int n = std::atoi(argv[3]), k = std::atoi(argv[4]);
-  if (n <= 0 || k <= 0) return usage("N and K must be positive");
-  std::vector<unsigned char> w, s;
-  if (!read_all(argv[5], &w) || w.size() != std::size_t(n) * k * esize) return usage("cannot read WEIGHTS of N*K elements");
-  if (t == WeightType::kS8) {
-    if (argc < 8 || !read_all(argv[7], &s) || s.size() != std::size_t(n) * 4) return usage("s8 needs SCALES of N floats");
-  }
-  const std::size_t bytes = dvo::kernels::packed_linear_bytes(fam, t, n, k);
-  void* out = std::aligned_alloc(64, (bytes + 63) / 64 * 64);
-  std::memset(out, 0, (bytes + 63) / 64 * 64);
-  std::vector<float> scales(n);
-  if (!s.empty()) std::memcpy(scales.data(), s.data(), s.size());
-  dvo::kernels::PackedLinear p;
-  dvo::kernels::pack_linear(fam, t, w.data(), scales.data(), nullptr, n, k, out, &p);
-  if (p.family != fam) {
-    std::fprintf(stderr, "dvo_pack: %s has no %s kernels in this build\n", argv[1], argv[2]);
-    std::free(out);
-    return 3;
-  }
-  FILE* f = std::fopen(argv[6], "wb");
-  if (!f || std::fwrite(out, 1, bytes, f) != bytes) {
-    std::fprintf(stderr, "dvo_pack: cannot write %s\n", argv[6]);
-    std::free(out);
-    return 2;
-  }
-  std::fclose(f);
-  std::free(out);
-  std::printf("%s %s %d %d %zu\n", argv[1], argv[2], n, k, bytes);
+extern "C" {
+
+__attribute__((visibility("default"))) int dvo_pack_num_families(void) { return dvo::kernels::kNumFamilies; }
+
+__attribute__((visibility("default"))) const char* dvo_pack_family_name(int family) {
+  if (family < 0 || family >= dvo::kernels::kNumFamilies) return nullptr;
+  return dvo::kernels::family_name(static_cast<Family>(family));
+}
+
+// Bytes of the layer [n][k] of `type` pre-packed for `family` in a model file; 0 when out of range.
+__attribute__((visibility("default"))) size_t dvo_pack_bytes(int family, int type, int n, int k) {
+  if (!valid(family, type, n, k)) return 0;
+  return dvo::kernels::file_linear_bytes(static_cast<Family>(family), static_cast<WeightType>(type), n, k);
+}
+
+// Packs row-major weights [n][k] (and for int8 the scales [n]) into `out` of `out_bytes`.
+__attribute__((visibility("default"))) int dvo_pack(int family, int type, const void* weights, const float* scales,
+                                                    int n, int k, void* out, size_t out_bytes) {
+  if (!valid(family, type, n, k) || !weights || !out || (type == 2 && !scales)) return -1;
+  if (out_bytes != dvo_pack_bytes(family, type, n, k)) return -1;
+  dvo::kernels::file_pack_linear(static_cast<Family>(family), static_cast<WeightType>(type), weights, scales, n, k,
+                                 out);
   return 0;
 }
+
+// The inverse: weights [n][k] and, for int8 and non-null `scales`, the scales [n].
+__attribute__((visibility("default"))) int dvo_unpack(int family, int type, const void* packed, size_t packed_bytes,
+                                                      int n, int k, void* weights, float* scales) {
+  if (!valid(family, type, n, k) || !packed || !weights) return -1;
+  if (packed_bytes != dvo_pack_bytes(family, type, n, k)) return -1;
+  dvo::kernels::unpack_linear(static_cast<Family>(family), static_cast<WeightType>(type), packed, n, k, weights,
+                              scales);
+  return 0;
+}
+
+}  // extern "C"

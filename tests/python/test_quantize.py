@@ -1,13 +1,11 @@
 """int8 / fp16 models (docs/QUANTIZATION.md): packed layouts, the runtime's accuracy budget, the
 calibration CLI.
 
-a. Packed layouts. converter/dvo_packing.py mirrors in numpy the bytes pack_linear writes for
-   every kernel family and int8 / fp16 weights. On random weights of odd shapes, its bytes must
-   equal what build/converter/dvo_pack (a CLI over the C++ pack_linear) writes, for every family
-   this build has kernels for (x86_avx2 and x86_vnni on x86-64, arm_neon and arm_dotprod on
-   aarch64). A family of the other architecture is not compiled here: dvo_pack must refuse it
-   (exit 3) rather than write another layout, and dvo_packing is checked against the element
-   index formulas of that family's C++ pack loop, transliterated below one element at a time.
+a. Packed layouts. The converter packs through libdvo_pack (converter/dvo_pack.cc), the runtime's
+   own layouts (kernels/internal/layouts.h), for every family on any machine. On random weights
+   of odd shapes its bytes must equal the element index formulas of each family's layout, as its
+   kernels read them, transliterated below one element at a time; unpacking gives the weights
+   back; and the family list the library reports is the schema's.
 
 b. Accuracy budget. One checkpoint per entry of MODELS is converted to fp32, fp16 and int8 (the
    default recipe, dynamic activations) and the three files run through the real runtime
@@ -35,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 from typing import Callable, Dict, List, NamedTuple, Optional, Tuple, Union
@@ -54,7 +51,6 @@ import dvo_format  # noqa: E402
 import dvo_packing  # noqa: E402
 
 BUILD = dvo_ctypes.BUILD
-DVO_PACK = os.path.join(BUILD, "converter", "dvo_pack")
 CLI = os.path.join(ROOT, "converter", "dvo_convert")
 SAMPLE = os.path.join(ROOT, "data", "sample_stream")
 BUNDLED_RANDOM = os.path.join(ROOT, "models", "zoo", "crocodvo-small-dpt-ad.dvo")
@@ -73,9 +69,6 @@ FP16_POSE6_REL_L2 = 1e-3
 # ---- a. packed layouts ---------------------------------------------------------------------
 
 SIMD_FAMILIES = dvo_packing.FAMILIES[1:]
-_MACHINE = platform.machine().lower()
-BUILT_FAMILIES = (("x86_avx2", "x86_vnni") if _MACHINE in ("x86_64", "amd64") else
-                  ("arm_neon", "arm_dotprod") if _MACHINE in ("aarch64", "arm64") else ())
 # 64 x 128 is a whole number of every family's blocks (16 or 4 columns, 4 or 16 k); the others
 # leave partial panels and k-groups, and 1 x 1 is the smallest layer.
 PACK_SHAPES = [(1, 1), (7, 13), (33, 70), (65, 129), (64, 128)]
@@ -96,25 +89,11 @@ def _random_weights(dtype: str, n: int, k: int, seed: int):
     return h, None
 
 
-def _dvo_pack(tmp_path, family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]):
-    from conftest import require_file
-    require_file(DVO_PACK, "converter/dvo_pack")
-    n, k = w.shape
-    wf, of, sf = tmp_path / "w.bin", tmp_path / "out.bin", tmp_path / "s.bin"
-    wf.write_bytes(np.ascontiguousarray(w).tobytes())
-    args = [DVO_PACK, family, "s8" if dtype == "I8" else "f16", str(n), str(k), str(wf), str(of)]
-    if scales is not None:
-        sf.write_bytes(np.asarray(scales, dtype="<f4").tobytes())
-        args.append(str(sf))
-    r = subprocess.run(args, capture_output=True, text=True, timeout=60)
-    return r, (of.read_bytes() if r.returncode == 0 else None)
-
-
 def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]) -> bytes:
-    """The packed bytes built one element at a time from the index expressions of the C++ pack
-    loops (kernels/x86/avx2_s8.cc x86_s8_pack_panels, vnni_s8.cc s8_pack, avx2_f16.cc f16_pack,
-    kernels/arm/neon_s8.cc s8_pack, dotprod_s8.cc s8_pack, neon_f16.cc arm_f16_pack_panels,
-    dotprod_f16.cc f16_pack) and their byte counts."""
+    """The packed bytes built one element at a time from the index expressions the kernels read
+    (kernels/x86/avx2_s8.cc, vnni_s8.cc, avx2_f16.cc; kernels/arm/neon_s8.cc, dotprod_s8.cc,
+    neon_f16.cc, dotprod_f16.cc; their layouts in kernels/internal/layouts.h) and their byte
+    counts."""
     def a64(x):
         return (x + 63) // 64 * 64
     n, k = w.shape
@@ -164,39 +143,17 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
     return bytes(out)
 
 
-@pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
-@pytest.mark.parametrize("dtype", ["I8", "F16"])
-@pytest.mark.parametrize("family", BUILT_FAMILIES)
-def test_python_packing_equals_cpp_pack_linear(tmp_path, family, dtype, shape):
-    n, k = shape
-    w, scales = _random_weights(dtype, n, k, seed=n * 1000 + k)
-    r, cpp = _dvo_pack(tmp_path, family, dtype, w, scales)
-    assert r.returncode == 0, f"dvo_pack {family} {dtype} {n}x{k}: exit {r.returncode}: {r.stderr}"
-    py = dvo_packing.pack(family, w, scales).tobytes()
-    assert len(py) == len(cpp) == dvo_packing.packed_bytes(family, dtype, n, k)
-    if py != cpp:
-        diff = np.flatnonzero(np.frombuffer(py, np.uint8) != np.frombuffer(cpp, np.uint8))
-        pytest.fail(f"{family} {dtype} {n}x{k}: {diff.size} bytes differ, first at offset {diff[0]}")
-
-
-def test_every_family_is_checked_somewhere():
-    # The byte comparison covers the families built here; the formula test covers all four. If a
-    # family were added to dvo_packing without either, this fails.
-    assert BUILT_FAMILIES, f"no kernel family is built for {platform.machine()}: the packers cannot be compared"
-    assert set(SIMD_FAMILIES) == {"x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod"}
-
-
-@pytest.mark.parametrize("family", [f for f in SIMD_FAMILIES if f not in BUILT_FAMILIES])
-def test_dvo_pack_refuses_families_not_in_this_build(tmp_path, family):
-    w, scales = _random_weights("I8", 7, 13, seed=1)
-    r, _ = _dvo_pack(tmp_path, family, "I8", w, scales)
-    assert r.returncode == 3 and "no s8 kernels in this build" in r.stderr, (r.returncode, r.stderr)
+def test_packing_library_knows_the_schema_families():
+    # The names and enum values the converter writes come from the schema (dvo.fb.Packing); the
+    # library packs by kernels::Family. The two lists must be one.
+    assert dvo_packing.library_families() == dvo_packing.FAMILIES
+    assert dvo_packing.FAMILIES == ("reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod")
 
 
 @pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
 @pytest.mark.parametrize("dtype", ["I8", "F16"])
 @pytest.mark.parametrize("family", SIMD_FAMILIES)
-def test_python_packing_equals_cpp_index_formulas(family, dtype, shape):
+def test_packing_equals_the_layouts_index_formulas(family, dtype, shape):
     n, k = shape
     w, scales = _random_weights(dtype, n, k, seed=7 * n + k)
     py = dvo_packing.pack(family, w, scales).tobytes()
