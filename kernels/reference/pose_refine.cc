@@ -6,6 +6,7 @@
 //
 // Determinism: each row's sums are kept per row and reduced in row order, so the thread count does
 // not change the result.
+#include <algorithm>
 #include <cmath>
 
 #include "common.h"
@@ -174,8 +175,23 @@ void matrix_to_axis_angle(const double T[12], double out[3]) {
   const double w[3] = {0.5 * (T[9] - T[6]), 0.5 * (T[2] - T[8]), 0.5 * (T[4] - T[1])};
   const double s = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
   const double c = 0.5 * (T[0] + T[5] + T[10] - 1.0);
-  const double factor = s > 1e-8 ? std::atan2(s, c) / s : 1.0;
-  for (int i = 0; i < 3; ++i) out[i] = w[i] * factor;
+  if (s > 1e-8 || c > 0) {
+    const double factor = s > 1e-8 ? std::atan2(s, c) / s : 1.0;
+    for (int i = 0; i < 3; ++i) out[i] = w[i] * factor;
+    return;
+  }
+  // theta ~ pi: sin theta ~ 0 has lost the axis; read it from the symmetric part (R + I) / 2 = a a^T,
+  // along its largest diagonal entry, with the sign that w (what is left of sin theta * a) gives.
+  const double theta = std::atan2(s, c);
+  int i = 0;
+  for (int j = 1; j < 3; ++j)
+    if (T[5 * j] > T[5 * i]) i = j;
+  double a[3];
+  const double aii = std::sqrt(std::max(0.0, 0.5 * (T[5 * i] + 1.0)));
+  for (int j = 0; j < 3; ++j) a[j] = j == i ? aii : (aii > 0 ? 0.25 * (T[4 * i + j] + T[4 * j + i]) / aii : 0.0);
+  const double norm = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+  const double sign = a[0] * w[0] + a[1] * w[1] + a[2] * w[2] < 0 ? -1.0 : 1.0;
+  for (int j = 0; j < 3; ++j) out[j] = norm > 0 ? sign * theta * a[j] / norm : 0.0;
 }
 
 }  // namespace dvo::kernels::ref

@@ -70,7 +70,11 @@ const char* dvo_status_name(dvo_status status) {
 
 const char* dvo_last_error(void) { return dvo::last_error(); }
 
-const char* dvo_version_string(void) { return "0.2.0"; }
+#define DVO_STRINGIFY_(x) #x
+#define DVO_STRINGIFY(x) DVO_STRINGIFY_(x)
+const char* dvo_version_string(void) {
+  return DVO_STRINGIFY(DVO_VERSION_MAJOR) "." DVO_STRINGIFY(DVO_VERSION_MINOR) "." DVO_STRINGIFY(DVO_VERSION_PATCH);
+}
 
 dvo_model_options dvo_model_default_options(void) {
   dvo_model_options o;

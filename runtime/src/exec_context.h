@@ -2,10 +2,17 @@
 // planning mode, where each op only records which buffers it touches (to size and place the
 // arena), and then for every frame in running mode, where the same ops execute on arena memory.
 // Because both come from one function, the plan cannot drift from what runs.
+//
+// Lifetimes come from what each op declares, so an op that touched a buffer it did not declare
+// could read memory the plan gave to another buffer. Running mode therefore checks every buffer
+// an op's body asks for against its declaration (a few comparisons per op, not per element) and
+// the frame is refused (check_frame) when one was missing.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <initializer_list>
+#include <limits>
 
 #include "dvo/kernels/float_ops.h"
 #include "memory_plan.h"
@@ -29,16 +36,19 @@ class ExecContext {
 
   // A scratch buffer of `floats` float32 values (or the same bytes of another type).
   Buffer scratch(std::size_t floats, const char* name) {
-    if (plan_) return plan_->add_scratch(floats * sizeof(float), name);
+    if (plan_) {
+      const bool wraps = floats > std::numeric_limits<std::size_t>::max() / sizeof(float);
+      return plan_->add_scratch(wraps ? std::numeric_limits<std::size_t>::max() : floats * sizeof(float), name);
+    }
     return Buffer{next_id_++};
   }
 
-  float* f32(Buffer b) const {
-    return planning() ? nullptr : reinterpret_cast<float*>(arena_ + const_plan_->offset(b));
-  }
+  float* f32(Buffer b) const { return as<float>(b); }
   template <typename T>
   T* as(Buffer b) const {
-    return planning() ? nullptr : reinterpret_cast<T*>(arena_ + const_plan_->offset(b));
+    if (planning()) return nullptr;
+    if (op_uses_ && !declared(b)) note_undeclared(b);
+    return reinterpret_cast<T*>(arena_ + const_plan_->offset(b));
   }
 
   // Records (planning) or runs (running) one op touching `uses`.
@@ -48,7 +58,13 @@ class ExecContext {
       plan_->record_op(uses.begin(), uses.size());
       return;
     }
+    const Buffer* outer = op_uses_;
+    const std::size_t outer_count = op_uses_count_;
+    op_uses_ = uses.begin();
+    op_uses_count_ = uses.size();
     fn();
+    op_uses_ = outer;
+    op_uses_count_ = outer_count;
   }
 
   // Per-thread scratch for the kernels (activation quantisation, fp16 widening): a persistent
@@ -67,16 +83,35 @@ class ExecContext {
   void set_float_ops(const kernels::FloatOps* ops) { float_ops_ = ops; }
   const kernels::FloatOps& float_ops() const { return *float_ops_; }
 
-  // Running mode: true when the frame declared exactly the planned buffers.
-  bool consistent() const { return planning() || next_id_ == const_plan_->num_buffers(); }
+  // Running mode: true when the frame declared exactly the planned buffers and every op touched
+  // only buffers it declared.
+  bool consistent() const {
+    return planning() || (next_id_ == const_plan_->num_buffers() && undeclared_.load() < 0);
+  }
+  // The buffer an op touched without declaring it (the first one), or -1.
+  int undeclared_buffer() const { return undeclared_.load(); }
 
  private:
   MemoryPlan* plan_ = nullptr;
   const MemoryPlan* const_plan_ = nullptr;
   uint8_t* arena_ = nullptr;
   ThreadPool* pool_ = nullptr;
+  bool declared(Buffer b) const {
+    for (std::size_t i = 0; i < op_uses_count_; ++i)
+      if (op_uses_[i].id == b.id) return true;
+    return false;
+  }
+  // Called from the op's worker threads too: the first undeclared buffer wins.
+  void note_undeclared(Buffer b) const {
+    int none = -1;
+    undeclared_.compare_exchange_strong(none, b.id);
+  }
+
   int num_threads_ = 1;
   int next_id_ = 0;
+  const Buffer* op_uses_ = nullptr;  // the running op's declared buffers
+  std::size_t op_uses_count_ = 0;
+  mutable std::atomic<int> undeclared_{-1};
   Buffer kernel_scratch_;
   std::size_t kernel_scratch_bytes_ = 0;
   const kernels::FloatOps* float_ops_ = &kernels::float_ops(kernels::Family::kReference);

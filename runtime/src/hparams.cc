@@ -17,26 +17,15 @@ constexpr int kMaxResolution = 8192;
 constexpr int kMaxDim = 16384;
 constexpr int kMaxDepth = 256;
 
-// The per-field caps alone do not bound the products the session sizes buffers with: a RoPE
-// model carries no tensor whose shape depends on the resolution, so an 8192x8192 file with
-// patch_size 1 and a 2048-wide encoder would plan a 2^36-float qkv buffer, and the attention's
-// heads x query-blocks range would wrap an int. So every derived size is checked too (below,
-// check_derived_sizes): each buffer the frame program declares, each weight matrix and each
-// parallel range must hold at most 2^31 - 1 elements, because the kernels and ops index rows,
-// columns and ranges with int (ops::Mat, ThreadPool::parallel_for, row_grain(out * in)).
-// Rationale for the arena total: with every buffer below 2^31 floats (8 GiB) and fewer than
-// 2^12 buffers (about 20 per block, at most 2 * kMaxDepth blocks, plus the heads), every sum the
-// memory plan forms stays below 2^48 bytes on a 64-bit size_t: it cannot wrap. An arena that is
-// merely too big for the device is then reported by dvo_session_create as OUT_OF_MEMORY.
+// The per-field caps alone do not bound the products the runtime forms from them. The buffers a
+// session plans are checked by the memory plan itself (MemoryPlan::kMaxBufferBytes: at most
+// 2^31 - 1 elements each, refused at session creation, naming the buffer). What is left here are
+// the products that are no buffer: weight matrices (row_grain(out * in) is an int product) and
+// the attention's heads x tokens parallel range, each at most 2^31 - 1.
 constexpr int64_t kMaxElements = INT32_MAX;
-// The threads a session may use (session.cc's kMaxThreads): attention scratch is threads x N.
-constexpr int64_t kMaxSessionThreads = 64;
-// The largest attention scratch of any family per thread: keys padded to 32, x (2 head_dim + 4)
-// (transposed keys, packed values, 4 rows of scores: kernels/internal/attention_driver.inc).
-constexpr int64_t kAttentionKeyPad = 32, kAttentionRowTile = 4;
 // Normalised pixels and RoPE angles are float: keep them far below FLT_MAX (3.4e38).
 constexpr double kMaxFiniteMagnitude = 1e30;
-static_assert(sizeof(std::size_t) >= 8, "the arena bound above assumes a 64-bit size_t");
+static_assert(sizeof(std::size_t) >= 8, "the memory plan's bound assumes a 64-bit size_t");
 
 dvo_status check_range(const char* name, int v, int lo, int hi) {
   if (v < lo || v > hi)
@@ -67,36 +56,23 @@ dvo_status check_elements(const char* what, std::initializer_list<int64_t> facto
     else
       std::snprintf(count, sizeof(count), "%lld", static_cast<long long>(n));
     return fail(DVO_ERROR_INVALID_MODEL,
-                "hyper-parameters give %s of %s elements, above this runtime's 2^31-1 per buffer "
+                "hyper-parameters give %s of %s elements, above this runtime's 2^31-1 "
                 "(resolution or widths too large)",
                 what, count);
   }
   return DVO_OK;
 }
 
-// Every size the session derives from the hyper-parameters (session.cc, stages/*.cc): the
-// buffers of the frame program, the weight matrices, the parallel ranges. Each must stay within
-// kMaxElements; see the rationale at the top.
+// The products of hyper-parameters that are not buffers (those the memory plan checks): weight
+// matrices and parallel ranges; then the float ranges of RoPE angles and normalised pixels.
 dvo_status check_derived_sizes(const HParams& h) {
   const int64_t n = int64_t(h.grid_h()) * h.grid_w();
-  const int64_t pixels = int64_t(h.img_height) * h.img_width;
   const int64_t de = h.enc_dim, dd = h.dec_dim, p = h.patch_size;
-  DVO_RETURN_IF_ERROR(check_elements("the patch matrix (tokens x patch values)", {n, p * p * 3}));
-  DVO_RETURN_IF_ERROR(check_elements("the encoder qkv buffer (tokens x 3 enc_dim)", {n, 3, de}));
-  DVO_RETURN_IF_ERROR(check_elements("the encoder MLP buffer (tokens x enc_mlp_dim)", {n, h.enc_mlp_dim}));
-  DVO_RETURN_IF_ERROR(check_elements("the decoder qkv buffer (tokens x 3 dec_dim)", {n, 3, dd}));
-  DVO_RETURN_IF_ERROR(check_elements("the decoder MLP buffer (tokens x dec_mlp_dim)", {n, h.dec_mlp_dim}));
-  DVO_RETURN_IF_ERROR(check_elements("the adapter buffer (tokens x adapter_dim)", {n, h.adapter_dim}));
-  const int64_t padded_keys = n + kAttentionKeyPad;
-  DVO_RETURN_IF_ERROR(check_elements("the encoder attention scratch (threads x keys x head_dim)",
-                                     {kMaxSessionThreads, padded_keys, 2 * (de / std::max(1, h.enc_heads)) + kAttentionRowTile}));
-  DVO_RETURN_IF_ERROR(check_elements("the decoder attention scratch (threads x keys x head_dim)",
-                                     {kMaxSessionThreads, padded_keys, 2 * (dd / std::max(1, h.dec_heads)) + kAttentionRowTile}));
   // ops::attention's work items: heads x query ranges, at most heads x tokens.
   DVO_RETURN_IF_ERROR(check_elements("the encoder attention range (heads x tokens)", {h.enc_heads, n}));
   DVO_RETURN_IF_ERROR(check_elements("the decoder attention range (heads x tokens)", {h.dec_heads, n}));
-  DVO_RETURN_IF_ERROR(check_elements("the depth map (height x width)", {pixels}));
   // Weight matrices (row_grain(out * in) is an int product).
+  DVO_RETURN_IF_ERROR(check_elements("the patch embedding weight", {de, p * p * 3}));
   DVO_RETURN_IF_ERROR(check_elements("the encoder qkv weight", {3, de, de}));
   DVO_RETURN_IF_ERROR(check_elements("the encoder MLP weight", {h.enc_mlp_dim, de}));
   DVO_RETURN_IF_ERROR(check_elements("the decoder qkv weight", {3, dd, dd}));
@@ -105,17 +81,7 @@ dvo_status check_derived_sizes(const HParams& h) {
   DVO_RETURN_IF_ERROR(check_elements("the pose head weight", {h.pose_hidden_dim, 2, de}));
   DVO_RETURN_IF_ERROR(check_elements("the linear depth head weight", {p * p, dd}));
   if (h.dpt) {
-    // The DPT maps (dpt_head.cc): hook k at 4x, 2x, 1x, 1/2x the patch grid, the fused features
-    // up to 8x (grid x 16 = the image for patch 16, after the head's last upsampling).
     const int64_t f = h.dpt_feature_dim, last = h.dpt_last_dim;
-    const int64_t grid4 = 16 * n, grid8 = 64 * n;
-    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {grid4, h.dpt_layer_dims[0]}));
-    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {4 * n, h.dpt_layer_dims[1]}));
-    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {n, h.dpt_layer_dims[2]}));
-    DVO_RETURN_IF_ERROR(check_elements("a DPT reassemble map", {n, h.dpt_layer_dims[3]}));
-    DVO_RETURN_IF_ERROR(check_elements("a DPT fusion map", {grid8, f}));
-    DVO_RETURN_IF_ERROR(check_elements("the DPT head map", {pixels, f / 2}));
-    DVO_RETURN_IF_ERROR(check_elements("the DPT head map", {pixels, last}));
     for (int k = 0; k < 4; ++k) {
       const int64_t l = h.dpt_layer_dims[k];
       DVO_RETURN_IF_ERROR(check_elements("a DPT projection weight", {l, h.hook_dim(k)}));

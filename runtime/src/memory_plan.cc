@@ -1,19 +1,30 @@
 #include "memory_plan.h"
 
 #include <algorithm>
+#include <cstdio>
 
 namespace dvo {
 
-Buffer MemoryPlan::add_persistent(std::size_t bytes, const char* name) {
-  entries_.push_back(Entry{name, align_up(bytes), true});
-  ++num_persistent_;
+Buffer MemoryPlan::add(std::size_t bytes, bool persistent, const char* name) {
+  if (bytes > kMaxBufferBytes) {
+    if (error_.empty()) {
+      char msg[256];
+      std::snprintf(msg, sizeof(msg),
+                    "the buffer '%s' needs %zu bytes (%zu four-byte elements), above this runtime's 2^31-1 "
+                    "elements per buffer: the model's resolution or widths are too large",
+                    name, bytes, bytes / 4);
+      error_ = msg;
+    }
+    bytes = 0;
+  }
+  entries_.push_back(Entry{name, align_up(bytes), persistent});
+  if (persistent) ++num_persistent_;
   return Buffer{static_cast<int>(entries_.size()) - 1};
 }
 
-Buffer MemoryPlan::add_scratch(std::size_t bytes, const char* name) {
-  entries_.push_back(Entry{name, align_up(bytes), false});
-  return Buffer{static_cast<int>(entries_.size()) - 1};
-}
+Buffer MemoryPlan::add_persistent(std::size_t bytes, const char* name) { return add(bytes, true, name); }
+
+Buffer MemoryPlan::add_scratch(std::size_t bytes, const char* name) { return add(bytes, false, name); }
 
 void MemoryPlan::record_op(const Buffer* buffers, std::size_t count) {
   const int step = steps_++;

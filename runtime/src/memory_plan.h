@@ -7,6 +7,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 namespace dvo {
@@ -23,10 +24,21 @@ struct Buffer {
 
 class MemoryPlan {
  public:
+  // The largest buffer: 2^31 - 1 four-byte elements, because kernels and ops index rows, columns
+  // and ranges with int. With every buffer below it (8 GiB) and fewer than 2^12 buffers (about 20
+  // per block, at most 512 blocks, plus the heads) every sum finalize() forms stays below 2^48 on
+  // a 64-bit size_t: placement cannot wrap. An arena that is merely too big for the device is
+  // reported by dvo_session_create as OUT_OF_MEMORY.
+  static constexpr std::size_t kMaxBufferBytes = std::size_t(INT32_MAX) * 4;
+
   // Persistent buffers (the token cache, outputs, tables) live for the whole session.
   Buffer add_persistent(std::size_t bytes, const char* name);
   // Scratch buffers live from the first to the last op that touches them.
   Buffer add_scratch(std::size_t bytes, const char* name);
+  // False when a buffer was refused (above kMaxBufferBytes): error() names it. The refused
+  // buffer is planned with no bytes, so planning can finish and be reported.
+  bool ok() const { return error_.empty(); }
+  const std::string& error() const { return error_; }
   // Records one op, at the next step, touching `buffers`.
   void record_op(const Buffer* buffers, std::size_t count);
   // Places every buffer; after this, offset() and the sizes below are valid.
@@ -51,7 +63,10 @@ class MemoryPlan {
   const std::vector<Entry>& entries() const { return entries_; }
 
  private:
+  Buffer add(std::size_t bytes, bool persistent, const char* name);
+
   std::vector<Entry> entries_;
+  std::string error_;
   int num_persistent_ = 0;
   int steps_ = 0;
   std::size_t arena_bytes_ = 0, persistent_bytes_ = 0, lower_bound_bytes_ = 0;

@@ -180,7 +180,16 @@ const TensorRecord* ModelFile::find(std::string_view name) const {
   return it == by_name_.end() ? nullptr : &tensors_[it->second];
 }
 
+// Opening runs three phases, each on bytes the previous one vouched for: the preamble (magic,
+// version, checksum, section bounds), the flatbuffers verifier over the metadata, then every
+// tensor record against the data section.
 dvo_status ModelFile::parse() {
+  DVO_RETURN_IF_ERROR(parse_preamble());
+  DVO_RETURN_IF_ERROR(verify_metadata());
+  return index_tensors();
+}
+
+dvo_status ModelFile::parse_preamble() {
   if (size_ < kPreambleBytes)
     return fail(DVO_ERROR_INVALID_MODEL, "%zu bytes is too short for a .dvo file (preamble is 64)", size_);
   const uint8_t* p = bytes_;
@@ -215,6 +224,11 @@ dvo_status ModelFile::parse() {
   h.data_offset = read_le<uint64_t>(p + 32);
   h.data_size = read_le<uint64_t>(p + 40);
   h.file_size = read_le<uint64_t>(p + 48);
+  return check_sections();
+}
+
+dvo_status ModelFile::check_sections() const {
+  const Preamble& h = preamble_;
   if (h.file_size != size_)
     return fail(DVO_ERROR_INVALID_MODEL, "file is %zu bytes but its preamble says %llu: truncated or padded",
                 size_, static_cast<unsigned long long>(h.file_size));
@@ -232,14 +246,19 @@ dvo_status ModelFile::parse() {
     return fail(DVO_ERROR_INVALID_MODEL, "data section [%llu, +%llu) does not end at the end of the file (%llu)",
                 static_cast<unsigned long long>(h.data_offset), static_cast<unsigned long long>(h.data_size),
                 static_cast<unsigned long long>(h.file_size));
+  return DVO_OK;
+}
 
-  const uint8_t* fbuf = p + h.flatbuffer_offset;
-  flatbuffers::Verifier verifier(fbuf, h.flatbuffer_size, /*max_depth=*/64, /*max_tables=*/1u << 20);
+dvo_status ModelFile::verify_metadata() {
+  const uint8_t* fbuf = bytes_ + preamble_.flatbuffer_offset;
+  flatbuffers::Verifier verifier(fbuf, preamble_.flatbuffer_size, /*max_depth=*/64, /*max_tables=*/1u << 20);
   if (!fb::VerifyModelBuffer(verifier))
     return fail(DVO_ERROR_INVALID_MODEL, "metadata failed flatbuffers verification (corrupt or not a DVOM buffer)");
   root_ = fb::GetModel(fbuf);
+  return DVO_OK;
+}
 
-  const uint8_t* data = p + h.data_offset;
+dvo_status ModelFile::index_tensors() {
   const auto* list = root_->tensors();
   tensors_.clear();
   tensors_.reserve(list->size());
@@ -247,63 +266,67 @@ dvo_status ModelFile::parse() {
   for (flatbuffers::uoffset_t i = 0; i < list->size(); ++i) {
     const fb::Tensor* t = list->Get(i);
     TensorRecord r;
-    r.name = std::string_view(t->name()->c_str(), t->name()->size());
-    // The flatbuffers verifier checks a vector's length field for 4-byte alignment, not its
-    // elements for theirs: a hostile offset can put the int64 shape at 4 mod 8, and reading it
-    // would be a misaligned load (undefined behaviour; found by fuzz_model_open). A flatbuffers
-    // builder always aligns it, so a misaligned one is corruption.
-    if (reinterpret_cast<uintptr_t>(t->shape()->Data()) % alignof(int64_t) != 0)
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': its shape vector is misaligned in the metadata",
-                  t->name()->c_str());
-    if (t->shape()->size() > kMaxRank)
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has rank %u (max %d)", t->name()->c_str(),
-                  t->shape()->size(), kMaxRank);
-    uint64_t elements = 1;
-    for (int64_t d : *t->shape()) {
-      if (d <= 0 || d > (int64_t(1) << 32) || elements > (uint64_t(1) << 40) / uint64_t(d))
-        return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has an invalid dimension %lld",
-                    t->name()->c_str(), static_cast<long long>(d));
-      elements *= uint64_t(d);
-      r.shape.push_back(d);
-    }
-    const std::size_t esize = dtype_bytes(t->dtype());
-    if (esize == 0)
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has unknown dtype %d", t->name()->c_str(),
-                  static_cast<int>(t->dtype()));
-    r.dtype = static_cast<int>(t->dtype());
-    // A pre-packed Linear weight (format 1.1) is laid out for one kernel family, padded to its
-    // blocks: here it only has to be at least as long as its elements; the weight binder checks
-    // that it is a Linear weight and the exact packed length of the family that reads it in place.
-    const bool packed = t->packing() != fb::Packing::Reference;
-    if (packed ? t->data_size() < elements * esize || t->data_size() % esize != 0
-               : t->data_size() != elements * esize)
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': %llu data bytes for %llu elements of %zu bytes",
-                  t->name()->c_str(), static_cast<unsigned long long>(t->data_size()),
-                  static_cast<unsigned long long>(elements), esize);
-    if (t->data_offset() % DVO_ALIGNMENT != 0 || !fits(t->data_offset(), t->data_size(), h.data_size))
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': data [%llu, +%llu) is misaligned or past the data section",
-                  t->name()->c_str(), static_cast<unsigned long long>(t->data_offset()),
-                  static_cast<unsigned long long>(t->data_size()));
-    r.data = data + t->data_offset();
-    r.bytes = static_cast<std::size_t>(t->data_size());
-    if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
-    if (is_float(t->dtype())) {
-      // Packed float data holds values only (weights and zero padding): scan all of them.
-      const int64_t bad = first_bad_weight(r.data, packed ? t->data_size() / esize : elements, esize);
-      if (bad >= 0) {
-        if (esize == 2)
-          return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",
-                      t->name()->c_str(), static_cast<long long>(bad));
-        float v;
-        std::memcpy(&v, r.data + 4 * bad, 4);
-        return fail(DVO_ERROR_INVALID_MODEL,
-                    "tensor '%s' holds %g at element %lld, not a finite weight within +-65504: the file is corrupt",
-                    t->name()->c_str(), static_cast<double>(v), static_cast<long long>(bad));
-      }
-    }
+    DVO_RETURN_IF_ERROR(read_tensor(t, &r));
     if (!by_name_.emplace(r.name, tensors_.size()).second)
       return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' appears twice", t->name()->c_str());
     tensors_.push_back(std::move(r));
+  }
+  return DVO_OK;
+}
+
+// One tensor record: its shape, dtype and data bounds, its quantisation parameters, and (for float
+// data) the values themselves.
+dvo_status ModelFile::read_tensor(const fb::Tensor* t, TensorRecord* out) const {
+  TensorRecord& r = *out;
+  const char* name = t->name()->c_str();
+  r.name = std::string_view(name, t->name()->size());
+  // The flatbuffers verifier checks a vector's length field for 4-byte alignment, not its
+  // elements for theirs: a hostile offset can put the int64 shape at 4 mod 8, and reading it
+  // would be a misaligned load (undefined behaviour; found by fuzz_model_open). A flatbuffers
+  // builder always aligns it, so a misaligned one is corruption.
+  if (reinterpret_cast<uintptr_t>(t->shape()->Data()) % alignof(int64_t) != 0)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': its shape vector is misaligned in the metadata", name);
+  if (t->shape()->size() > kMaxRank)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has rank %u (max %d)", name, t->shape()->size(), kMaxRank);
+  uint64_t elements = 1;
+  for (int64_t d : *t->shape()) {
+    if (d <= 0 || d > (int64_t(1) << 32) || elements > (uint64_t(1) << 40) / uint64_t(d))
+      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has an invalid dimension %lld", name,
+                  static_cast<long long>(d));
+    elements *= uint64_t(d);
+    r.shape.push_back(d);
+  }
+  const std::size_t esize = dtype_bytes(t->dtype());
+  if (esize == 0)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' has unknown dtype %d", name, static_cast<int>(t->dtype()));
+  r.dtype = static_cast<int>(t->dtype());
+  // A pre-packed Linear weight (format 1.1) is laid out for one kernel family, padded to its
+  // blocks: here it only has to be at least as long as its elements; the weight binder checks
+  // that it is a Linear weight and the exact packed length of the family that reads it in place.
+  const bool packed = t->packing() != fb::Packing::Reference;
+  if (packed ? t->data_size() < elements * esize || t->data_size() % esize != 0 : t->data_size() != elements * esize)
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': %llu data bytes for %llu elements of %zu bytes", name,
+                static_cast<unsigned long long>(t->data_size()), static_cast<unsigned long long>(elements), esize);
+  if (t->data_offset() % DVO_ALIGNMENT != 0 || !fits(t->data_offset(), t->data_size(), preamble_.data_size))
+    return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s': data [%llu, +%llu) is misaligned or past the data section",
+                name, static_cast<unsigned long long>(t->data_offset()),
+                static_cast<unsigned long long>(t->data_size()));
+  r.data = bytes_ + preamble_.data_offset + t->data_offset();
+  r.bytes = static_cast<std::size_t>(t->data_size());
+  if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
+  if (is_float(t->dtype())) {
+    // Packed float data holds values only (weights and zero padding): scan all of them.
+    const int64_t bad = first_bad_weight(r.data, packed ? t->data_size() / esize : elements, esize);
+    if (bad >= 0) {
+      if (esize == 2)
+        return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",
+                    name, static_cast<long long>(bad));
+      float v;
+      std::memcpy(&v, r.data + 4 * bad, 4);
+      return fail(DVO_ERROR_INVALID_MODEL,
+                  "tensor '%s' holds %g at element %lld, not a finite weight within +-65504: the file is corrupt", name,
+                  static_cast<double>(v), static_cast<long long>(bad));
+    }
   }
   return DVO_OK;
 }

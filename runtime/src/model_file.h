@@ -16,6 +16,7 @@
 namespace dvo {
 namespace fb {
 struct Model;
+struct Tensor;
 }
 
 struct TensorRecord {
@@ -54,6 +55,11 @@ class ModelFile {
 
  private:
   dvo_status parse();
+  dvo_status parse_preamble();
+  dvo_status check_sections() const;
+  dvo_status verify_metadata();
+  dvo_status index_tensors();
+  dvo_status read_tensor(const fb::Tensor* t, TensorRecord* out) const;
 
   const uint8_t* bytes_ = nullptr;
   std::size_t size_ = 0;

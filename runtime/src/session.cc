@@ -41,13 +41,18 @@ void pose_matrix_3x4(const float pose6[6], double out[12]) {
   }
 }
 
-// T_prev_cur (4x4 row-major, float) of scaled axis-angle and translation.
-void pose_matrix(const float pose6[6], float out[16]) {
-  double T[12];
-  pose_matrix_3x4(pose6, T);
-  for (int i = 0; i < 12; ++i) out[i] = static_cast<float>(T[i]);
-  out[12] = out[13] = out[14] = 0.0f;
-  out[15] = 1.0f;
+// The result's two spellings of one T_prev_cur ([R | t] 3x4 row-major, double): the 4x4 matrix and
+// its axis-angle + translation.
+void write_pose(const double T[12], dvo_frame_result* r) {
+  for (int i = 0; i < 12; ++i) r->pose[i] = static_cast<float>(T[i]);
+  r->pose[12] = r->pose[13] = r->pose[14] = 0.0f;
+  r->pose[15] = 1.0f;
+  double w[3];
+  kernels::ref::matrix_to_axis_angle(T, w);
+  for (int i = 0; i < 3; ++i) {
+    r->pose6[i] = static_cast<float>(w[i]);
+    r->pose6[3 + i] = static_cast<float>(T[4 * i + 3]);
+  }
 }
 
 // The pose head's raw output in radians and model units.
@@ -222,6 +227,7 @@ dvo_status Session::plan(const Model& model, const dvo_session_options& options,
   s.declare_persistent(out, options.num_threads);
   ExecContext ctx(out, options.num_threads);
   s.run_program(ctx);
+  if (!out->ok()) return fail(DVO_ERROR_INVALID_MODEL, "%s", out->error().c_str());
   out->finalize();
   return DVO_OK;
 }
@@ -245,6 +251,7 @@ dvo_status Session::init(const Model& model, const dvo_session_options& options)
     ExecContext ctx(&plan_, options.num_threads);
     run_program(ctx);
   }
+  if (!plan_.ok()) return fail(DVO_ERROR_INVALID_MODEL, "%s", plan_.error().c_str());
   plan_.finalize();
 
   const std::size_t bytes = plan_.arena_bytes();
@@ -305,7 +312,7 @@ dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result)
 
   ExecContext ctx(&plan_, arena_, pool_.get());
   run_program(ctx);
-  if (!ctx.consistent()) return fail(DVO_ERROR_INTERNAL, "frame program diverged from its plan");
+  if (!ctx.consistent()) return frame_diverged(ctx);
 
   const HParams& hp = model_->hparams();
   std::memset(result, 0, sizeof(*result));
@@ -321,27 +328,23 @@ dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result)
     result->quality = ctx.f32(p_.sc_score)[0];
     result->confidence = ctx.f32(p_.sc_confidence);
   }
-  if (!first_ && options_.pose_refine) {
-    // The refined pose: the matrix as computed, its axis-angle for pose6.
-    const double* T = ctx.as<double>(p_.pose_T);
-    double w[3];
-    kernels::ref::matrix_to_axis_angle(T, w);
-    for (int i = 0; i < 3; ++i) {
-      result->pose6[i] = static_cast<float>(w[i]);
-      result->pose6[3 + i] = static_cast<float>(T[4 * i + 3]);
-    }
-    for (int i = 0; i < 12; ++i) result->pose[i] = static_cast<float>(T[i]);
-    result->pose[15] = 1.0f;
-  } else {
-    if (!first_) scaled_pose6(ctx.f32(p_.pose), hp, result->pose6);
-    pose_matrix(result->pose6, result->pose);
-  }
+  // One path for the pose: the frame's matrix (the head's, refined when pose_refine is on; the
+  // identity on a stream's first frame), whatever produced it.
+  write_pose(ctx.as<double>(p_.pose_T), result);
 
   ++frames_;
   ++stream_frames_;
   first_ = false;
   cur_ = 1 - cur_;
   return DVO_OK;
+}
+
+dvo_status Session::frame_diverged(const ExecContext& ctx) const {
+  const int id = ctx.undeclared_buffer();
+  if (id >= 0)
+    return fail(DVO_ERROR_INTERNAL, "an op touched the buffer '%s' without declaring it: the frame is refused",
+                plan_.entries()[static_cast<std::size_t>(id)].name);
+  return fail(DVO_ERROR_INTERNAL, "frame program diverged from its plan");
 }
 
 void Session::stats(dvo_session_stats* out) const {

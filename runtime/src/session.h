@@ -47,6 +47,8 @@ class Session {
   void run_program(ExecContext& ctx);
   // The pose head's raw output -> pose_T (the identity on a stream's first frame).
   void pose_to_matrix(ExecContext& ctx);
+  // The reason a frame was refused after it ran (ExecContext::consistent() false).
+  dvo_status frame_diverged(const ExecContext& ctx) const;
   void fill_rope_tables();
 
   const Model* model_ = nullptr;

@@ -1,8 +1,11 @@
-// The arena planner: placements never overlap in time and space, and hand-checked cases.
+// The arena planner: placements never overlap in time and space, and hand-checked cases; its
+// per-buffer bound; the running frame's check that ops touch only what they declared.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <random>
 
+#include "exec_context.h"
 #include "memory_plan.h"
 
 namespace dvo {
@@ -67,6 +70,63 @@ TEST(MemoryPlan, RandomLifetimesNeverCollide) {
     }
     EXPECT_GE(p.arena_bytes(), p.lower_bound_bytes());
   }
+}
+
+TEST(MemoryPlan, RefusesABufferAboveTheElementBoundAndNamesIt) {
+  MemoryPlan p;
+  const Buffer fits = p.add_scratch(MemoryPlan::kMaxBufferBytes, "fits");
+  EXPECT_TRUE(p.ok()) << p.error();
+  const Buffer big = p.add_scratch(MemoryPlan::kMaxBufferBytes + 1, "too.big");
+  const Buffer later = p.add_persistent(MemoryPlan::kMaxBufferBytes + 64, "later");
+  ASSERT_FALSE(p.ok());
+  EXPECT_NE(p.error().find("'too.big' needs 8589934589 bytes"), std::string::npos) << p.error();
+  EXPECT_EQ(p.error().find("later"), std::string::npos) << "the first refusal is the one reported";
+  // Refused buffers take no bytes, so the plan still finalises without wrapping.
+  touch(p, {fits, big, later});
+  p.finalize();
+  EXPECT_EQ(p.arena_bytes(), align_up(MemoryPlan::kMaxBufferBytes));
+  // Planning through an ExecContext: a float count whose byte size wraps size_t is refused too.
+  MemoryPlan q;
+  ExecContext planning(&q, 1);
+  planning.scratch(std::size_t(-1) / 2, "wraps");
+  EXPECT_FALSE(q.ok());
+  EXPECT_NE(q.error().find("'wraps'"), std::string::npos) << q.error();
+}
+
+// A running frame: one op declares `a` and touches `b` as well (what a planning bug would do: `b`'s
+// bytes may belong to a buffer alive at the same time). The context notices.
+TEST(ExecContext, AnOpTouchingAnUndeclaredBufferIsReported) {
+  MemoryPlan p;
+  ExecContext planning(&p, 1);
+  const Buffer a = planning.scratch(16, "a"), b = planning.scratch(16, "b");
+  planning.op({a}, [] {});
+  planning.op({b}, [] {});
+  p.finalize();
+  void* arena = std::aligned_alloc(kArenaAlignment, align_up(p.arena_bytes()));
+  ThreadPool pool(2);
+  {
+    ExecContext run(&p, static_cast<uint8_t*>(arena), &pool);
+    const Buffer ra = run.scratch(16, "a"), rb = run.scratch(16, "b");
+    run.op({ra}, [&] { run.f32(ra)[0] = 1.0f; });
+    run.op({rb}, [&] { run.f32(rb)[0] = 2.0f; });
+    EXPECT_TRUE(run.consistent());
+    EXPECT_EQ(run.undeclared_buffer(), -1);
+    // Outside any op (results, tables) every buffer is reachable.
+    EXPECT_EQ(run.f32(rb)[0], 2.0f);
+    EXPECT_TRUE(run.consistent());
+  }
+  {
+    ExecContext run(&p, static_cast<uint8_t*>(arena), &pool);
+    const Buffer ra = run.scratch(16, "a"), rb = run.scratch(16, "b");
+    run.op({ra}, [&] {
+      // From the pool's threads, as kernels do.
+      pool.parallel_for(2, 1, [&](int, int, int) { (void)run.f32(rb); });
+    });
+    run.op({rb}, [] {});
+    EXPECT_FALSE(run.consistent());
+    EXPECT_EQ(run.undeclared_buffer(), rb.id);
+  }
+  std::free(arena);
 }
 
 }  // namespace

@@ -240,27 +240,64 @@ TEST(ModelHardening, QuantisationTables) {
                  "floating point but carries quantisation");
 }
 
+// What a session refuses before any arena exists: the model opens (nothing in it is inconsistent),
+// and planning names the first buffer above the runtime's 2^31-1 elements.
+Opened plan_bytes(const std::vector<uint8_t>& bytes) {
+  AlignedBytes b = aligned_copy(bytes.data(), bytes.size());
+  ModelHandle model;
+  const dvo_status open = dvo_model_open_memory(b.get(), b.size, &model.m);
+  EXPECT_EQ(open, DVO_OK) << dvo_last_error();
+  if (open != DVO_OK) return Opened{open, dvo_last_error()};
+  dvo_session_options o = dvo_session_default_options();
+  o.num_threads = 1;
+  dvo_arena_info info;
+  Opened sized{dvo_session_arena_size(model.m, &o, &info), dvo_last_error()};
+  dvo_session* s = nullptr;
+  const dvo_status created = dvo_session_create(model.m, &o, &s);
+  EXPECT_EQ(created, sized.status) << "dvo_session_create and dvo_session_arena_size plan alike";
+  EXPECT_EQ(std::string(dvo_last_error()), sized.message);
+  EXPECT_EQ(s, nullptr);
+  dvo_session_destroy(s);
+  return sized;
+}
+
 TEST(ModelHardening, DerivedSizesAreBoundedBeforeAnythingIsPlanned) {
-  // RoPE models carry no tensor sized by the resolution, so only the hyper-parameter checks stand
-  // between a hostile header and a plan whose sizes wrap. Each is within the per-field caps.
+  // RoPE models carry no tensor sized by the resolution, so only these checks stand between a
+  // hostile header and sizes that wrap. Each field is within its per-field cap. Buffers are
+  // bounded by the memory plan (at session creation), the rest by the hyper-parameter checks (at
+  // open).
   struct Case {
     const char* what;
     const char* model;
     Edit edit;
     const char* message;
-  } cases[] = {
+  };
+  const Case planned[] = {
+      // 8192 x 8192 tokens of a 24-wide encoder: the qkv buffer is 2^26 x 72 = 4831838208 floats.
+      // (The patch embedding and the linear head are reshaped for patch size 1 so that it binds.)
       {"8192x8192 at patch 1", "dvo-rope",
        [](dvo::fb::ModelT* m) {
          m->hparams->patch_size = 1;
          m->hparams->img_height = m->hparams->img_width = 8192;
+         dvo::fb::TensorT* w = tensor_named(m, "patch_embed.proj.weight");
+         w->shape = {m->hparams->enc_dim, 1, 1, 3};
+         w->data_size = uint64_t(m->hparams->enc_dim) * 3 * sizeof(float);
+         dvo::fb::TensorT* head = tensor_named(m, "depth_head.proj.weight");  // one value per patch
+         head->shape = {1, m->hparams->dec_dim};
+         head->data_size = uint64_t(m->hparams->dec_dim) * sizeof(float);
+         tensor_named(m, "depth_head.proj.bias")->shape = {1};
+         tensor_named(m, "depth_head.proj.bias")->data_size = sizeof(float);
        },
-       "encoder qkv buffer (tokens x 3 enc_dim) of 4831838208 elements"},
-      {"DPT head at 8192x8192", "dvo_dpt-rope",
-       [](dvo::fb::ModelT* m) {
-         m->hparams->img_height = m->hparams->img_width = 8192;
-         m->hparams->dpt_feature_dim = 64;
-       },
-       "the DPT head map of 2147483648 elements"},
+       "the buffer 'block.qkv' needs 19327352832 bytes (4831838208 four-byte elements)"},
+  };
+  for (const Case& c : planned) {
+    SCOPED_TRACE(c.what);
+    const Opened o = plan_bytes(edited(c.model, c.edit));
+    EXPECT_EQ(o.status, DVO_ERROR_INVALID_MODEL) << o.message;
+    EXPECT_NE(o.message.find(c.message), std::string::npos) << o.message;
+    EXPECT_NE(o.message.find("above this runtime's 2^31-1 elements per buffer"), std::string::npos) << o.message;
+  }
+  const Case opened[] = {
       {"RoPE angles", "dvo-rope", [](dvo::fb::ModelT* m) { m->hparams->rope_f0 = 1e38f; }, "RoPE angles"},
       {"RoPE base", "dvo-rope", [](dvo::fb::ModelT* m) { m->hparams->rope_base = 1e-32f; }, "RoPE angles"},
       {"normalisation", "dvo-cosine", [](dvo::fb::ModelT* m) { m->hparams->std[2] = 1e-35f; },
@@ -269,7 +306,7 @@ TEST(ModelHardening, DerivedSizesAreBoundedBeforeAnythingIsPlanned) {
        "dpt_hooks[3] = -1"},
       {"named std", "dvo-cosine", [](dvo::fb::ModelT* m) { m->hparams->std[1] = -1; }, "std[1] = -1"},
   };
-  for (const Case& c : cases) {
+  for (const Case& c : opened) {
     SCOPED_TRACE(c.what);
     EXPECT_REFUSED(edited(c.model, c.edit), DVO_ERROR_INVALID_MODEL, c.message);
   }

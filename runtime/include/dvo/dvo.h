@@ -45,7 +45,7 @@ extern "C" {
 
 /* The .dvo format version this runtime writes and reads (newer minors read, newer majors refused). */
 #define DVO_FORMAT_VERSION_MAJOR 1
-#define DVO_FORMAT_VERSION_MINOR 0
+#define DVO_FORMAT_VERSION_MINOR 1
 
 /* Buffers passed to the runtime (a model in memory, an arena) must be aligned to this. */
 #define DVO_ALIGNMENT 64

@@ -1,3 +1,5 @@
+// The frame's two inputs: the normalised patch matrix the encoder reads, and (for the pose
+// refinement and the self-check) its grey copy at the model's resolution.
 #include "stages.h"
 
 namespace dvo::stages {
@@ -18,6 +20,17 @@ void preprocess(ExecContext& ctx, const Model& m, const ImageInput& image, const
     a.std = hp.std.data();
     a.patches = ops::ptr(ctx, patches);
     ctx.pool().parallel_for(patches.rows, 1, [&](int b, int e, int) { kernels::ref::patchify_image(a, b, e); });
+  });
+}
+
+void grey_frame(ExecContext& ctx, const Model& m, const ImageInput& image, Buffer grey) {
+  const HParams& hp = m.hparams();
+  ctx.op({grey}, [&] {
+    float* g = ctx.f32(grey);
+    ctx.pool().parallel_for(hp.img_height, 8, [&](int b, int e, int) {
+      kernels::ref::image_to_grey(image.data, image.width, image.height, image.stride, image.bgr, g, hp.img_width,
+                                  hp.img_height, b, e);
+    });
   });
 }
 

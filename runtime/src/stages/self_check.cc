@@ -1,22 +1,11 @@
 // The run-time self-check (docs/EVALUATION.md): the paper's consistency terms evaluated without
-// gradients after every frame; and the frames' grey copies it and the pose refinement read. The previous frame (its grey copy and its depth, both kept in the
+// gradients after every frame. The previous frame (its grey copy and its depth, both kept in the
 // arena) is warped into the current view with the current depth and T_prev_cur; the photometric
 // error and the geometric inconsistency D_diff give a per-pixel confidence m_s = 1 - D_diff and a
 // per-frame quality score. Kernels: kernels/reference/selfcheck.cc.
 #include "stages.h"
 
 namespace dvo::stages {
-
-void grey_frame(ExecContext& ctx, const Model& m, const ImageInput& image, Buffer grey) {
-  const HParams& hp = m.hparams();
-  ctx.op({grey}, [&] {
-    float* g = ctx.f32(grey);
-    ctx.pool().parallel_for(hp.img_height, 8, [&](int b, int e, int) {
-      kernels::ref::image_to_grey(image.data, image.width, image.height, image.stride, image.bgr, g, hp.img_width,
-                                  hp.img_height, b, e);
-    });
-  });
-}
 
 void self_check(ExecContext& ctx, const Model& m, const float intrinsics[4], bool have_prev, Buffer depth,
                 Buffer pose_T, Buffer grey_cur, Buffer grey_prev, Buffer prev_depth, Buffer confidence, Buffer score) {

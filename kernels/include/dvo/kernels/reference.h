@@ -283,8 +283,9 @@ bool pose_refine_step(const PoseRefineSums& sums, double step[6]);
 // pose <- [exp(w) R | exp(w) t + v] for step = (w, v) (Rodrigues as pose6_to_matrix).
 void pose_refine_apply(const double step[6], double pose[12]);
 
-// Axis-angle of a rotation ([R | t] row-major, the rotation part): the inverse of pose6_to_matrix
-// for angles below pi (w = vee(R - R^T) / 2 scaled by theta / sin theta, theta = atan2(|w|, (tr R - 1) / 2)).
+// Axis-angle of a rotation ([R | t] row-major, the rotation part), the angle in [0, pi]: the inverse
+// of pose6_to_matrix for angles up to pi (w = vee(R - R^T) / 2 scaled by theta / sin theta,
+// theta = atan2(|w|, (tr R - 1) / 2); at theta ~ pi the axis comes from (R + I) / 2).
 void matrix_to_axis_angle(const double pose[12], double axis_angle[3]);
 
 }  // namespace dvo::kernels::ref
