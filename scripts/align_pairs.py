@@ -10,7 +10,7 @@ aligns consecutive frames with a constant depth. The second stage
         --long-stride 8 --out SEQS/pose_prior_long8.pt
 
 adds pairs 8 frames apart aligned with a free depth and corrects the consecutive translations
-with them (docs/TRAINING.md, "The pose prior's translation"). With --depth-from CHECKPOINT
+with them (docs/TRAINING.md, "What we tried": the pose prior's translation). With --depth-from CHECKPOINT
 --depth-cell 0 the long pairs are aligned with that trained model's depth instead (one
 expectation-maximisation round). The bundled recipe runs all three, the last twice
 (scripts/make_trained_model.sh); scripts/merge_priors.py joins the priors of rooms added later.

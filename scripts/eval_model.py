@@ -10,7 +10,7 @@ With one sequence the report is that sequence's; with several it is {"sequences"
 each], "summary": ...}: the means over the sequences of AbsRel, of its ratio to the best constant
 (and to the untrained model with --untrained), of the ATE and of zero motion's. One 90-frame
 sequence is one room: between rooms the ratio to the best constant moves by 0.1 or more
-(docs/TRAINING.md, "How much one held-out sequence says").
+(docs/TRAINING.md, "Results").
 
 --untrained also evaluates the model the checkpoint's run started from (its train_config,
 rebuilt with the same seed). The report always has the constant-depth baselines (the

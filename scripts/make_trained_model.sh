@@ -1,14 +1,13 @@
 #!/usr/bin/env bash
 # Trains the bundled model from nothing on this machine's CPU (docs/TRAINING.md, "The bundled
-# trained model"). Three stages, each a chain of alignments and trainings:
+# model's recipe"). Three stages, each a chain of alignments and trainings:
 #   1. eighteen generated rooms -> a pose prior by direct alignment (constant depth, then
 #      free-depth pairs 8 frames apart), corrected with a trained model's depth
 #      (expectation-maximisation rounds) -> an eighteen-room model (self-supervised finetuning,
-#      preset synthetic-small with the online E-step; the bundled model until 2026-12-20);
+#      preset synthetic-small with the online E-step);
 #   2. that model's depth aligns rooms 101-118 again and eighteen new rooms (125-142) ->
 #      the forward-camera correction of the thirty-six rooms' prior (the bas-relief ambiguity)
-#      -> the preset without the online E-step on all thirty-six rooms (the bundled model of
-#      2026-12-20, D36n);
+#      -> the preset without the online E-step on all thirty-six rooms;
 #   3. that model's depth aligns the thirty-six rooms again and eighteen new ones (143-160) ->
 #      the same training on all 54 rooms -> the bundled model,
 #      models/zoo/crocodvo-small-trained.{pth,dvo} and the int8 file.
@@ -82,8 +81,8 @@ add_rooms "$all" "$work/seqs18" "$work/prior12_em2.pt" "$work/prior18.pt" \
 train "$work/seqs18" "$work/prior18.pt" "$work/run18" 2 "${online[@]}"            # stage 1's model
 
 # Stage 2. Rooms 101-118 aligned again, their EM round with the eighteen-room model's depth
-# (out/t10/prior_em3.pt of docs/TRAINING.md, "Mirror augmentation and a third EM round"), and
-# eighteen new rooms aligned the same way, joined to it.
+# (docs/TRAINING.md, "What we tried": the third EM round), and eighteen new rooms aligned the same
+# way, joined to it.
 r18="$work/run18/checkpoint.pth"
 a18=(--data-root "$work/seqs18" --jobs 2)
 [ -f "$work/prior18r_const.pt" ] || $py scripts/align_pairs.py "${a18[@]}" --out "$work/prior18r_const.pt"
@@ -107,7 +106,7 @@ train "$work/seqs36" "$work/prior36_fc.pt" "$work/run36" 1 --set pose_grad_to_en
 # and long-pair stages are stage 2's: they do not use a model, and a room's poses do not depend on
 # the rooms aligned beside it), eighteen new rooms (143-160) aligned the same way, the forward-camera
 # correction, and the same training on all 54 rooms, seed 1 (of the two seeds trained, the one the
-# selection rooms picked; docs/TRAINING.md, "Fifty-four rooms"). data/priors/ holds this stage's
+# selection rooms picked; docs/TRAINING.md, "Results"). data/priors/ holds this stage's
 # prior, room by room.
 r36="$work/run36/checkpoint.pth"
 [ -f "$work/prior36_long8_all.pt" ] || $py scripts/merge_priors.py "$work/prior18r_long8.pt" \

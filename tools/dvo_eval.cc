@@ -301,7 +301,7 @@ bool plot_quality(const std::vector<std::pair<long, double>>& q, const std::vect
               cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   const long tick = std::max(1L, static_cast<long>(nice_step(double(last))));
   for (long i = 0; i <= last; i += tick) {
-    char l[16];
+    char l[24];
     std::snprintf(l, sizeof(l), "%ld", i);
     cv::putText(img, l, cv::Point(px(i, 0).x - 4, h - mb + 14), cv::FONT_HERSHEY_SIMPLEX, 0.35,
                 cv::Scalar(90, 90, 90), 1, cv::LINE_AA);

@@ -1,7 +1,7 @@
 """Pose bootstrap for training: direct photometric alignment of consecutive frames.
 
 Not in the paper. On the small CPU recipe the pose network does not learn from the photometric
-loss alone (docs/TRAINING.md, "Why the first attempts collapsed"), while a free 6-vector per
+loss alone (docs/TRAINING.md, "What we tried"), while a free 6-vector per
 pair, optimised directly on the same loss with a constant depth, does recover the motion. So
 training can start from such poses (a *pose prior*):
 
@@ -90,7 +90,7 @@ def align_pairs(cur: torch.Tensor, prev: torch.Tensor, K: torch.Tensor, depth: f
     free depth on a grid of c x c pixel cells (bilinear between cell centres, mean log depth
     pinned to log(depth), `smoothness` x the grid's neighbour differences), optimised with the
     pose. A constant depth biases the translation towards explaining the scene's real depth
-    layout (docs/TRAINING.md, "The pose prior's translation"); with free depth only the flow's
+    layout (docs/TRAINING.md, "What we tried"); with free depth only the flow's
     direction constrains it, which needs a baseline long enough for parallax (several frames).
 
     depth_maps (d_cur, d_prev) [B, 1, H, W]: given depths (a trained model's) instead of the

@@ -1,8 +1,8 @@
 """Photometric pose refinement: the reference of the runtime's pose_refine stage.
 
 Not in the paper. The pose head reads the two frames' encoder tokens, pooled over patches, and
-on the CPU-trained model learns the rotation but not the translation (docs/TRAINING.md, "The pose
-head is the limit of the odometry"). This stage takes the head's T_prev_cur as the start and
+on the CPU-trained model learns the rotation but not the translation (docs/TRAINING.md, "Known
+limits"). This stage takes the head's T_prev_cur as the start and
 corrects it the way direct visual odometry does: Gauss-Newton on the grey-level difference
 between the current frame and the previous frame warped into it through the current depth,
 

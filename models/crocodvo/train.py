@@ -132,7 +132,7 @@ class TrainConfig:
     # the evaluations measure and what the checkpoint's 'model' holds (so the converter and the
     # evaluation scripts read it); the trained weights go to 'train_weights' for resuming.
     # None: off (the checkpoint's 'model' is the trained weights). Measured on the CPU recipe
-    # (docs/TRAINING.md, "A second EM round, weight averaging"): no gain, so the recipe leaves it off.
+    # (docs/TRAINING.md, "What we tried"): no gain, so the recipe leaves it off.
     ema_decay: Optional[float] = None
     # Mirror augmentation (not in the paper; crocodvo.augment): each training pair is mirrored
     # left-right with this probability, its intrinsics and prior pose with it, so the loss stays

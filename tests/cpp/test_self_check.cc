@@ -261,7 +261,7 @@ TEST(SelfCheckKernel, RowRangesGiveIdenticalResults) {
   EXPECT_EQ(s.photometric, whole.score.photometric);
 }
 
-// The acceptance check at kernel level: ground-truth depth and pose score high on clean
+// The self-check's promise at kernel level: ground-truth depth and pose score high on clean
 // pairs, lower on blurred, occluded and dropped frames.
 TEST(SelfCheckKernel, GroundTruthScoresDropOnCorruptedFrames) {
   const auto& seq = sequence();
