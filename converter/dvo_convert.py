@@ -112,13 +112,19 @@ def _is_tensor(x) -> bool:
 
 
 def _load(src) -> Tuple[Any, str]:
-    """(checkpoint object, label for messages and the file's description)."""
+    """(checkpoint object, label for messages and the file's description). Files are read
+    through crocodvo.safe_load: a checkpoint that names anything but tensors, containers,
+    numbers, strings, argparse.Namespace and numpy arrays is refused (unpickling it could run
+    code), a ConvertError naming what it named."""
     if isinstance(src, (str, os.PathLike)):
         path = os.fspath(src)
         if not os.path.isfile(path):
             raise ConvertError(f"{path}: no such checkpoint file")
+        from crocodvo.safe_load import UnsafeCheckpointError, load_checkpoint
         try:
-            obj = _torch().load(path, map_location="cpu")
+            obj = load_checkpoint(path)
+        except UnsafeCheckpointError as e:
+            raise ConvertError(str(e)) from None
         except Exception as e:  # pickle / zip errors: one line, no traceback
             raise ConvertError(f"{path}: cannot load as a PyTorch checkpoint ({type(e).__name__}: {e})") from None
         return obj, os.path.basename(path)

@@ -61,10 +61,10 @@ def _align_some(args):
     a, names = args
     import torch
     torch.set_num_threads(1)
-    from crocodvo.align import align_sequences
+    from crocodvo.align import align_sequences, load_prior
     from crocodvo.data import load_sequences
     seqs = load_sequences(a.dataset, a.data_root, None, None, names)
-    steps_from = torch.load(a.steps_from, map_location="cpu") if a.steps_from else None
+    steps_from = load_prior(a.steps_from) if a.steps_from else None  # restricted unpickling
     depth_model = None
     if a.depth_from:
         from crocodvo.checkpoint import model_from_training_checkpoint
@@ -99,12 +99,17 @@ def main(argv=None) -> int:
     jobs = max(1, min(a.jobs, len(names)))
     groups = [names[k::jobs] for k in range(jobs)]
     t0 = time.time()
-    if jobs == 1:
-        parts = [_align_some((a, groups[0]))]
-    else:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(jobs) as pool:
-            parts = pool.map(_align_some, [(a, g) for g in groups])
+    from crocodvo.safe_load import UnsafeCheckpointError
+    try:
+        if jobs == 1:
+            parts = [_align_some((a, groups[0]))]
+        else:
+            import multiprocessing as mp
+            with mp.get_context("spawn").Pool(jobs) as pool:
+                parts = pool.map(_align_some, [(a, g) for g in groups])
+    except UnsafeCheckpointError as e:  # --steps-from / --depth-from: refused, nothing unpickled
+        print(f"align_pairs: error: {e}", file=sys.stderr)
+        return 2
     content = dict(parts[0])
     content["keys"] = [k for p in parts for k in p["keys"]]
     for key in ("T_prev_cur", "T_prev_cur_direct", "T_long"):

@@ -152,8 +152,13 @@ def main(argv=None) -> int:
     if a.checkpoint:
         if not a.sequence:
             p.error("--checkpoint needs --sequence")
-        reps = [evaluate(a.checkpoint, seq, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
-                         a.pose_refine) for seq in a.sequence]
+        from crocodvo.safe_load import UnsafeCheckpointError
+        try:
+            reps = [evaluate(a.checkpoint, seq, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
+                             a.pose_refine) for seq in a.sequence]
+        except UnsafeCheckpointError as e:
+            print(f"eval_model: error: {e}", file=sys.stderr)
+            return 2
         rep = reps[0] if len(reps) == 1 else {"sequences": reps, "summary": summarize(reps)}
         text = json.dumps(rep, indent=1)
         if a.json:

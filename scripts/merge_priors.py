@@ -27,11 +27,15 @@ def main(argv=None) -> int:
                    help="remove each sequence's mean sideways translation direction (the bas-relief bias)")
     a = p.parse_args(argv)
     import torch
-    from crocodvo.align import forward_camera_prior, merge_priors
+    from crocodvo.align import forward_camera_prior, load_prior, merge_priors
+    from crocodvo.safe_load import UnsafeCheckpointError
     try:
-        merged = merge_priors([torch.load(path, map_location="cpu") for path in a.priors])
+        merged = merge_priors([load_prior(path) for path in a.priors])  # restricted unpickling
         if a.forward_camera:
             merged = forward_camera_prior(merged)
+    except UnsafeCheckpointError as e:
+        print(f"merge_priors: error: {e}", file=sys.stderr)
+        return 2
     except ValueError as e:
         raise SystemExit(f"merge_priors: {e}")
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)

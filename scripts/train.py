@@ -87,7 +87,12 @@ def main(argv=None) -> int:
     if a.print_config:
         print(json.dumps(tcfg.to_dict(), indent=1))
         return 0
-    res = main_worker(tcfg, quiet=a.quiet)
+    from crocodvo.safe_load import UnsafeCheckpointError
+    try:
+        res = main_worker(tcfg, quiet=a.quiet)
+    except UnsafeCheckpointError as e:  # --croco-checkpoint / --init-checkpoint / --resume / --pose-prior
+        print(f"train: error: {e}", file=sys.stderr)
+        return 2
     if int(os.environ.get("RANK", "0")) == 0:
         print(json.dumps({"step": res["step"], "checkpoint": res["checkpoint"], "wall_s": round(res["wall_s"], 1),
                           "eval": res["eval"]}, indent=1))

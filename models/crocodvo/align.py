@@ -38,6 +38,7 @@ import torch.nn.functional as F
 
 from .geometry import matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from .losses import gaussian_blur, photometric_error
+from .safe_load import load_checkpoint
 from .warp import inverse_warp
 
 PRIOR_FORMAT = "crocodvo-pose-prior-v1"
@@ -368,6 +369,13 @@ def forward_camera_prior(content: Dict) -> Dict:
             "keys": list(content["keys"]), "T_prev_cur": out.to(content["T_prev_cur"].dtype)}
 
 
+def load_prior(path) -> Dict:
+    """A pose prior file's content (what align_pairs / merge_priors wrote), read through
+    crocodvo.safe_load: UnsafeCheckpointError for a file that names anything but tensors,
+    containers, numbers and strings. Not validated (PosePrior(content) does that)."""
+    return load_checkpoint(path, kind="pose prior")
+
+
 class PosePrior:
     """Consecutive-frame poses; `lookup` composes them for any stride."""
 
@@ -388,7 +396,9 @@ class PosePrior:
 
     @staticmethod
     def load(path: str) -> "PosePrior":
-        return PosePrior(torch.load(path, map_location="cpu"))
+        """Read through crocodvo.safe_load: UnsafeCheckpointError for a file that names anything
+        but tensors, containers, numbers and strings."""
+        return PosePrior(load_prior(path))
 
     def lookup(self, name: str, i: int, j: int) -> torch.Tensor:
         """T_prev_cur [4, 4] of frames i (prev) and j > i (cur)."""

@@ -13,6 +13,7 @@ import torch
 
 from .config import DVOConfig, _variant_fields, config_from_dict, config_to_dict
 from .model import CroCoDVO, is_backbone_parameter
+from .safe_load import load_checkpoint
 
 # CroCoNet's constructor defaults (what v1 checkpoints were built with).
 CROCO_DEFAULTS: Dict[str, Any] = dict(
@@ -169,8 +170,11 @@ def save_training_checkpoint(path, model: CroCoDVO, cfg: DVOConfig, **extra) -> 
 
 
 def load_training_checkpoint(path) -> Tuple[DVOConfig, Dict[str, torch.Tensor], Dict[str, Any]]:
-    ckpt = torch.load(path, map_location="cpu")
-    if "dvo_config" not in ckpt or "model" not in ckpt:
+    """Read through crocodvo.safe_load (restricted unpickling: UnsafeCheckpointError for a file
+    that names anything but tensors, containers, numbers, strings, argparse.Namespace and numpy
+    arrays)."""
+    ckpt = load_checkpoint(path)
+    if not isinstance(ckpt, dict) or "dvo_config" not in ckpt or "model" not in ckpt:
         raise ValueError(f"{path}: not a CroCo-DVO training checkpoint (needs 'model' and 'dvo_config')")
     return config_from_dict(ckpt["dvo_config"]), ckpt["model"], ckpt
 

@@ -50,6 +50,7 @@ from .dpt import DPTHead
 from .geometry import pose6_to_matrix
 from .losses import LossWeights, gaussian_blur, model_pair_loss, pair_loss
 from .model import CroCoDVO, freeze_backbone_for_adapters
+from .safe_load import load_checkpoint
 
 # ---- recipes ----------------------------------------------------------------------------------
 
@@ -341,7 +342,7 @@ def difference_pose_head(model: CroCoDVO) -> None:
 def build_model(tcfg: TrainConfig, log=print) -> Tuple[CroCoDVO, DVOConfig]:
     croco = None
     if tcfg.croco_checkpoint:
-        croco = torch.load(tcfg.croco_checkpoint, map_location="cpu")
+        croco = load_checkpoint(tcfg.croco_checkpoint)  # restricted unpickling (crocodvo.safe_load)
     if tcfg.init_checkpoint:
         cfg, state, _ = load_training_checkpoint(tcfg.init_checkpoint)
         model = CroCoDVO(cfg)
