@@ -10,7 +10,7 @@ import torch
 
 from crocodvo import synthetic
 from crocodvo.align import (PRIOR_FORMAT, PosePrior, align_pairs, align_sequences, forward_camera_prior,
-                            merge_priors, pose_prior_loss, refine_with_long_pairs)
+                            load_prior, merge_priors, pose_prior_loss, refine_with_long_pairs)
 from crocodvo.data import load_tum_root
 from crocodvo.geometry import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_pose6, pose6_to_matrix
 from crocodvo.losses import gaussian_blur
@@ -83,7 +83,7 @@ def test_merge_priors_script_writes_the_merge_and_names_an_overlap(tmp_path):
     run = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
                           "--out", str(tmp_path / "ab.pt")], check=True, capture_output=True, text=True)
     assert "7 consecutive poses of 2 sequences" in run.stdout
-    merged = torch.load(tmp_path / "ab.pt")
+    merged = load_prior(tmp_path / "ab.pt")
     assert merged["keys"] == a["keys"] + b["keys"]
     assert torch.equal(merged["T_prev_cur"], torch.cat([a["T_prev_cur"], b["T_prev_cur"]]))
     bad = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), str(tmp_path / "a.pt"),
@@ -92,7 +92,7 @@ def test_merge_priors_script_writes_the_merge_and_names_an_overlap(tmp_path):
     assert not (tmp_path / "aa.pt").exists()
     run = subprocess.run([sys.executable, script, str(tmp_path / "a.pt"), "--forward-camera",
                           "--out", str(tmp_path / "af.pt")], check=True, capture_output=True, text=True)
-    assert torch.equal(torch.load(tmp_path / "af.pt")["T_prev_cur"], forward_camera_prior(a)["T_prev_cur"])
+    assert torch.equal(load_prior(tmp_path / "af.pt")["T_prev_cur"], forward_camera_prior(a)["T_prev_cur"])
     assert not torch.allclose(forward_camera_prior(a)["T_prev_cur"], a["T_prev_cur"])
 
 
@@ -284,7 +284,7 @@ def prior_data(tmp_path_factory):
 
 
 def test_long_pairs_reuse_the_direct_poses_and_keep_the_prior_format(prior_data):
-    direct = torch.load(prior_data / "prior.pt")
+    direct = load_prior(prior_data / "prior.pt")
     seqs = load_tum_root(str(prior_data / "data"))
     content = align_sequences(seqs, 28, 20, depth=2.0, iters=3, log=lambda m: None, long_stride=2,
                               long_iters=3, steps_from=direct)
@@ -316,7 +316,7 @@ def test_long_pairs_aligned_with_a_model_depth(prior_data):
         d3 = model((ds.frame(0, 3)[None] - mean) / std, (ds.frame(0, 2)[None] - mean) / std).depth
     assert maps.shape == (5, 1, 20, 28)
     assert torch.allclose(maps[3], torch.nn.functional.avg_pool2d(d3, 4)[0], rtol=1e-5, atol=1e-6)
-    direct = torch.load(prior_data / "prior.pt")
+    direct = load_prior(prior_data / "prior.pt")
     kw = dict(depth=2.0, iters=3, log=lambda m: None, long_stride=2, long_iters=3, depth_cell=0, steps_from=direct)
     with_model = align_sequences(seqs, 28, 20, depth_model=model, **kw)
     constant = align_sequences(seqs, 28, 20, **kw)
@@ -448,7 +448,7 @@ def test_ground_truth_prior_is_the_true_motion_and_refuses_missing_poses(tmp_pat
     cmd = [sys.executable, script, "--data-root", str(prior_data / "data"), "--depth", "2", "--ground-truth"]
     run = subprocess.run(cmd + ["--out", str(tmp_path / "gt.pt")], check=True, capture_output=True, text=True)
     assert "a diagnostic" in run.stdout
-    saved = torch.load(tmp_path / "gt.pt")
+    saved = load_prior(tmp_path / "gt.pt")
     assert saved["keys"] == content["keys"] and torch.equal(saved["T_prev_cur"], content["T_prev_cur"])
     bad = subprocess.run(cmd + ["--out", str(tmp_path / "x.pt"), "--long-stride", "3"], capture_output=True, text=True)
     assert bad.returncode != 0 and "aligns nothing" in bad.stderr and not (tmp_path / "x.pt").exists()
@@ -471,7 +471,7 @@ def test_align_pairs_script_builds_the_two_stage_prior(tmp_path):
                                    "--long-stride", "3", "--long-iters", "2", "--jobs", "2"],
                          check=True, capture_output=True, text=True)
     assert "against ground truth (diagnostic only): rotation_err_deg" in run.stdout
-    direct, prior = torch.load(tmp_path / "direct.pt"), torch.load(tmp_path / "prior.pt")
+    direct, prior = load_prior(tmp_path / "direct.pt"), load_prior(tmp_path / "prior.pt")
     order = {key: k for k, key in enumerate(direct["keys"])}
     assert sorted(prior["keys"]) == sorted(direct["keys"]) and len(prior["keys"]) == 10
     assert torch.equal(prior["T_prev_cur_direct"], direct["T_prev_cur"][[order[k] for k in prior["keys"]]])
@@ -542,7 +542,7 @@ def test_committed_prior_holds_its_rooms_forward_camera_corrected(name):
     rooms whose steps all go forward: a backward step's angle near 180 deg wraps, which the
     arithmetic mean does not undo exactly, docs/TRAINING.md)."""
     first, last = (int(v) for v in re.fullmatch(r"seq(\d+)-(\d+)\.pt", name).groups())
-    content = torch.load(os.path.join(PRIORS_DIR, name), map_location="cpu")
+    content = load_prior(os.path.join(PRIORS_DIR, name))
     PosePrior(content)  # validates
     assert float(content["depth"]) == make_train_config("synthetic-small").depth_init
     rooms = [f"seq{s}" for s in range(first, last + 1)]
@@ -564,7 +564,7 @@ def test_committed_prior_holds_its_rooms_forward_camera_corrected(name):
 def test_committed_priors_join_into_one():
     """The files are disjoint rooms at one depth: merge_priors (which refuses anything else)
     joins them into the prior of their union."""
-    contents = [torch.load(os.path.join(PRIORS_DIR, n), map_location="cpu") for n in COMMITTED_PRIORS]
+    contents = [load_prior(os.path.join(PRIORS_DIR, n)) for n in COMMITTED_PRIORS]
     joined = merge_priors(contents)
     PosePrior(joined)
     assert len(joined["keys"]) == sum(len(c["keys"]) for c in contents)

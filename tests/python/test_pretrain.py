@@ -5,6 +5,7 @@ from crocodvo import CroCoDVO, get_config
 from crocodvo.checkpoint import config_from_croco, load_croco_backbone, parse_croco_kwargs
 from crocodvo.pretrain import (CroCoPretrainNet, patchify, random_masks, save_pretrain_checkpoint,
                                unpatchify)
+from crocodvo.safe_load import load_checkpoint
 
 
 def tiny():
@@ -35,7 +36,7 @@ def test_state_dict_names_are_crocos_and_load_into_crocodvo(tmp_path):
     assert not any(".adapter." in n or n.startswith(("depth_head", "pose_head")) for n in names)
     path = tmp_path / "croco.pth"
     save_pretrain_checkpoint(str(path), net)
-    ck = torch.load(path)
+    ck = load_checkpoint(path)
     cfg = config_from_croco(parse_croco_kwargs(ck), variant="dvo+dpt+ad", img_height=80, img_width=112,
                             adapter_dim=5)
     model = CroCoDVO(cfg)

@@ -12,6 +12,7 @@ from crocodvo.data import PairDataset, load_tum_sequence
 from crocodvo.eval_metrics import (ate, best_constant_abs_rel, chain_relative_poses,
                                    median_scaled_depth_metrics, umeyama_sim3)
 from crocodvo.pretrain import CroCoPretrainNet, save_pretrain_checkpoint
+from crocodvo.safe_load import load_checkpoint
 from crocodvo.train import PRESETS, Trainer, blur_sigma_at, lr_at, make_train_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -128,7 +129,7 @@ def test_train_checkpoint_metrics_and_eval_hook(tmp_path, tiny_data):
         assert math.isfinite(train[-1][k])
     for k in ("abs_rel", "a1", "ate_rmse", "ate_rmse_zero_motion", "abs_rel_best_constant"):
         assert math.isfinite(evals[-1][k])
-    ck = torch.load(tmp_path / "checkpoint.pth")
+    ck = load_checkpoint(tmp_path / "checkpoint.pth")
     assert {"model", "dvo_config", "optimizer", "step", "rng", "train_config"} <= set(ck)
     model = model_from_training_checkpoint(tmp_path / "checkpoint.pth")
     assert model.cfg.variant == "dvo+dpt+ad" and model.cfg.max_depth == 10.0
@@ -182,7 +183,7 @@ def test_weight_average_follows_its_decay_and_is_what_is_saved(tmp_path, tiny_da
     assert not torch.equal(got[name], snapshots[-1][name])
     for k in want:
         assert torch.allclose(got[k], want[k], rtol=1e-5, atol=1e-7), k
-    ck = torch.load(tmp_path / "checkpoint.pth")
+    ck = load_checkpoint(tmp_path / "checkpoint.pth")
     assert all(torch.equal(ck["model"][k], got[k]) for k in got)
     assert all(torch.equal(ck["train_weights"][k], snapshots[-1][k]) for k in got)
     with pytest.raises(ValueError, match="ema_decay"):
