@@ -24,7 +24,7 @@
 #         under cortex-a53, where they also show Armv8.0 is enough) and the large-shape sweeps
 #         (LinearF32.ModelShapes, LinearF32.RowRangesBitIdentical, Conv.DptShapes) of the
 #         reference and arm_dotprod families: arm_dotprod's fp32 Linear and convolution tables are
-#         arm_neon's (kernels/arm/registry.cc), swept under cortex-a53, and every arm_neon sweep
+#         arm_neon's (the family table, kernels/dispatch.cc), swept under cortex-a53, and every arm_neon sweep
 #         computes the reference family on the same shapes and checks each element against it.
 #         arm_dotprod's own int8 / fp16 kernels (quant.*) run here.
 #       cortex-a53: what depends on the CPU model: the probe, the runtime suite end to end with

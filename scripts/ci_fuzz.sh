@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer harnesses (tests/fuzz: clang, ASan + UBSan + libFuzzer, build/fuzz) and
-# runs both at once, each on its committed corpus (tests/fuzz/corpus/NAME), for a fixed time.
+# runs the three at once, each on its committed corpus (tests/fuzz/corpus/NAME), for a fixed time.
 #
 #   bash scripts/ci_fuzz.sh                 # CI: 60 s each (DVO_FUZZ_SECONDS)
 #   bash scripts/ci_fuzz.sh --long 900      # longer run; the golden models join the seeds
@@ -25,13 +25,13 @@ esac
 
 bash scripts/setup.sh
 dir=${DVO_FUZZ_BUILD_DIR:-$root/build/fuzz}
-harnesses=(model_open push_frame)
+harnesses=(model_open push_frame session_options)
 t0=$(date +%s)
 mkdir -p "$dir"
 CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DDVO_BUILD_TOOLS=OFF -DDVO_FUZZ=ON -DDVO_SANITIZE=address,undefined -DDVO_ALLOC_COUNTER=OFF \
   > "$dir.configure.log" 2>&1 || { cat "$dir.configure.log"; exit 1; }
-nice cmake --build "$dir" -j "${DVO_JOBS:-2}" --target fuzz_model_open fuzz_push_frame
+nice cmake --build "$dir" -j "${DVO_JOBS:-2}" --target fuzz_model_open fuzz_push_frame fuzz_session_options
 t1=$(date +%s)
 echo "ci_fuzz: harnesses built in $((t1 - t0)) s"
 

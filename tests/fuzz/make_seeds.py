@@ -3,8 +3,9 @@
 
     /usr/bin/python3 tests/fuzz/make_seeds.py OUT_DIR
 
-Writes OUT_DIR/model_open/ and OUT_DIR/push_frame/, and the micro models to tests/fuzz/models/
-(committed: fuzz_push_frame runs its frames on them and on one golden model):
+Writes OUT_DIR/model_open/, OUT_DIR/push_frame/ and OUT_DIR/session_options/, and the micro
+models to tests/fuzz/models/ (committed: fuzz_push_frame runs its frames on them and on one golden
+model, fuzz_session_options on them):
 
 * model_open: micro CroCo-DVO models (14-60 KB, random weights, converted by dvo_convert) for
   the linear / DPT / DPT(E) heads, cosine / RoPE, with and without adapters, plus truncated and
@@ -13,6 +14,10 @@ Writes OUT_DIR/model_open/ and OUT_DIR/push_frame/, and the micro models to test
   (scripts/ci_fuzz.sh --long), not of the committed corpus.
 * push_frame: inputs in fuzz_push_frame.cc's layout (header, then pixel bytes) for model-size,
   resized, padded and refused frames, with and without the pose refinement.
+* session_options: inputs in fuzz_session_options.cc's layout (the options' raw fields, then
+  pixel bytes): plain options, the self-check and the refinement on with a real camera's
+  intrinsics, intrinsics NaN / infinite / zero / negative, caller arenas exact, short, misaligned,
+  absurd thread counts and sizes, resets between frames.
 
 The committed corpus (tests/fuzz/corpus/) is these seeds and what fuzzing found, minimised with
 libFuzzer's -merge=1 (scripts/ci_fuzz.sh --merge).
@@ -121,6 +126,40 @@ def push_frame_input(model: int, width: int, height: int, bgr: bool, pad: int, f
     return struct.pack("<BHHBBB", model, width, height, (pad << 1) | int(bgr), frames, flags) + pixels
 
 
+def session_options_input(model: int, threads: int, width: int, height: int, pixel_format: int, self_check: int,
+                          pose_refine: int, intrinsics, arena: int, frames: int, resets: int, pixels: bytes) -> bytes:
+    # fuzz_session_options.cc: u8 model, i8 threads, i16 w, i16 h, u8 format, u8 self_check,
+    # u8 pose_refine, 4 x f32 fx fy cx cy, u8 arena mode, u8 frames, u8 reset mask, pixels
+    return struct.pack("<BbhhBBB4fBBB", model, threads, width, height, pixel_format, self_check, pose_refine,
+                       *intrinsics, arena, frames, resets) + pixels
+
+
+def session_options_seeds(rng: random.Random):
+    camera = (10.0, 10.0, 5.5, 3.5)  # linear-cosine is 12 x 8
+    nan, inf = float("nan"), float("inf")
+    px = bytes(rng.randrange(256) for _ in range(600))
+    return [
+        ("plain", session_options_input(0, 1, 0, 0, 0, 0, 0, (0, 0, 0, 0), 0, 2, 0, px)),
+        ("two-threads-bgr-resized", session_options_input(1, 2, 16, 24, 1, 0, 0, (0, 0, 0, 0), 0, 3, 2, px)),
+        ("self-check", session_options_input(0, 1, 0, 0, 0, 1, 0, camera, 0, 3, 0, px)),
+        ("refine-caller-arena", session_options_input(0, 2, 24, 16, 0, 0, 1, camera, 1, 3, 4, px)),
+        ("both-resets", session_options_input(2, 1, 0, 0, 1, 1, 1, (40.0, 40.0, 23.5, 15.5), 1, 4, 0b1010, px)),
+        ("nan-intrinsics", session_options_input(0, 1, 0, 0, 0, 1, 0, (nan, 10.0, 5.5, 3.5), 0, 1, 0, px)),
+        ("inf-intrinsics", session_options_input(0, 1, 0, 0, 0, 0, 1, (10.0, inf, 5.5, 3.5), 0, 1, 0, px)),
+        ("zero-focal", session_options_input(1, 1, 0, 0, 0, 1, 1, (0.0, 0.0, 5.5, 3.5), 0, 1, 0, px)),
+        ("negative-focal", session_options_input(1, 1, 0, 0, 0, 1, 0, (-10.0, 10.0, 5.5, 3.5), 0, 1, 0, px)),
+        ("short-arena", session_options_input(3, 1, 0, 0, 0, 0, 0, (0, 0, 0, 0), 2, 1, 0, px)),
+        ("misaligned-arena", session_options_input(3, 1, 0, 0, 0, 0, 0, (0, 0, 0, 0), 3 | (5 << 2), 1, 0, px)),
+        ("zero-size-arena", session_options_input(0, 1, 0, 0, 0, 0, 0, (0, 0, 0, 0), 4, 1, 0, px)),
+        ("absurd-threads", session_options_input(0, -1, 0, 0, 0, 0, 0, (0, 0, 0, 0), 0, 1, 0, px)),
+        ("many-threads", session_options_input(0, 100, 0, 0, 0, 0, 0, (0, 0, 0, 0), 0, 1, 0, px)),
+        ("negative-size", session_options_input(0, 1, -12, 8, 0, 0, 0, (0, 0, 0, 0), 0, 1, 0, px)),
+        ("one-side-zero", session_options_input(0, 1, 12, 0, 0, 0, 0, (0, 0, 0, 0), 0, 1, 0, px)),
+        ("unknown-format", session_options_input(0, 1, 0, 0, 7, 0, 0, (0, 0, 0, 0), 0, 1, 0, px)),
+        ("flag-two", session_options_input(0, 1, 0, 0, 0, 2, 0, camera, 0, 1, 0, px)),
+    ]
+
+
 def main(argv) -> int:
     if len(argv) != 2:
         print(__doc__)
@@ -129,8 +168,9 @@ def main(argv) -> int:
     rng = random.Random(8)
     model_dir = os.path.join(out_dir, "model_open")
     frame_dir = os.path.join(out_dir, "push_frame")
-    os.makedirs(model_dir, exist_ok=True)
-    os.makedirs(frame_dir, exist_ok=True)
+    options_dir = os.path.join(out_dir, "session_options")
+    for d in (model_dir, frame_dir, options_dir):
+        os.makedirs(d, exist_ok=True)
 
     with tempfile.TemporaryDirectory() as tmp:
         models = micro_models(tmp)
@@ -175,7 +215,12 @@ def main(argv) -> int:
     for name, data in seeds:
         with open(os.path.join(frame_dir, name), "wb") as f:
             f.write(data)
-    print(f"make_seeds: {len(os.listdir(model_dir))} model_open and {len(seeds)} push_frame seeds in {out_dir}")
+    options = session_options_seeds(rng)
+    for name, data in options:
+        with open(os.path.join(options_dir, name), "wb") as f:
+            f.write(data)
+    print(f"make_seeds: {len(os.listdir(model_dir))} model_open, {len(seeds)} push_frame and {len(options)} "
+          f"session_options seeds in {out_dir}")
     return 0
 
 
