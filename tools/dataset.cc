@@ -283,8 +283,10 @@ bool load_sequence(const DatasetOptions& o, Sequence* s, std::string* error) {
     s->depth_scale = o.dataset == "ddad" ? 256.0 : 1000.0;
     s->mode = o.dataset == "nyu" ? Mode::Single : Mode::Stream;
     ok = load_folder(o, s, error);
+  } else if (o.dataset == "visp") {
+    ok = load_visp(o, s, error);
   } else {
-    *error = "unknown --dataset '" + o.dataset + "' (tum, bonn, kitti, nyu, ddad, folder)";
+    *error = "unknown --dataset '" + o.dataset + "' (tum, bonn, kitti, nyu, ddad, folder, visp)";
     return false;
   }
   if (!ok) return false;
@@ -310,6 +312,14 @@ std::vector<std::string> list_images(const std::string& dir) {
     if (e.is_regular_file() && is_image(e.path())) out.push_back(e.path().string());
   std::sort(out.begin(), out.end());
   return out;
+}
+
+bool read_ground_truth_depth(const Sequence& s, const std::string& path, cv::Mat* out, std::string* error) {
+  if (s.depth_format == DepthFormat::Png) return read_depth_png(path, s.depth_scale, out, error);
+  cv::Mat raw;
+  if (!read_visp_depth_bin(path, &raw, error)) return false;
+  *out = align_depth_to_color(raw, s.alignment);
+  return true;
 }
 
 bool read_depth_png(const std::string& path, double scale, cv::Mat* out, std::string* error) {

@@ -2,7 +2,10 @@
 // (median-scaled AbsRel, SqRel, RMSE, RMSE log, delta < 1.25^k), the odometry metrics (ATE after
 // Sim(3) alignment, RPE, the paper's ground-plane errors) and the run-time self-check's scores, as
 // a markdown table on stdout, optionally JSON (--json), plots (--plots) and the raw predictions
-// (--dump, what tests/python/eval_reference.py recomputes everything from). docs/EVALUATION.md.
+// (--dump, what tests/python/eval_reference.py recomputes everything from); with --baselines the
+// depth and motion baselines on the same frames, with --classical a classical two-view rotation
+// estimate, and on sequences of known motion (--dataset visp) the drift and rotation rate per
+// segment. docs/EVALUATION.md.
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -21,7 +24,9 @@
 
 #include "common/args.h"
 #include "common/json.h"
+#include "baselines.h"
 #include "common/session.h"
+#include "classical.h"
 #include "dataset.h"
 #include "dvo/dvo.h"
 #include "dvo/kernels/reference.h"
@@ -36,6 +41,7 @@ namespace {
 constexpr const char* kProgram = "dvo_eval";
 // Exit statuses: done, a file or a runtime call failed, bad arguments (--help included).
 constexpr int kDone = 0, kFailed = 1, kBadArguments = 2;
+constexpr double kDegPerRad = 57.29577951308232;
 
 struct Args {
   std::string model;
@@ -46,13 +52,15 @@ struct Args {
   int threads = 2;
   long max_frames = -1;
   bool self_check = false, pose_refine = false, oracle = false, quiet = false;
+  bool baselines = false, classical = false;
   std::string json, plots, plot_prefix, dump;
   int plot_frames = 4;
 };
 
 constexpr const char* kUsage =
-    "usage: dvo_eval --model M.dvo --input DIR [--dataset tum|bonn|kitti|nyu|ddad|folder] [options]\n"
+    "usage: dvo_eval --model M.dvo --input DIR [--dataset tum|bonn|kitti|nyu|ddad|folder|visp] [options]\n"
     "  data:    --split FILE (kitti)  --gt-depth DIR  --groundtruth TRAJ (TUM or KITTI format)\n"
+    "           --sequence NAME (visp: mbt-cube, mire-2, cube, castel, castle-simu; DIR = ViSP-images)\n"
     "           --intrinsics FILE ('fx fy cx cy width height')  --depth-scale S (PNG value / S = m)\n"
     "           --max-dt S (timestamp association, default 0.02)  --mode stream|pairs|single\n"
     "  depth:   --min-depth M (default 0.001)  --max-depth M (default 10 indoor, 80 kitti, 200 ddad)\n"
@@ -60,6 +68,8 @@ constexpr const char* kUsage =
     "  run:     --threads N  --max-frames N  --self-check (needs intrinsics)\n"
     "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
     "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
+    "  compare: --baselines (constant and row-prior depth, zero motion, constant velocity; needs --model)\n"
+    "           --classical (LK tracks + essential matrix rotation per frame pair; needs intrinsics, --model)\n"
     "  output:  --json FILE  --plots DIR [--plot-prefix P] [--plot-frames N]  --dump DIR  --quiet\n"
     "docs/EVALUATION.md describes the layouts and every metric.\n";
 
@@ -67,13 +77,14 @@ constexpr const char* kUsage =
 bool parse_args(int argc, char** argv, Args* a) {
   ArgParser p(kProgram, kUsage);
   p.text("--model", &a->model).text("--dataset", &a->data.dataset).text("--input", &a->data.input);
-  p.text("--split", &a->data.split).text("--gt-depth", &a->data.gt_depth).text("--groundtruth", &a->data.groundtruth);
+  p.text("--sequence", &a->data.sequence).text("--split", &a->data.split).text("--gt-depth", &a->data.gt_depth).text("--groundtruth", &a->data.groundtruth);
   p.text("--intrinsics", &a->data.intrinsics).number("--depth-scale", &a->data.depth_scale);
   p.number("--max-dt", &a->data.max_dt).text("--mode", &a->mode);
   p.number("--min-depth", &a->min_depth).number("--max-depth", &a->max_depth).text("--crop", &a->crop);
   p.flag("--no-median-scaling", &a->median_scaling, false);
   p.number("--threads", &a->threads).number("--max-frames", &a->max_frames);
   p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--self-check-oracle", &a->oracle);
+  p.flag("--baselines", &a->baselines).flag("--classical", &a->classical);
   p.text("--json", &a->json).text("--plots", &a->plots).text("--plot-prefix", &a->plot_prefix);
   p.number("--plot-frames", &a->plot_frames).text("--dump", &a->dump).flag("--quiet", &a->quiet);
   bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
@@ -82,6 +93,9 @@ bool parse_args(int argc, char** argv, Args* a) {
     ok = false;
   } else if (ok && a->model.empty() && !a->oracle) {
     p.error("--model is required (unless only --self-check-oracle runs)");
+    ok = false;
+  } else if (ok && a->model.empty() && (a->baselines || a->classical)) {
+    p.error("--baselines and --classical need --model (they are scored on the model's frames)");
     ok = false;
   }
   if (!ok) p.print_usage();
@@ -158,21 +172,58 @@ struct PlotFrame {
   double abs_rel = 0;
 };
 
+// The inverse-depth colour range of a ground truth: its 2nd and 98th percentiles over the valid
+// pixels (false when none is valid).
+bool inverse_depth_range(const cv::Mat& gt, const cv::Mat& valid, double* lo, double* hi) {
+  std::vector<float> inv;
+  for (int y = 0; y < gt.rows; ++y)
+    for (int x = 0; x < gt.cols; ++x)
+      if (valid.at<uint8_t>(y, x)) inv.push_back(1.0f / gt.at<float>(y, x));
+  if (inv.empty()) return false;
+  std::sort(inv.begin(), inv.end());
+  *lo = inv[inv.size() / 50];
+  *hi = inv[inv.size() * 49 / 50];
+  return true;
+}
+
+// An aligned sensor depth against its image (docs/EVALUATION.md, "Real cameras (ViSP)"): the image
+// with its edges (green) and the depth map's edges (red), and the image blended with the depth.
+bool plot_alignment(const PlotFrame& f, const std::string& path) {
+  cv::Mat grey, depth_edges, image_edges;
+  cv::cvtColor(f.image, grey, cv::COLOR_BGR2GRAY);
+  const double px = depth_edge_distance(grey, f.gt, &depth_edges, &image_edges);
+  cv::Mat edges;
+  cv::cvtColor(grey, edges, cv::COLOR_GRAY2BGR);
+  edges.setTo(cv::Scalar(0, 200, 0), image_edges);
+  edges.setTo(cv::Scalar(0, 0, 255), depth_edges);
+  const cv::Mat valid = f.gt > 0;
+  double lo = 0, hi = 1;
+  if (!inverse_depth_range(f.gt, valid, &lo, &hi)) return false;
+  cv::Mat blend;
+  cv::addWeighted(f.image, 0.5, colour_depth(f.gt, lo, hi), 0.5, 0, blend);
+  const int w = std::max(320, f.gt.cols);
+  cv::Mat row;
+  cv::hconcat(std::vector<cv::Mat>{with_title(edges, "image edges (green), depth edges (red)", w),
+                                   with_title(blend, "image and aligned depth", w)},
+              row);
+  char caption[160];
+  std::snprintf(caption, sizeof(caption), "frame %ld   depth edges to image edges: median %.2f px", f.index, px);
+  cv::Mat out(row.rows + 22, row.cols, CV_8UC3, cv::Scalar(255, 255, 255));
+  row.copyTo(out(cv::Rect(0, 22, row.cols, row.rows)));
+  cv::putText(out, caption, cv::Point(4, 16), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  return cv::imwrite(path, out);
+}
+
 bool plot_depth(const PlotFrame& f, const DepthParams& p, const std::string& path) {
   const Box b = crop_box(p.crop, f.gt.cols, f.gt.rows);
   cv::Mat valid(f.gt.size(), CV_8U, cv::Scalar(0));
-  std::vector<float> inv;
   for (int y = std::max(0, b.y0); y < std::min(f.gt.rows, b.y1); ++y)
     for (int x = std::max(0, b.x0); x < std::min(f.gt.cols, b.x1); ++x) {
       const float g = f.gt.at<float>(y, x);
-      if (g > p.min_depth && g < p.max_depth) {
-        valid.at<uint8_t>(y, x) = 255;
-        inv.push_back(1.0f / g);
-      }
+      if (g > p.min_depth && g < p.max_depth) valid.at<uint8_t>(y, x) = 255;
     }
-  if (inv.empty()) return false;
-  std::sort(inv.begin(), inv.end());
-  const double lo = inv[inv.size() / 50], hi = inv[inv.size() * 49 / 50];
+  double lo, hi;
+  if (!inverse_depth_range(f.gt, valid, &lo, &hi)) return false;
   cv::Mat gt_shown = f.gt.clone();
   gt_shown.setTo(0, ~valid);
   cv::Mat err = cv::abs(f.gt - f.pred_scaled) / cv::max(f.gt, 1e-6f);
@@ -330,7 +381,7 @@ bool run_oracle(const Sequence& seq, long frames, std::vector<OracleFrame>* out,
     const Frame& f = seq.frames[i];
     if (f.gt_depth.empty() || f.gt_pose < 0) continue;
     cv::Mat depth;
-    if (!read_depth_png(f.gt_depth, seq.depth_scale, &depth, error)) return false;
+    if (!read_ground_truth_depth(seq, f.gt_depth, &depth, error)) return false;
     const cv::Mat bgr = cv::imread(f.image, cv::IMREAD_COLOR);
     if (bgr.empty()) {
       *error = "cannot read " + f.image;
@@ -450,6 +501,11 @@ struct FrameRecord {
   long valid = 0;
   float quality = -1;
   double ms = 0;
+  double median_depth = NAN;     // the prediction's, at the model's resolution
+  double spearman = NAN;         // with ground-truth depth
+  double gt_median_depth = NAN;  // over the valid ground-truth pixels
+  double edge_px = NAN;          // aligned sensor depth: depth_edge_distance to the image's edges
+  DepthBaselineScores baselines;  // --baselines, with ground-truth depth
 };
 
 // What the model gave over the sequence (empty without --model).
@@ -565,13 +621,25 @@ PlotFrame plot_frame(long i, const cv::Mat& img, const cv::Mat& gt, const cv::Ma
   return pf;
 }
 
+// The median of the frame's predicted depth (finite, positive pixels), at the model's resolution.
+double median_depth(const dvo_frame_result& r) {
+  std::vector<double> v;
+  v.reserve(std::size_t(r.depth_width) * r.depth_height);
+  for (int y = 0; y < r.depth_height; ++y)
+    for (int x = 0; x < r.depth_width; ++x) {
+      const float d = r.depth[std::size_t(y) * r.depth_stride + x];
+      if (std::isfinite(d) && d > 0) v.push_back(d);
+    }
+  return median_value(std::move(v));
+}
+
 // Frame i's depth against its ground truth: the metrics into *rec, the arrays for --dump, the
 // plot when i is one of Evaluation::plot_at. False when a file fails.
 bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv::Mat& img, const dvo_frame_result& r,
                        FrameRecord* rec, StreamRun* run) {
   cv::Mat gt;
   std::string error;
-  if (!read_depth_png(ev.seq.frames[i].gt_depth, ev.seq.depth_scale, &gt, &error)) {
+  if (!read_ground_truth_depth(ev.seq, ev.seq.frames[i].gt_depth, &gt, &error)) {
     std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
     return false;
   }
@@ -580,6 +648,16 @@ bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv:
   const cv::Mat pred = resize_depth(pred_model, gt.cols, gt.rows);
   rec->has_depth =
       depth_metrics(pred.ptr<float>(), gt.ptr<float>(), gt.cols, gt.rows, ev.dp, &rec->depth, &rec->scale, &rec->valid);
+  std::vector<double> g, q;
+  valid_depth_pairs(pred.ptr<float>(), gt.ptr<float>(), gt.cols, gt.rows, ev.dp, &g, &q);
+  rec->spearman = spearman(q, g);
+  rec->gt_median_depth = median_value(std::move(g));
+  if (args.baselines) rec->baselines = depth_baselines(gt.ptr<float>(), gt.cols, gt.rows, ev.dp);
+  if (ev.seq.depth_format == DepthFormat::VispBin && img.size() == gt.size()) {
+    cv::Mat grey;
+    cv::cvtColor(img, grey, cv::COLOR_BGR2GRAY);
+    rec->edge_px = depth_edge_distance(grey, gt);
+  }
   if (!args.dump.empty() && !dump_depth(args.dump, i, pred, gt)) return false;
   const std::vector<long>& at = ev.plot_at;
   if (run->next_plot < at.size() && at[run->next_plot] == i) {
@@ -601,6 +679,7 @@ bool run_frame(const Args& args, const Evaluation& ev, const ModelSession& sessi
   rec.index = i;
   rec.stamp = f.stamp;
   rec.quality = r.quality;
+  rec.median_depth = median_depth(r);
   std::array<float, 16> rel;
   std::copy(r.pose, r.pose + 16, rel.begin());
   run->relative.push_back(rel);
@@ -639,29 +718,77 @@ bool run_model(const Args& args, const Evaluation& ev, StreamRun* run) {
 
 // ---- scores -----------------------------------------------------------------------------------
 
+// A segment of known motion (Sequence::segments), clipped to the frames run, scored: the model,
+// with --baselines zero motion and (with ground truth) constant velocity, with --classical the
+// classical estimate, and the ground truth's own motion when there is one.
+struct SegmentScore {
+  Segment seg;
+  MotionStats model, zero, constant_velocity, classical, classical_rotation, truth;
+  bool has_baselines = false, has_constant_velocity = false, has_classical = false, has_truth = false;
+  int classical_failed = 0, rotation_failed = 0;  // steps without a classical pose (counted as no motion)
+  double flow_median_px = NAN;    // median over the steps of the tracks' median displacement
+};
+
 struct Scores {
   std::vector<DepthMetrics> per_image;
   double scale_sum = 0;
   DepthMetrics depth;  // the mean over per_image
+  double spearman = NAN;  // the mean over per_image of the rank correlation
+  double edge_px = NAN;   // aligned sensor depth: the mean of the frames' depth_edge_distance
   OdometryMetrics odo;
   bool have_odo = false;
   std::vector<std::pair<long, double>> quality;  // (frame, the model's self-check quality)
   double q_sum = 0, q_min = 1e30;
   std::vector<OracleFrame> oracle;
   double o_sum = 0;
+  // --baselines
+  std::array<DepthMetrics, kNumDepthBaselines> base_depth{};  // means over their images
+  std::array<int, kNumDepthBaselines> base_images{};
+  double row_prior_spearman = NAN;
+  OdometryMetrics zero_odo, constant_velocity_odo;
+  bool have_base_odo = false;
+  // --classical: per frame, the step from the frame before
+  std::vector<ClassicalStep> classical;
+  std::vector<SegmentScore> segments;
 };
 
+// The mean of the finite values (NaN when none).
+double finite_mean(const std::vector<double>& v) {
+  double sum = 0;
+  int n = 0;
+  for (double x : v)
+    if (std::isfinite(x)) {
+      sum += x;
+      ++n;
+    }
+  return n ? sum / n : NAN;
+}
+
 void score_depth(const StreamRun& run, Scores* s) {
+  std::vector<double> rho, row_rho, edge;
+  std::array<std::vector<DepthMetrics>, kNumDepthBaselines> base;
   for (const FrameRecord& r : run.records)
     if (r.has_depth) {
       s->per_image.push_back(r.depth);
       s->scale_sum += r.scale;
+      rho.push_back(r.spearman);
+      edge.push_back(r.edge_px);
+      row_rho.push_back(r.baselines.row_prior_spearman);
+      for (int k = 0; k < kNumDepthBaselines; ++k)
+        if (r.baselines.ok[k]) base[k].push_back(r.baselines.metrics[k]);
     }
   s->depth = mean_depth_metrics(s->per_image);
+  s->spearman = finite_mean(rho);
+  s->edge_px = finite_mean(edge);
+  s->row_prior_spearman = finite_mean(row_rho);
+  for (int k = 0; k < kNumDepthBaselines; ++k) {
+    s->base_depth[k] = mean_depth_metrics(base[k]);
+    s->base_images[k] = static_cast<int>(base[k].size());
+  }
 }
 
 // Stream mode only: the other modes reset the session, so their poses do not chain.
-void score_odometry(const Sequence& seq, const StreamRun& run, Scores* s) {
+void score_odometry(const Args& args, const Sequence& seq, const StreamRun& run, Scores* s) {
   if (run.records.empty() || seq.mode != Mode::Stream) return;
   std::vector<Mat4> est, gt;
   for (std::size_t i = 0; i < run.records.size(); ++i)
@@ -670,6 +797,97 @@ void score_odometry(const Sequence& seq, const StreamRun& run, Scores* s) {
       gt.push_back(seq.gt_poses[seq.frames[i].gt_pose]);
     }
   s->have_odo = odometry_metrics(est, gt, &s->odo);
+  if (s->have_odo && args.baselines) {
+    s->have_base_odo = odometry_metrics(std::vector<Mat4>(gt.size(), identity4()), gt, &s->zero_odo) &&
+                       odometry_metrics(chain_steps(constant_velocity_steps(steps_of(gt))), gt,
+                                        &s->constant_velocity_odo);
+  }
+}
+
+// --classical: every frame pair of the first n frames, at the images' resolution.
+bool run_classical(const Sequence& seq, long n, std::vector<ClassicalStep>* out, std::string* error) {
+  if (!seq.intrinsics.valid()) {
+    *error = "--classical needs the intrinsics (--intrinsics FILE or the layout's intrinsics.txt)";
+    return false;
+  }
+  cv::Size size;
+  ClassicalOdometry odo(seq.intrinsics);
+  for (long i = 0; i < n; ++i) {
+    cv::Mat grey = cv::imread(seq.frames[i].image, cv::IMREAD_GRAYSCALE);
+    if (grey.empty()) {
+      *error = "cannot read " + seq.frames[i].image;
+      return false;
+    }
+    if (i == 0) {
+      size = grey.size();
+      const Intrinsics& k = seq.intrinsics;
+      odo = ClassicalOdometry(k.width > 0 ? scale_intrinsics(k, size.width, size.height) : k);
+    } else if (grey.size() != size) {
+      cv::resize(grey, grey, size, 0, 0, cv::INTER_AREA);
+    }
+    out->push_back(odo.push(grey));
+  }
+  return true;
+}
+
+void score_segment_classical(const std::vector<ClassicalStep>& classical, const std::vector<Mat4>* truth,
+                             SegmentScore* sc) {
+  std::vector<Mat4> steps, rotations;
+  std::vector<double> flow;
+  for (long i = sc->seg.first + 1; i <= sc->seg.last; ++i) {
+    const ClassicalStep& c = classical[i];
+    steps.push_back(c.ok ? c.T_prev_cur : identity4());
+    rotations.push_back(c.rotation_ok ? c.R_prev_cur : identity4());
+    sc->classical_failed += !c.ok;
+    sc->rotation_failed += !c.rotation_ok;
+    flow.push_back(c.flow_px);
+  }
+  sc->classical = motion_stats(steps, {}, truth);
+  sc->classical_rotation = motion_stats(rotations, {}, truth);
+  sc->flow_median_px = median_value(flow);
+  sc->has_classical = true;
+}
+
+void score_segments(const Args& args, const Evaluation& ev, const StreamRun& run, Scores* s) {
+  const Sequence& seq = ev.seq;
+  if (seq.mode != Mode::Stream || run.records.empty()) return;
+  for (const Segment& g : seq.segments) {
+    SegmentScore sc;
+    sc.seg = g;
+    sc.seg.last = std::min<long>(g.last, static_cast<long>(run.records.size()) - 1);
+    if (sc.seg.last <= g.first) continue;
+    std::vector<Mat4> steps, truth;
+    std::vector<double> depth, gt_depth;
+    bool have_truth = true, have_gt_depth = true;
+    for (long i = g.first + 1; i <= sc.seg.last; ++i) {
+      Mat4 m;
+      std::copy(run.relative[i].begin(), run.relative[i].end(), m.begin());
+      steps.push_back(m);
+      depth.push_back(run.records[i].median_depth);
+      gt_depth.push_back(run.records[i].gt_median_depth);
+      have_gt_depth = have_gt_depth && std::isfinite(gt_depth.back());
+      const int a = seq.frames[i - 1].gt_pose, b = seq.frames[i].gt_pose;
+      have_truth = have_truth && a >= 0 && b >= 0;
+      if (have_truth) truth.push_back(multiply4(inverse_rigid(seq.gt_poses[a]), seq.gt_poses[b]));
+    }
+    if (!have_gt_depth) gt_depth.clear();
+    const std::vector<Mat4>* gt = have_truth ? &truth : nullptr;
+    sc.model = motion_stats(steps, depth, gt);
+    if (have_truth) {
+      sc.truth = motion_stats(truth, gt_depth, nullptr);
+      sc.has_truth = true;
+    }
+    if (args.baselines) {
+      sc.zero = motion_stats(std::vector<Mat4>(steps.size(), identity4()), depth, gt);
+      sc.has_baselines = true;
+      if (have_truth) {
+        sc.constant_velocity = motion_stats(constant_velocity_steps(truth), gt_depth, gt);
+        sc.has_constant_velocity = true;
+      }
+    }
+    if (!s->classical.empty()) score_segment_classical(s->classical, gt, &sc);
+    s->segments.push_back(sc);
+  }
 }
 
 void score_self_check(const StreamRun& run, Scores* s) {
@@ -683,13 +901,15 @@ void score_self_check(const StreamRun& run, Scores* s) {
 
 bool score(const Args& args, const Evaluation& ev, const StreamRun& run, Scores* s) {
   score_depth(run, s);
-  score_odometry(ev.seq, run, s);
+  score_odometry(args, ev.seq, run, s);
   score_self_check(run, s);
   std::string error;
-  if (args.oracle && !run_oracle(ev.seq, ev.n_frames, &s->oracle, &error)) {
+  if ((args.oracle && !run_oracle(ev.seq, ev.n_frames, &s->oracle, &error)) ||
+      (args.classical && !run_classical(ev.seq, ev.n_frames, &s->classical, &error))) {
     std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
     return false;
   }
+  score_segments(args, ev, run, s);
   for (const OracleFrame& o : s->oracle) s->o_sum += o.score.quality;
   return true;
 }
@@ -729,6 +949,78 @@ void print_self_check_table(const Scores& s) {
   std::printf("\n");
 }
 
+// A number for the tables; "n/a" when not finite.
+std::string cell(double v, const char* format = "%.4f") {
+  if (!std::isfinite(v)) return "n/a";
+  char b[64];
+  std::snprintf(b, sizeof(b), format, v);
+  return b;
+}
+
+std::string model_label(const Args& args) { return args.model.empty() ? "" : fs::path(args.model).stem().string(); }
+
+void print_depth_row(const std::string& label, const DepthMetrics& d, double rho) {
+  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %s |\n", label.c_str(), d.abs_rel, d.sq_rel, d.rmse,
+              d.rmse_log, d.a1, d.a2, d.a3, cell(rho).c_str());
+}
+
+// --baselines: the model and the depth baselines, with the rank correlation.
+void print_depth_baselines_table(const Args& args, const DepthParams& dp, const Scores& s) {
+  std::printf("| depth against baselines: %zu images, %g < gt < %g m, crop %s | AbsRel | SqRel | RMSE | RMSE log | "
+              "d<1.25 | d<1.25^2 | d<1.25^3 | Spearman |\n|---|---|---|---|---|---|---|---|---|\n",
+              s.per_image.size(), dp.min_depth, dp.max_depth, crop_name(dp.crop));
+  print_depth_row(model_label(args) + (dp.median_scaling ? ", median-scaled" : ", unscaled"), s.depth, s.spearman);
+  for (int k = 0; k < kNumDepthBaselines; ++k)
+    if (s.base_images[k] > 0)
+      print_depth_row(kDepthBaselineLabels[k], s.base_depth[k], k == kRowPrior ? s.row_prior_spearman : NAN);
+  std::printf("\n");
+}
+
+void print_odometry_row(const std::string& label, const OdometryMetrics& o) {
+  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4g |\n", label.c_str(), o.ate_rmse, o.ate_se3_rmse, o.rpe_trans_rmse,
+              o.rpe_rot_rmse_deg, o.scale);
+}
+
+void print_odometry_baselines_table(const Args& args, const Scores& s) {
+  std::printf("| odometry against baselines: %d poses | ATE Sim(3) (m) | ATE SE(3) (m) | RPE trans RMSE (m) | "
+              "RPE rot RMSE (deg) | Sim(3) scale |\n|---|---|---|---|---|---|\n",
+              s.odo.poses);
+  print_odometry_row(model_label(args), s.odo);
+  print_odometry_row("zero motion", s.zero_odo);
+  print_odometry_row("constant velocity (the ground truth's previous step)", s.constant_velocity_odo);
+  std::printf("\n");
+}
+
+void print_motion_row(const std::string& label, const MotionStats& m) {
+  std::printf("| %s | %s | %s | %s | %s | %s | %s | %s |\n", label.c_str(), cell(m.rot_mean_deg).c_str(),
+              cell(m.rot_median_deg).c_str(), cell(m.rot_max_deg).c_str(), cell(m.trans_rel_mean, "%.5f").c_str(),
+              cell(m.acc_rot_deg).c_str(), cell(m.acc_trans_rel, "%.5f").c_str(), cell(m.rot_err_mean_deg).c_str());
+}
+
+// Sequences of known motion: per segment, the steps' rotation and translation (in units of the
+// frame's median depth), accumulated over the segment, and with ground truth the rotation error.
+void print_segment_tables(const Args& args, const Scores& s) {
+  for (const SegmentScore& g : s.segments) {
+    std::printf("| motion, %s: %d steps (frames %ld-%ld) | rot/step mean (deg) | rot/step median (deg) | "
+                "rot/step max (deg) | trans/step mean (x depth) | accumulated rot (deg) | accumulated trans "
+                "(x depth) | rot error/step (deg) |\n|---|---|---|---|---|---|---|---|\n",
+                g.seg.name.c_str(), g.model.steps, g.seg.first, g.seg.last);
+    print_motion_row(model_label(args), g.model);
+    if (g.has_baselines) print_motion_row("zero motion", g.zero);
+    if (g.has_constant_velocity) print_motion_row("constant velocity (the ground truth's previous step)", g.constant_velocity);
+    if (g.has_classical) {
+      char label[160];
+      std::snprintf(label, sizeof(label), "classical, essential matrix (median flow %.2f px; %d steps failed)",
+                    g.flow_median_px, g.classical_failed);
+      print_motion_row(label, g.classical);
+      std::snprintf(label, sizeof(label), "classical, rotation only (%d steps failed)", g.rotation_failed);
+      print_motion_row(label, g.classical_rotation);
+    }
+    if (g.has_truth) print_motion_row("ground truth", g.truth);
+    std::printf("\n");
+  }
+}
+
 void print_markdown(const Args& args, const Evaluation& ev, const StreamRun& run, const Scores& s) {
   const dvo_model_info& info = run.info;
   std::printf("## dvo_eval: %s on %s\n\n", args.model.empty() ? "(no model)" : fs::path(args.model).filename().c_str(),
@@ -738,8 +1030,12 @@ void print_markdown(const Args& args, const Evaluation& ev, const StreamRun& run
     std::printf(", model %s (%s) at %dx%d, %d threads, %.1f ms/frame", info.name, info.variant, info.width, info.height,
                 args.threads, run.mean_ms());
   std::printf("\n\n");
+  if (!ev.seq.note.empty()) std::printf("sequence: %s\n\n", ev.seq.note.c_str());
   if (!s.per_image.empty()) print_depth_table(args, ev.dp, s);
+  if (!s.per_image.empty() && args.baselines) print_depth_baselines_table(args, ev.dp, s);
   if (s.have_odo) print_odometry_table(args, s.odo);
+  if (s.have_base_odo) print_odometry_baselines_table(args, s);
+  print_segment_tables(args, s);
   if (!s.quality.empty() || !s.oracle.empty()) print_self_check_table(s);
   if (run.self_check_on && s.quality.empty())
     std::printf("self-check: no frame had a previous frame (%s mode)\n\n", mode_name(ev.seq.mode));
@@ -770,9 +1066,20 @@ void depth_json(Json& j, const DepthParams& dp, const Scores& s) {
   j.boolean("median_scaling", dp.median_scaling);
   if (!s.per_image.empty()) {
     depth_metrics_json(j, s.depth);
-    j.num("median_scale_mean", s.scale_sum / s.per_image.size());
+    j.num("median_scale_mean", s.scale_sum / s.per_image.size()).num("spearman", s.spearman);
+    j.num("edge_px_mean", s.edge_px);
   }
   j.end_object();
+}
+
+void odometry_object_json(Json& j, const char* key, const OdometryMetrics& o) {
+  j.begin_object(key, kOneLine).integer("poses", o.poses).integer("pairs", o.pairs).num("scale", o.scale);
+  j.num("ate_rmse", o.ate_rmse).num("ate_mean", o.ate_mean).num("ate_median", o.ate_median);
+  j.num("ate_se3_rmse", o.ate_se3_rmse);
+  j.num("rpe_trans_rmse", o.rpe_trans_rmse).num("rpe_trans_mean", o.rpe_trans_mean);
+  j.num("rpe_rot_rmse_deg", o.rpe_rot_rmse_deg).num("rpe_rot_mean_deg", o.rpe_rot_mean_deg);
+  j.num("ground_scale", o.ground_scale).num("ground_trans_mean", o.ground_trans_mean);
+  j.num("ground_rot_mean_deg", o.ground_rot_mean_deg).end_object();
 }
 
 void odometry_json(Json& j, const Scores& s) {
@@ -780,13 +1087,58 @@ void odometry_json(Json& j, const Scores& s) {
     j.null("odometry");
     return;
   }
-  const OdometryMetrics& o = s.odo;
-  j.begin_object("odometry", kOneLine).integer("poses", o.poses).integer("pairs", o.pairs).num("scale", o.scale);
-  j.num("ate_rmse", o.ate_rmse).num("ate_mean", o.ate_mean).num("ate_median", o.ate_median);
-  j.num("rpe_trans_rmse", o.rpe_trans_rmse).num("rpe_trans_mean", o.rpe_trans_mean);
-  j.num("rpe_rot_rmse_deg", o.rpe_rot_rmse_deg).num("rpe_rot_mean_deg", o.rpe_rot_mean_deg);
-  j.num("ground_scale", o.ground_scale).num("ground_trans_mean", o.ground_trans_mean);
-  j.num("ground_rot_mean_deg", o.ground_rot_mean_deg).end_object();
+  odometry_object_json(j, "odometry", s.odo);
+}
+
+void baselines_json(Json& j, const Args& args, const Scores& s) {
+  if (!args.baselines) {
+    j.null("baselines");
+    return;
+  }
+  j.begin_object("baselines").begin_object("depth");
+  for (int k = 0; k < kNumDepthBaselines; ++k) {
+    j.begin_object(kDepthBaselineKeys[k], kOneLine).integer("images", s.base_images[k]);
+    if (s.base_images[k] > 0) depth_metrics_json(j, s.base_depth[k]);
+    j.num("spearman", k == kRowPrior ? s.row_prior_spearman : NAN).end_object();
+  }
+  j.end_object();
+  if (s.have_base_odo) {
+    j.begin_object("odometry");
+    odometry_object_json(j, "zero_motion", s.zero_odo);
+    odometry_object_json(j, "constant_velocity", s.constant_velocity_odo);
+    j.end_object();
+  } else {
+    j.null("odometry");
+  }
+  j.end_object();
+}
+
+void motion_json(Json& j, const char* key, const MotionStats& m) {
+  j.begin_object(key, kOneLine).integer("steps", m.steps).num("rot_mean_deg", m.rot_mean_deg);
+  j.num("rot_median_deg", m.rot_median_deg).num("rot_max_deg", m.rot_max_deg);
+  j.num("trans_rel_mean", m.trans_rel_mean).num("trans_rel_max", m.trans_rel_max);
+  j.num("acc_rot_deg", m.acc_rot_deg).num("acc_trans_rel", m.acc_trans_rel);
+  j.num("rot_err_mean_deg", m.rot_err_mean_deg).end_object();
+}
+
+void segments_json(Json& j, const Scores& s) {
+  j.begin_array("segments");
+  for (const SegmentScore& g : s.segments) {
+    j.begin_object().str("name", g.seg.name).integer("first", g.seg.first).integer("last", g.seg.last);
+    j.boolean("still", g.seg.still);
+    motion_json(j, "model", g.model);
+    if (g.has_baselines) motion_json(j, "zero_motion", g.zero);
+    if (g.has_constant_velocity) motion_json(j, "constant_velocity", g.constant_velocity);
+    if (g.has_classical) {
+      motion_json(j, "classical", g.classical);
+      motion_json(j, "classical_rotation", g.classical_rotation);
+      j.integer("classical_failed", g.classical_failed).integer("classical_rotation_failed", g.rotation_failed);
+      j.num("classical_flow_median_px", g.flow_median_px);
+    }
+    if (g.has_truth) motion_json(j, "ground_truth", g.truth);
+    j.end_object();
+  }
+  j.end_array();
 }
 
 void self_check_json(Json& j, const StreamRun& run, const Scores& s) {
@@ -815,14 +1167,25 @@ void oracle_json(Json& j, const Args& args, const Scores& s) {
   j.end_array().end_object();
 }
 
-void per_frame_json(Json& j, const StreamRun& run) {
+void per_frame_json(Json& j, const StreamRun& run, const Scores& s) {
   j.begin_array("per_frame");
-  for (const FrameRecord& r : run.records) {
+  for (std::size_t i = 0; i < run.records.size(); ++i) {
+    const FrameRecord& r = run.records[i];
+    Mat4 step;
+    std::copy(run.relative[i].begin(), run.relative[i].end(), step.begin());
     j.begin_object(nullptr, kOneLine).integer("index", r.index).num("stamp", r.stamp).num("ms", r.ms);
-    j.num("quality", r.quality);
+    j.num("quality", r.quality).num("median_depth", r.median_depth);
+    j.num("rot_deg", rotation_angle(step) * kDegPerRad);
     if (r.has_depth) {
       j.num("scale", r.scale).integer("valid_pixels", r.valid);
       depth_metrics_json(j, r.depth);
+      j.num("spearman", r.spearman).num("edge_px", r.edge_px);
+    }
+    if (i < s.classical.size()) {
+      const ClassicalStep& c = s.classical[i];
+      j.boolean("classical_ok", c.ok).integer("classical_tracks", c.tracks).num("classical_flow_px", c.flow_px);
+      j.num("classical_rot_deg", c.ok ? rotation_angle(c.T_prev_cur) * kDegPerRad : NAN);
+      j.num("classical_rotation_only_deg", c.rotation_ok ? rotation_angle(c.R_prev_cur) * kDegPerRad : NAN);
     }
     j.end_object();
   }
@@ -838,7 +1201,9 @@ bool write_json_report(const Args& args, const Evaluation& ev, const StreamRun& 
   odometry_json(j, s);
   self_check_json(j, run, s);
   oracle_json(j, args, s);
-  per_frame_json(j, run);
+  baselines_json(j, args, s);
+  segments_json(j, s);
+  per_frame_json(j, run, s);
   j.end_object();
   std::ofstream out(args.json);
   out << j.text() << "\n";
@@ -910,6 +1275,12 @@ bool write_plots(const Args& args, const Evaluation& ev, const StreamRun& run, c
     const std::string p = (d / (args.plot_prefix + name)).string();
     ok = plot_depth(pf, ev.dp, p) && ok;
     written.push_back(p);
+    if (ev.seq.depth_format == DepthFormat::VispBin && pf.image.size() == pf.gt.size()) {
+      std::snprintf(name, sizeof(name), "align_%06ld.png", pf.index);
+      const std::string a = (d / (args.plot_prefix + name)).string();
+      ok = plot_alignment(pf, a) && ok;
+      written.push_back(a);
+    }
   }
   if (!s.quality.empty() || !s.oracle.empty()) {
     std::vector<std::pair<long, double>> o;

@@ -61,18 +61,25 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
-bool depth_metrics(const float* pred, const float* gt, int w, int h, const DepthParams& p, DepthMetrics* out,
-                   double* scale, long* valid_pixels) {
+void valid_depth_pairs(const float* pred, const float* gt, int w, int h, const DepthParams& p,
+                       std::vector<double>* g, std::vector<double>* q) {
+  g->clear();
+  q->clear();
   const Box b = crop_box(p.crop, w, h);
-  std::vector<double> g, q;
   for (int y = std::max(0, b.y0); y < std::min(h, b.y1); ++y)
     for (int x = std::max(0, b.x0); x < std::min(w, b.x1); ++x) {
       const double gv = gt[std::size_t(y) * w + x], pv = pred[std::size_t(y) * w + x];
       if (gv > p.min_depth && gv < p.max_depth && std::isfinite(pv) && pv > 0) {
-        g.push_back(gv);
-        q.push_back(pv);
+        g->push_back(gv);
+        q->push_back(pv);
       }
     }
+}
+
+bool depth_metrics(const float* pred, const float* gt, int w, int h, const DepthParams& p, DepthMetrics* out,
+                   double* scale, long* valid_pixels) {
+  std::vector<double> g, q;
+  valid_depth_pairs(pred, gt, w, h, p, &g, &q);
   *valid_pixels = static_cast<long>(g.size());
   if (g.empty()) return false;
   const double s = p.median_scaling ? median(g) / median(q) : 1.0;
@@ -251,11 +258,121 @@ bool odometry_metrics(const std::vector<Mat4>& est_in, const std::vector<Mat4>& 
   m.alignment = a;
   m.scale = a.s;
   absolute_trajectory_error(est, ps, pg, a, &m);
+  Sim3 rigid;
+  umeyama(ps, pg, false, &rigid);
+  double se = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 q = rigid.apply(ps[i]);
+    for (int r = 0; r < 3; ++r) se += (q[r] - pg[i][r]) * (q[r] - pg[i][r]);
+  }
+  m.ate_se3_rmse = std::sqrt(se / n);
   relative_pose_error(est, gt, a.s, &m);
   ground_plane_error(est, gt, ps, pg, &m);
   m.gt_anchored = gt;
   *out = m;
   return true;
+}
+
+// ---- rank correlation, depth baselines, motion ---------------------------------------------------
+
+namespace {
+
+// Average ranks (1-based) of v: ties share the mean of the ranks they span.
+std::vector<double> average_ranks(const std::vector<double>& v) {
+  const std::size_t n = v.size();
+  std::vector<std::size_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return v[a] < v[b]; });
+  std::vector<double> rank(n);
+  for (std::size_t i = 0; i < n;) {
+    std::size_t j = i + 1;
+    while (j < n && v[order[j]] == v[order[i]]) ++j;
+    const double r = 0.5 * double(i + 1 + j);  // the mean of ranks i + 1 .. j
+    for (std::size_t k = i; k < j; ++k) rank[order[k]] = r;
+    i = j;
+  }
+  return rank;
+}
+
+}  // namespace
+
+double spearman(const std::vector<double>& a, const std::vector<double>& b) {
+  const std::size_t n = a.size();
+  if (n < 2 || b.size() != n) return NAN;
+  const std::vector<double> ra = average_ranks(a), rb = average_ranks(b);
+  const double mean = 0.5 * double(n + 1);  // the mean of any average ranks
+  double sab = 0, saa = 0, sbb = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double x = ra[i] - mean, y = rb[i] - mean;
+    sab += x * y;
+    saa += x * x;
+    sbb += y * y;
+  }
+  if (!(saa > 0) || !(sbb > 0)) return NAN;
+  return sab / std::sqrt(saa * sbb);
+}
+
+double depth_spearman(const float* pred, const float* gt, int w, int h, const DepthParams& p) {
+  std::vector<double> g, q;
+  valid_depth_pairs(pred, gt, w, h, p, &g, &q);
+  return spearman(q, g);
+}
+
+double best_constant_depth(std::vector<double> g) {
+  if (g.empty()) return NAN;
+  std::sort(g.begin(), g.end());
+  double total = 0;
+  for (double v : g) total += 1.0 / v;
+  double cum = 0;
+  for (double v : g) {
+    cum += 1.0 / v;
+    if (cum >= 0.5 * total) return v;
+  }
+  return g.back();
+}
+
+std::vector<float> row_prior_depth(int w, int h) {
+  std::vector<float> d(std::size_t(w) * h);
+  for (int y = 0; y < h; ++y) {
+    const float v = static_cast<float>(1.0 / (1.0 + (y + 0.5) / h));
+    std::fill(d.begin() + std::size_t(y) * w, d.begin() + std::size_t(y + 1) * w, v);
+  }
+  return d;
+}
+
+double median_value(std::vector<double> v) { return v.empty() ? NAN : median(std::move(v)); }
+
+MotionStats motion_stats(const std::vector<Mat4>& steps, const std::vector<double>& depth,
+                         const std::vector<Mat4>* gt_steps) {
+  MotionStats m;
+  m.steps = static_cast<int>(steps.size());
+  if (steps.empty()) return m;
+  const bool scaled = depth.size() == steps.size();
+  std::vector<double> rot, trans;
+  Mat4 chain = identity4();
+  double err_sum = 0;
+  for (std::size_t i = 0; i < steps.size(); ++i) {
+    const Mat4& s = steps[i];
+    rot.push_back(rotation_angle(s) * kRadToDeg);
+    if (scaled) trans.push_back(std::sqrt(s[3] * s[3] + s[7] * s[7] + s[11] * s[11]) / depth[i]);
+    chain = multiply4(chain, s);
+    if (gt_steps) err_sum += rotation_angle(multiply4(inverse_rigid((*gt_steps)[i]), s)) * kRadToDeg;
+  }
+  double rs = 0;
+  for (double r : rot) rs += r;
+  m.rot_mean_deg = rs / rot.size();
+  m.rot_median_deg = median_value(rot);
+  m.rot_max_deg = *std::max_element(rot.begin(), rot.end());
+  m.acc_rot_deg = rotation_angle(chain) * kRadToDeg;
+  if (scaled) {
+    double ts = 0;
+    for (double t : trans) ts += t;
+    m.trans_rel_mean = ts / trans.size();
+    m.trans_rel_max = *std::max_element(trans.begin(), trans.end());
+    m.acc_trans_rel = std::sqrt(chain[3] * chain[3] + chain[7] * chain[7] + chain[11] * chain[11]) / median_value(depth);
+  }
+  if (gt_steps) m.rot_err_mean_deg = err_sum / steps.size();
+  return m;
 }
 
 }  // namespace dvo::tools

@@ -2,6 +2,7 @@
 // independent implementation they are cross-checked against.
 #pragma once
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -9,6 +10,9 @@
 #include "umeyama.h"
 
 namespace dvo::tools {
+
+// The median (the mean of the two middle values for an even count); NaN when empty.
+double median_value(std::vector<double> v);
 
 // ---- depth ------------------------------------------------------------------------------------
 
@@ -52,6 +56,26 @@ bool depth_metrics(const float* pred, const float* gt, int width, int height, co
                    DepthMetrics* out, double* scale, long* valid_pixels);
 // Per-image metrics averaged over images (Monodepth2's convention).
 DepthMetrics mean_depth_metrics(const std::vector<DepthMetrics>& per_image);
+// The valid pixels of depth_metrics (crop, caps, finite positive prediction): ground truth *g and
+// prediction *q, in row-major order.
+void valid_depth_pairs(const float* pred, const float* gt, int width, int height, const DepthParams& p,
+                       std::vector<double>* g, std::vector<double>* q);
+
+// Spearman's rank correlation: the Pearson correlation of the average ranks (ties share the mean
+// of their ranks). NaN for fewer than two pairs or a constant sample.
+double spearman(const std::vector<double>& a, const std::vector<double>& b);
+// Spearman between the prediction and the ground truth over depth_metrics' valid pixels (scale
+// free: median scaling does not change it).
+double depth_spearman(const float* pred, const float* gt, int width, int height, const DepthParams& p);
+
+// Depth baselines (docs/EVALUATION.md, "Real cameras (ViSP)").
+// The per-image AbsRel-optimal constant: the 1/g-weighted median of the ground truth g (the first
+// sorted value whose cumulative weight reaches half the total; models/crocodvo/eval_metrics.py,
+// best_constant_abs_rel). NaN for no values.
+double best_constant_depth(std::vector<double> g);
+// "Lower rows are nearer": inverse depth linear in the row, 1 / d = 1 + (y + 0.5) / h, w x h
+// row-major (any scale: it is median-scaled).
+std::vector<float> row_prior_depth(int width, int height);
 
 // ---- odometry ---------------------------------------------------------------------------------
 
@@ -74,6 +98,7 @@ struct OdometryMetrics {
   double ate_rmse = 0, ate_mean = 0, ate_median = 0;
   double rpe_trans_rmse = 0, rpe_trans_mean = 0, rpe_rot_rmse_deg = 0, rpe_rot_mean_deg = 0;
   double ground_scale = 0, ground_trans_mean = 0, ground_rot_mean_deg = 0;
+  double ate_se3_rmse = 0;  // the ATE after a rigid (SE(3), s = 1) Umeyama fit instead
   Sim3 alignment;
   std::vector<Mat4> est_aligned;  // Sim(3)-aligned (ATE)
   std::vector<Mat4> est_ground;   // anchored, scaled by ground_scale (ground plane, the top view)
@@ -83,5 +108,24 @@ bool odometry_metrics(const std::vector<Mat4>& est, const std::vector<Mat4>& gt,
 
 // Rotation angle of the rotation block of a rigid transform, radians.
 double rotation_angle(const Mat4& t);
+
+// ---- motion over a segment of known motion (docs/EVALUATION.md, "Real cameras (ViSP)") -----------
+
+// steps: the relative poses T_prev_cur of consecutive frames. depth: per step the current frame's
+// median predicted depth (or empty: no translation figures, e.g. a unit-length essential-matrix
+// translation). gt_steps: the ground truth's steps, or null.
+//   per step: rotation angle (deg); |t| / depth (the translation in units of the scene's depth,
+//             free of the monocular scale)
+//   accumulated: the chained steps' rotation angle (deg) and |t| / median(depth)
+//   rot_err_mean_deg: mean angle of G_i^-1 T_i (NaN without ground truth)
+struct MotionStats {
+  int steps = 0;
+  double rot_mean_deg = NAN, rot_median_deg = NAN, rot_max_deg = NAN;
+  double trans_rel_mean = NAN, trans_rel_max = NAN;
+  double acc_rot_deg = NAN, acc_trans_rel = NAN;
+  double rot_err_mean_deg = NAN;
+};
+MotionStats motion_stats(const std::vector<Mat4>& steps, const std::vector<double>& depth,
+                         const std::vector<Mat4>* gt_steps);
 
 }  // namespace dvo::tools
