@@ -57,48 +57,18 @@ def to_fp16(a: np.ndarray, name: str) -> np.ndarray:
 # ---- frames -------------------------------------------------------------------------------
 
 def load_frames(folder: str, limit: int) -> Tuple[List[np.ndarray], List[str]]:
-    """uint8 [H, W, 3] frames from the PNG (and, when PIL or OpenCV is installed, JPEG) files of
-    a folder, in file-name order (a video's frames: consecutive pairs feed the decoder)."""
-    from crocodvo.pngio import read_png
+    """uint8 [H, W, 3] frames from the image files of a folder (PNG, JPEG, PPM/PGM, BMP, TIFF:
+    crocodvo.images, grey replicated to RGB), in file-name order (a video's frames: consecutive
+    pairs feed the decoder). A bad file raises a ValueError that names it."""
+    from crocodvo.images import is_image_name, read_rgb
     if not os.path.isdir(folder):
         raise ValueError(f"--calibrate {folder}: not a folder")
-    names = sorted(f for f in os.listdir(folder) if f.lower().endswith((".png", ".jpg", ".jpeg")))
+    names = sorted(f for f in os.listdir(folder) if is_image_name(f))
     if not names:
-        raise ValueError(f"--calibrate {folder}: no .png/.jpg frames in it")
+        raise ValueError(f"--calibrate {folder}: no frames (.png .jpg .ppm .pgm .bmp .tif) in it")
     names = names[:limit] if limit > 0 else names
-    frames = []
-    for n in names:
-        path = os.path.join(folder, n)
-        if n.lower().endswith(".png"):
-            img = read_png(path)
-        else:
-            img = _read_jpeg(path)
-        img = np.asarray(img)
-        if img.ndim == 2:
-            img = np.repeat(img[:, :, None], 3, axis=2)
-        if img.ndim != 3 or img.shape[2] not in (3, 4):
-            raise ValueError(f"{path}: expected an RGB image, got shape {img.shape}")
-        if img.dtype != np.uint8:
-            img = (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img.astype(np.uint8)
-        frames.append(np.ascontiguousarray(img[:, :, :3]))
+    frames = [read_rgb(os.path.join(folder, n)) for n in names]
     return frames, names
-
-
-def _read_jpeg(path: str) -> np.ndarray:
-    try:
-        from PIL import Image
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
-    except ImportError:
-        pass
-    try:
-        import cv2
-        img = cv2.imread(path, cv2.IMREAD_COLOR)
-        if img is None:
-            raise ValueError(f"{path}: OpenCV cannot read it")
-        return img[:, :, ::-1]
-    except ImportError:
-        raise ValueError(f"{path}: reading JPEG needs PIL or OpenCV (neither is installed); use PNG frames") from None
 
 
 # ---- emulation of the runtime's layers ----------------------------------------------------

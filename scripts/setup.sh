@@ -11,7 +11,7 @@ packages=(
   libeigen3-dev libopencv-dev
   clang libclang-rt-14-dev llvm
   python3-torch python3-numpy python3-flatbuffers python3-pytest libopenblas0-pthread
-  python3-onnx
+  python3-onnx python3-pil
 )
 
 missing=()

@@ -42,8 +42,10 @@ import numpy as np
 
 try:  # package import (models/ on sys.path) or a plain import next to pngio.py
     from . import pngio
+    from .images import read_image  # Pillow (crocodvo.images); pngio writes
 except ImportError:  # pragma: no cover
     import pngio  # type: ignore
+    read_image = pngio.read_png
 
 FPS = 30.0
 DEPTH_SCALE = 5000.0  # TUM: 16-bit value = depth [m] * 5000
@@ -753,7 +755,7 @@ def load_sequence(seq_dir: str, load_images: bool = True) -> dict:
         "poses": poses, "intrinsics": intr, "width": w, "height": h,
     }
     if load_images:
-        out["rgb"] = np.stack([pngio.read_png(p) for p in out["rgb_files"]])
-        out["depth"] = np.stack([pngio.read_png(p).astype(np.float32) / DEPTH_SCALE
+        out["rgb"] = np.stack([read_image(p) for p in out["rgb_files"]])
+        out["depth"] = np.stack([read_image(p).astype(np.float32) / DEPTH_SCALE
                                  for p in out["depth_files"]])
     return out

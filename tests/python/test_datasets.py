@@ -192,5 +192,5 @@ def test_image_folder_with_intrinsics_or_cam_txt(tmp_path):
     seq = load_image_folder(str(d))
     assert seq.intrinsics == (25.0, 26.0, 14.5, 9.5) and len(seq) == 3
     assert load_sequences("folder", str(tmp_path))[0].rgb_files == seq.rgb_files
-    with pytest.raises(ValueError, match="JPEG"):
+    with pytest.raises(ValueError, match="x.jpg: no such file"):
         read_rgb(str(d / "x.jpg"))

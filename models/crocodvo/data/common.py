@@ -9,11 +9,17 @@ Resizing W x H -> W' x H' with bilinear `align_corners=False` (the runtime's pre
 maps u to (u + 0.5) W'/W - 0.5, so the intrinsics become
     fx' = fx sx,  fy' = fy sy,  cx' = (cx + 0.5) sx - 0.5,  cy' = (cy + 0.5) sy - 0.5
 with sx = W'/W, sy = H'/H.
+
+Frame sizes: `sequence_geometry` opens every frame's header. A sequence whose frames differ in
+size is refused unless resize_frames (`--resize-frames`) is set; then each frame keeps its own
+size, `FrameSequence.frame_intrinsics(i)` scales the intrinsics (given at width x height) to
+it, and `PairDataset` resizes each frame to the training resolution with its own intrinsics.
+Images: crocodvo.images (PNG, JPEG, PPM/PGM, BMP, TIFF through Pillow; errors name the file).
+Intrinsics files: data/intrinsics.py (the form, the plausibility checks).
 """
 from __future__ import annotations
 
 import os
-import struct
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -21,90 +27,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .. import pngio
-
-Intrinsics = Tuple[float, float, float, float]  # fx, fy, cx, cy
-IMAGE_EXTENSIONS = (".png", ".ppm", ".pgm", ".pnm")
-
-
-# ---- images ---------------------------------------------------------------------------------
-def _read_pnm(path: str) -> np.ndarray:
-    """Binary PGM (P5) / PPM (P6), 8 or 16 bit (16-bit samples are big-endian)."""
-    with open(path, "rb") as f:
-        data = f.read()
-    magic = data[:2]
-    if magic not in (b"P5", b"P6"):
-        raise ValueError(f"{path}: only binary PGM (P5) and PPM (P6) are supported")
-    vals, pos = [], 2
-    while len(vals) < 3:
-        while data[pos:pos + 1].isspace():
-            pos += 1
-        if data[pos:pos + 1] == b"#":
-            while data[pos:pos + 1] not in (b"\n", b""):
-                pos += 1
-            continue
-        start = pos
-        while not data[pos:pos + 1].isspace():
-            pos += 1
-        vals.append(int(data[start:pos]))
-    pos += 1  # the single whitespace after maxval
-    w, h, maxval = vals
-    c = 3 if magic == b"P6" else 1
-    dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
-    img = np.frombuffer(data, dtype=dtype, count=w * h * c, offset=pos).reshape(h, w, c)
-    img = img.astype(np.uint16 if maxval > 255 else np.uint8)
-    return img[:, :, 0] if c == 1 else img
-
-
-def write_pnm(path: str, img: np.ndarray) -> None:
-    """Binary PGM/PPM writer (for fixtures): uint8/uint16, [H, W] or [H, W, 3]."""
-    img = np.asarray(img)
-    c = 1 if img.ndim == 2 else img.shape[2]
-    magic = b"P5" if c == 1 else b"P6"
-    maxval = 65535 if img.dtype == np.uint16 else 255
-    body = img.astype(">u2").tobytes() if maxval > 255 else img.astype(np.uint8).tobytes()
-    with open(path, "wb") as f:
-        f.write(magic + f"\n{img.shape[1]} {img.shape[0]}\n{maxval}\n".encode() + body)
-
-
-def read_image(path: str) -> np.ndarray:
-    """PNG or binary PPM/PGM -> the stored array (uint8/uint16, [H, W] or [H, W, C])."""
-    ext = os.path.splitext(path)[1].lower()
-    if ext == ".png":
-        return pngio.read_png(path)
-    if ext in (".ppm", ".pgm", ".pnm"):
-        return _read_pnm(path)
-    raise ValueError(f"{path}: unsupported image format {ext!r} (PNG, PPM, PGM only; no JPEG decoder "
-                     "without extra packages: convert the frames to PNG)")
-
-
-def read_rgb(path: str) -> np.ndarray:
-    """Any supported image as uint8 RGB [H, W, 3] (grey is replicated, alpha dropped,
-    16-bit scaled down)."""
-    img = read_image(path)
-    if img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
-    if img.ndim == 2:
-        img = np.repeat(img[:, :, None], 3, axis=2)
-    elif img.shape[2] == 2:
-        img = np.repeat(img[:, :, :1], 3, axis=2)
-    elif img.shape[2] == 4:
-        img = img[:, :, :3]
-    return np.ascontiguousarray(img)
-
-
-def image_size(path: str) -> Tuple[int, int]:
-    """(width, height) from the file header."""
-    ext = os.path.splitext(path)[1].lower()
-    if ext == ".png":
-        with open(path, "rb") as f:
-            head = f.read(24)
-        if head[:8] != pngio.PNG_SIGNATURE or head[12:16] != b"IHDR":
-            raise ValueError(f"{path}: not a PNG file")
-        w, h = struct.unpack(">II", head[16:24])
-        return int(w), int(h)
-    img = read_image(path)
-    return img.shape[1], img.shape[0]
+from ..errors import InputError, IntrinsicsError
+from ..images import IMAGE_EXTENSIONS, image_size, read_image, read_rgb, write_pnm  # noqa: F401 (re-exported)
+from .intrinsics import (INTRINSICS_FORM, Intrinsics, check_intrinsics, load_intrinsics_file,  # noqa: F401
+                         read_intrinsics_file, same_aspect)
 
 
 # ---- resizing ---------------------------------------------------------------------------------
@@ -118,6 +44,56 @@ def scale_intrinsics(intr: Intrinsics, src_wh: Tuple[int, int], dst_wh: Tuple[in
 def intrinsics_matrix(intr: Intrinsics) -> torch.Tensor:
     fx, fy, cx, cy = intr
     return torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=torch.float32)
+
+
+def sequence_geometry(name: str, paths: Sequence[str], intrinsics: Sequence[float],
+                      intrinsics_wh: Optional[Tuple[int, int]] = None, where: str = "intrinsics",
+                      check: bool = True, resize_frames: bool = False,
+                      mixed_wh: Optional[Tuple[int, int]] = None
+                      ) -> Tuple[Intrinsics, int, int, Optional[List[Tuple[int, int]]]]:
+    """(intrinsics, width, height, frame_sizes) of a sequence's frames `paths`.
+
+    Every frame's header is read (a missing, empty, garbage or unsupported file raises
+    ImageError naming it). intrinsics_wh: the resolution the intrinsics are given at (None: at
+    the frames' own). Frames of one size: the intrinsics scaled to it (same aspect ratio
+    only), width x height = that size, frame_sizes None. Frames of several sizes: InputError
+    unless resize_frames; then the intrinsics stay at intrinsics_wh (which must be known),
+    width x height = intrinsics_wh and frame_sizes lists each frame's size. mixed_wh: the
+    resolution of intrinsics_wh-less intrinsics, for frames of several sizes only (a published
+    calibration's). check: refuse implausible values (check_intrinsics; `where` names their
+    source in the message)."""
+    if not paths:
+        raise InputError(f"{name}: no frames")
+    sizes = [image_size(p) for p in paths]
+    first = sizes[0]
+    other = next((k for k, s in enumerate(sizes) if s != first), None)
+    if other is not None:
+        n_sizes = len(set(sizes))
+        if not resize_frames:
+            raise InputError(
+                f"{name}: frames of different sizes: {paths[0]} is {first[0]}x{first[1]}, {paths[other]} is "
+                f"{sizes[other][0]}x{sizes[other][1]} ({n_sizes} sizes among {len(paths)} frames); resize them "
+                "to one size, or pass --resize-frames (resize_frames=True) to resize each frame to the training "
+                "resolution with the intrinsics scaled for its own size")
+        if intrinsics_wh is None:
+            intrinsics_wh = mixed_wh
+        if intrinsics_wh is None:
+            raise IntrinsicsError(
+                f"{where}: the frames of {name} have {n_sizes} sizes, so the intrinsics need the resolution "
+                "they are given at: write them as 'fx fy cx cy width height' (intrinsics.txt)")
+        intr = check_intrinsics(intrinsics, *intrinsics_wh, where) if check else tuple(float(x) for x in intrinsics)
+        return intr, int(intrinsics_wh[0]), int(intrinsics_wh[1]), sizes
+    w, h = first
+    if intrinsics_wh is not None and tuple(intrinsics_wh) != (w, h):
+        iw, ih = intrinsics_wh
+        intr = check_intrinsics(intrinsics, iw, ih, where) if check else tuple(intrinsics)
+        if not same_aspect((iw, ih), (w, h)):
+            raise IntrinsicsError(
+                f"{where}: the intrinsics are for {iw}x{ih} but the frames of {name} are {w}x{h}, another aspect "
+                f"ratio (cropped frames?), so they cannot be scaled: give them at {w}x{h}")
+        return tuple(float(x) for x in scale_intrinsics(intr, (iw, ih), (w, h))), w, h, None
+    intr = check_intrinsics(intrinsics, w, h, where) if check else tuple(float(x) for x in intrinsics)
+    return intr, w, h, None
 
 
 def resize_rgb(img: np.ndarray, width: int, height: int) -> torch.Tensor:
@@ -163,39 +139,39 @@ class FrameSequence:
     poses: Optional[np.ndarray] = None
     targets: Optional[List[int]] = None
     depth_decoder: Optional[object] = None  # callable(raw array) -> metres, overrides depth_scale
+    frame_sizes: Optional[List[Tuple[int, int]]] = None  # per frame (W, H) when they differ (resize_frames);
+                                                        # intrinsics are then at (width, height)
 
     def __len__(self) -> int:
         return len(self.rgb_files)
+
+    def frame_size(self, i: int) -> Tuple[int, int]:
+        return (self.width, self.height) if self.frame_sizes is None else tuple(self.frame_sizes[i])
+
+    def frame_intrinsics(self, i: int) -> Intrinsics:
+        """Frame i's intrinsics at its own size (the sequence's when all frames share one)."""
+        if self.frame_sizes is None or tuple(self.frame_sizes[i]) == (self.width, self.height):
+            return self.intrinsics
+        return scale_intrinsics(self.intrinsics, (self.width, self.height), tuple(self.frame_sizes[i]))
 
     def read_depth(self, i: int) -> Optional[np.ndarray]:
         """Metres, float32 [H, W], 0 = invalid; None if the frame has no depth file."""
         if self.depth_files is None or self.depth_files[i] is None:
             return None
-        raw = read_image(self.depth_files[i])
+        path = self.depth_files[i]
+        raw = read_image(path)
         if raw.ndim == 3:
-            raw = raw[:, :, 0]
+            if raw.shape[2] != 2:
+                from ..errors import ImageError
+                raise ImageError(f"{path}: a depth map with {raw.shape[2]} colour channels; depth must be a "
+                                 "single-channel (grey) 8- or 16-bit image", path)
+            raw = raw[:, :, 0]  # grey + alpha
         if self.depth_decoder is not None:
             return np.asarray(self.depth_decoder(raw), dtype=np.float32)
         return raw.astype(np.float32) / float(self.depth_scale)
 
     def has_poses(self) -> bool:
         return self.poses is not None and bool(np.isfinite(self.poses).all())
-
-
-def read_intrinsics_file(path: str) -> Tuple[Intrinsics, Optional[Tuple[int, int]]]:
-    """'fx fy cx cy [width height]' on one line (synthetic.py writes this), or a 3x3 matrix
-    on three lines (SC-Depth's cam.txt). Returns ((fx, fy, cx, cy), (width, height) or None)."""
-    with open(path) as f:
-        rows = [line.split() for line in f if line.strip() and not line.lstrip().startswith("#")]
-    vals = [float(x) for r in rows for x in r]
-    if len(rows) >= 3 and all(len(r) == 3 for r in rows[:3]):
-        k = np.array(vals[:9]).reshape(3, 3)
-        return (float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])), None
-    if len(vals) >= 6:
-        return (vals[0], vals[1], vals[2], vals[3]), (int(vals[4]), int(vals[5]))
-    if len(vals) == 4:
-        return (vals[0], vals[1], vals[2], vals[3]), None
-    raise ValueError(f"{path}: expected 'fx fy cx cy [width height]' or a 3x3 matrix")
 
 
 def relative_pose(T_world_prev: np.ndarray, T_world_cur: np.ndarray) -> np.ndarray:
@@ -206,7 +182,8 @@ def relative_pose(T_world_prev: np.ndarray, T_world_cur: np.ndarray) -> np.ndarr
 class PairDataset(torch.utils.data.Dataset):
     """Pairs (prev = frame i, cur = frame i + s) for every stride s, resized to width x height.
 
-    Items: 'cur', 'prev' float32 [3, H, W] in [0, 1]; 'K' [3, 3] at this resolution;
+    Items: 'cur', 'prev' float32 [3, H, W] in [0, 1]; 'K' [3, 3] at this resolution (the cur
+    frame's, scaled from its own size);
     'index' (sequence, prev frame, cur frame); with with_depth, 'depth_cur' [1, H, W]
     (metres, 0 = invalid; zeros when missing); with ground-truth poses, 'pose_prev_cur' [4, 4].
     cache=True keeps the resized frames in memory (uint8) after the first read.
@@ -232,6 +209,15 @@ class PairDataset(torch.utils.data.Dataset):
         self._K = [intrinsics_matrix(scale_intrinsics(seq.intrinsics, (seq.width, seq.height),
                                                        (self.width, self.height)))
                    for seq in self.sequences]
+        # Sequences of several frame sizes (resize_frames): each frame's own intrinsics, scaled
+        # from its size to the training resolution, per distinct size.
+        self._K_size: Dict[Tuple[int, Tuple[int, int]], torch.Tensor] = {}
+        for si, seq in enumerate(self.sequences):
+            for i, wh in enumerate(seq.frame_sizes or ()):
+                key = (si, tuple(wh))
+                if key not in self._K_size:
+                    self._K_size[key] = intrinsics_matrix(scale_intrinsics(
+                        seq.frame_intrinsics(i), tuple(wh), (self.width, self.height)))
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -249,7 +235,8 @@ class PairDataset(torch.utils.data.Dataset):
     def __getitem__(self, idx: int) -> Dict[str, torch.Tensor]:
         si, i, j = self.pairs[idx]
         seq = self.sequences[si]
-        item = {"cur": self.frame(si, j), "prev": self.frame(si, i), "K": self._K[si].clone(),
+        K = self._K[si] if seq.frame_sizes is None else self._K_size[(si, seq.frame_size(j))]
+        item = {"cur": self.frame(si, j), "prev": self.frame(si, i), "K": K.clone(),
                 "index": torch.tensor([si, i, j])}
         if self.with_depth:
             d = seq.read_depth(j)

@@ -3,7 +3,7 @@
 Expected layout (the KITTI raw download, unzipped in place):
 
     <root>/2011_09_26/calib_cam_to_cam.txt
-    <root>/2011_09_26/2011_09_26_drive_0001_sync/image_02/data/0000000000.png   (left colour)
+    <root>/2011_09_26/2011_09_26_drive_0001_sync/image_02/data/0000000000.png   (left colour; .jpg too)
     <root>/2011_09_26/2011_09_26_drive_0001_sync/image_03/data/...              (right colour)
 
 Intrinsics come from calib_cam_to_cam.txt: P_rect_02 (P_rect_03 for image_03), K = P[:3, :3]
@@ -24,7 +24,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .common import FrameSequence, Intrinsics, image_size
+from ..errors import InputError
+from ..images import is_image_name
+from .common import FrameSequence, Intrinsics, sequence_geometry
 
 CAMERAS = {"l": "image_02", "r": "image_03", "2": "image_02", "3": "image_03"}
 
@@ -78,22 +80,24 @@ def read_split(path: str) -> List[Tuple[str, str, int]]:
 
 
 def load_kitti_drive(root: str, drive: str, camera: str = "image_02",
-                     targets: Optional[Sequence[int]] = None) -> FrameSequence:
+                     targets: Optional[Sequence[int]] = None, resize_frames: bool = False) -> FrameSequence:
     """One drive folder ('2011_09_26/2011_09_26_drive_0001_sync') as a FrameSequence."""
     ddir = os.path.join(root, drive, camera, "data")
     if not os.path.isdir(ddir):
-        raise ValueError(f"{ddir}: no such KITTI image folder")
-    files = sorted(f for f in os.listdir(ddir) if f.lower().endswith(".png"))
+        raise InputError(f"{ddir}: no such KITTI image folder")
+    files = sorted(f for f in os.listdir(ddir) if is_image_name(f))
     if not files:
-        raise ValueError(f"{ddir}: no PNG frames")
+        raise InputError(f"{ddir}: no frames (PNG or JPEG)")
     indices = [int(os.path.splitext(f)[0]) for f in files]
     rgb = [os.path.join(ddir, f) for f in files]
     date = drive.split("/")[0]
     calib = os.path.join(root, date, "calib_cam_to_cam.txt")
     if not os.path.isfile(calib):
-        raise ValueError(f"{calib}: missing (KITTI intrinsics come from the date folder's calibration)")
-    intr, _ = kitti_intrinsics(calib, camera)
-    w, h = image_size(rgb[0])
+        raise InputError(f"{calib}: missing (KITTI intrinsics come from the date folder's calibration)")
+    intr, s_rect = kitti_intrinsics(calib, camera)
+    # P_rect at the frames' size (S_rect: the reference for frames of several sizes, resize_frames)
+    intr, w, h, sizes = sequence_geometry(ddir, rgb, intr, None, f"{calib}: P_rect_{camera[-2:]}", check=False,
+                                          resize_frames=resize_frames, mixed_wh=s_rect)
     tgt = None
     if targets is not None:
         where = {k: n for n, k in enumerate(indices)}
@@ -102,16 +106,17 @@ def load_kitti_drive(root: str, drive: str, camera: str = "image_02",
             raise ValueError(f"{ddir}: split frames {missing[:5]} not found")
         tgt = sorted(where[t] for t in targets)
     return FrameSequence(name=f"{drive}/{camera}", rgb_files=rgb, intrinsics=intr, width=w, height=h,
-                         timestamps=np.array(indices, dtype=np.float64) / 10.0, targets=tgt)
+                         timestamps=np.array(indices, dtype=np.float64) / 10.0, targets=tgt, frame_sizes=sizes)
 
 
-def load_kitti(root: str, split_file: Optional[str] = None, camera: str = "image_02") -> List[FrameSequence]:
+def load_kitti(root: str, split_file: Optional[str] = None, camera: str = "image_02",
+               resize_frames: bool = False) -> List[FrameSequence]:
     """Drives of a split (its frames as targets), or every drive under root (all frames)."""
     if split_file is not None:
         groups: "OrderedDict[Tuple[str, str], List[int]]" = OrderedDict()
         for drive, cam, idx in read_split(split_file):
             groups.setdefault((drive, cam), []).append(idx)
-        return [load_kitti_drive(root, d, c, t) for (d, c), t in groups.items()]
+        return [load_kitti_drive(root, d, c, t, resize_frames) for (d, c), t in groups.items()]
     out = []
     for date in sorted(os.listdir(root)):
         ddir = os.path.join(root, date)
@@ -119,7 +124,7 @@ def load_kitti(root: str, split_file: Optional[str] = None, camera: str = "image
             continue
         for drive in sorted(os.listdir(ddir)):
             if os.path.isdir(os.path.join(ddir, drive, camera, "data")):
-                out.append(load_kitti_drive(root, f"{date}/{drive}", camera))
+                out.append(load_kitti_drive(root, f"{date}/{drive}", camera, resize_frames=resize_frames))
     if not out:
-        raise ValueError(f"{root}: no KITTI drive folders (<date>/<drive>/{camera}/data) found")
+        raise InputError(f"{root}: no KITTI drive folders (<date>/<drive>/{camera}/data) found")
     return out

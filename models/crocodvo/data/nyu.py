@@ -24,7 +24,8 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
-from .common import FrameSequence, Intrinsics, image_size
+from ..errors import InputError
+from .common import FrameSequence, Intrinsics, sequence_geometry
 from .tum import associate
 
 NYU_INTRINSICS = (518.857901, 519.469611, 325.582449, 253.736166)
@@ -39,14 +40,15 @@ def depth_from_raw(raw: np.ndarray) -> np.ndarray:
     return np.clip(d, 0.0, 10.0).astype(np.float32)
 
 
-def load_nyu_scene(scene_dir: str, intrinsics: Optional[Intrinsics] = None) -> FrameSequence:
+def load_nyu_scene(scene_dir: str, intrinsics: Optional[Intrinsics] = None,
+                   resize_frames: bool = False) -> FrameSequence:
     rgb, depth = [], []
     for f in os.listdir(scene_dir):
         m = _NAME.match(f)
         if m:
             (rgb if m.group(1).lower() == "r" else depth).append((float(m.group(2)), os.path.join(scene_dir, f)))
     if not rgb:
-        raise ValueError(f"{scene_dir}: no r-<timestamp>-<n>.ppm frames")
+        raise InputError(f"{scene_dir}: no r-<timestamp>-<n>.ppm frames")
     rgb.sort()
     depth.sort()
     ts = np.array([t for t, _ in rgb])
@@ -55,14 +57,18 @@ def load_nyu_scene(scene_dir: str, intrinsics: Optional[Intrinsics] = None) -> F
         match = associate(ts, np.array([t for t, _ in depth]), 0.05)
         dfiles = [depth[m][1] if m >= 0 else None for m in match]
     files = [p for _, p in rgb]
-    w, h = image_size(files[0])
+    given = intrinsics is not None
+    intr, w, h, sizes = sequence_geometry(scene_dir, files, intrinsics if given else NYU_INTRINSICS, None,
+                                          "--intrinsics" if given else f"{scene_dir}: NYUv2's published intrinsics",
+                                          check=given, resize_frames=resize_frames,
+                                          mixed_wh=None if given else (640, 480))
     return FrameSequence(name=os.path.basename(os.path.normpath(scene_dir)), rgb_files=files,
-                         intrinsics=tuple(intrinsics or NYU_INTRINSICS), width=w, height=h,
-                         timestamps=ts, depth_files=dfiles, depth_decoder=depth_from_raw)
+                         intrinsics=intr, width=w, height=h,
+                         timestamps=ts, depth_files=dfiles, depth_decoder=depth_from_raw, frame_sizes=sizes)
 
 
 def load_nyu_raw(root: str, scenes: Optional[Sequence[str]] = None,
-                 intrinsics: Optional[Intrinsics] = None) -> List[FrameSequence]:
+                 intrinsics: Optional[Intrinsics] = None, resize_frames: bool = False) -> List[FrameSequence]:
     """Every scene folder under root (or only the named ones), sorted by name."""
     names = sorted(d for d in os.listdir(root) if os.path.isdir(os.path.join(root, d)))
     if scenes is not None:
@@ -71,7 +77,7 @@ def load_nyu_raw(root: str, scenes: Optional[Sequence[str]] = None,
     for n in names:
         d = os.path.join(root, n)
         if any(_NAME.match(f) and f.lower().startswith("r-") for f in os.listdir(d)):
-            out.append(load_nyu_scene(d, intrinsics))
+            out.append(load_nyu_scene(d, intrinsics, resize_frames))
     if not out:
-        raise ValueError(f"{root}: no NYUv2 raw scene folders (with r-<timestamp>-<n>.ppm) found")
+        raise InputError(f"{root}: no NYUv2 raw scene folders (with r-<timestamp>-<n>.ppm) found")
     return out
