@@ -37,6 +37,10 @@ def parse_args(argv=None):
     p.add_argument("--dataset", default="synthetic", choices=DATASET_KINDS)
     p.add_argument("--data-root", required=True)
     p.add_argument("--sequences", nargs="+", help="sequence folder names under --data-root")
+    p.add_argument("--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"),
+                   help="at the frames' resolution; overrides intrinsics.txt (as scripts/train.py's)")
+    p.add_argument("--resize-frames", action="store_true",
+                   help="accept frames of several sizes in a sequence (as scripts/train.py's)")
     p.add_argument("--out", required=True)
     p.add_argument("--width", type=int, default=80, help="alignment resolution (default 80x64)")
     p.add_argument("--height", type=int, default=64)
@@ -63,7 +67,7 @@ def _align_some(args):
     torch.set_num_threads(1)
     from crocodvo.align import align_sequences, load_prior
     from crocodvo.data import load_sequences
-    seqs = load_sequences(a.dataset, a.data_root, None, None, names)
+    seqs = load_sequences(a.dataset, a.data_root, None, a.intrinsics, names, a.resize_frames)
     steps_from = load_prior(a.steps_from) if a.steps_from else None  # restricted unpickling
     depth_model = None
     if a.depth_from:
@@ -76,21 +80,30 @@ def _align_some(args):
 
 
 def main(argv=None) -> int:
+    from crocodvo.errors import InputError, report
     a = parse_args(argv)
     if a.depth_from and a.long_stride <= 0:
-        raise SystemExit("--depth-from aligns the long pairs: it needs --long-stride")
+        return report("align_pairs", InputError("--depth-from aligns the long pairs: it needs --long-stride"))
     import torch
     from crocodvo.align import PosePrior, prior_errors
     from crocodvo.data import load_sequences
-    names = a.sequences or [s.name for s in load_sequences(a.dataset, a.data_root, None, None, None)]
+
+    def load(names):
+        return load_sequences(a.dataset, a.data_root, None, a.intrinsics, names, a.resize_frames)
+
+    try:
+        names = a.sequences or [s.name for s in load(None)]
+    except (ValueError, OSError) as e:  # InputError: a bad frame or intrinsics file, named
+        return report("align_pairs", e)
     if a.ground_truth:
         if a.steps_from or a.depth_from or a.long_stride:
-            raise SystemExit("--ground-truth aligns nothing: it takes no --steps-from, --depth-from or --long-stride")
+            return report("align_pairs", InputError(
+                "--ground-truth aligns nothing: it takes no --steps-from, --depth-from or --long-stride"))
         from crocodvo.align import ground_truth_prior
         try:
-            content = ground_truth_prior(load_sequences(a.dataset, a.data_root, None, None, names), a.depth)
+            content = ground_truth_prior(load(names), a.depth)
         except ValueError as e:
-            raise SystemExit(f"--ground-truth: {e}")
+            return report("align_pairs", InputError(f"--ground-truth: {e}"))
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
         torch.save(content, a.out)
         print(f"{len(content['keys'])} ground-truth consecutive poses of {len(names)} sequences -> {a.out} "
@@ -107,9 +120,8 @@ def main(argv=None) -> int:
             import multiprocessing as mp
             with mp.get_context("spawn").Pool(jobs) as pool:
                 parts = pool.map(_align_some, [(a, g) for g in groups])
-    except UnsafeCheckpointError as e:  # --steps-from / --depth-from: refused, nothing unpickled
-        print(f"align_pairs: error: {e}", file=sys.stderr)
-        return 2
+    except (UnsafeCheckpointError, InputError, OSError) as e:  # --steps-from / --depth-from refused, a bad frame
+        return report("align_pairs", e)
     content = dict(parts[0])
     content["keys"] = [k for p in parts for k in p["keys"]]
     for key in ("T_prev_cur", "T_prev_cur_direct", "T_long"):
@@ -123,11 +135,12 @@ def main(argv=None) -> int:
     print(f"{len(content['keys'])} consecutive poses of {len(names)} sequences -> {a.out} "
           f"({time.time() - t0:.0f} s)")
     # Where the sequences have ground-truth poses (generated data), say how good the prior is.
-    errors = prior_errors(prior, load_sequences(a.dataset, a.data_root, None, None, names))
+    errors = prior_errors(prior, load(names))
     if errors:
         print("against ground truth (diagnostic only): " + ", ".join(f"{k} {v:.2f}" for k, v in errors.items()))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from crocodvo.errors import run_cli
+    sys.exit(run_cli("align_pairs", main))

@@ -10,7 +10,8 @@ With one sequence the report is that sequence's; with several it is {"sequences"
 each], "summary": ...}: the means over the sequences of AbsRel, of its ratio to the best constant
 (and to the untrained model with --untrained), of the ATE and of zero motion's. One 90-frame
 sequence is one room: between rooms the ratio to the best constant moves by 0.1 or more
-(docs/TRAINING.md, "Results").
+(docs/TRAINING.md, "Results"). Bad input (an unreadable frame, a malformed intrinsics file, a
+refused checkpoint) exits with status 2 and one line on stderr.
 
 --untrained also evaluates the model the checkpoint's run started from (its train_config,
 rebuilt with the same seed). The report always has the constant-depth baselines (the
@@ -30,7 +31,7 @@ sys.path.insert(0, os.path.join(_ROOT, "models"))
 
 
 def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=1, untrained=False,
-             max_depth=None, pose_refine=False):
+             max_depth=None, pose_refine=False, resize_frames=False):
     import torch
     from crocodvo.checkpoint import load_training_checkpoint, model_from_training_checkpoint
     from crocodvo.data import load_sequences
@@ -38,7 +39,7 @@ def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=
     from crocodvo.train import TrainConfig, build_model, seed_everything
 
     parent, name = os.path.split(os.path.normpath(sequence))
-    seq = load_sequences(dataset, parent, names=[name])[0]
+    seq = load_sequences(dataset, parent, names=[name], resize_frames=resize_frames)[0]
     frames, depths, poses = load_eval_sequence(seq, max_frames, stride)
     model = model_from_training_checkpoint(checkpoint)
     cap = max_depth or model.cfg.max_depth
@@ -139,6 +140,8 @@ def main(argv=None) -> int:
     p.add_argument("--untrained", action="store_true")
     p.add_argument("--pose-refine", action="store_true", help="also the runtime's photometric pose refinement")
     p.add_argument("--json", help="write the report here")
+    p.add_argument("--resize-frames", action="store_true",
+                   help="accept frames of several sizes in a sequence (as scripts/train.py's)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--plot-metrics", help="metrics.jsonl of a run: write loss / AbsRel / ATE curves")
     p.add_argument("--plot-dir", default=".")
@@ -155,10 +158,10 @@ def main(argv=None) -> int:
         from crocodvo.safe_load import UnsafeCheckpointError
         try:
             reps = [evaluate(a.checkpoint, seq, a.dataset, a.max_frames, a.stride, a.untrained, a.max_depth,
-                             a.pose_refine) for seq in a.sequence]
-        except UnsafeCheckpointError as e:
-            print(f"eval_model: error: {e}", file=sys.stderr)
-            return 2
+                             a.pose_refine, a.resize_frames) for seq in a.sequence]
+        except (UnsafeCheckpointError, ValueError, OSError) as e:  # InputError: a bad frame or intrinsics file
+            from crocodvo.errors import report
+            return report("eval_model", e)
         rep = reps[0] if len(reps) == 1 else {"sequences": reps, "summary": summarize(reps)}
         text = json.dumps(rep, indent=1)
         if a.json:
@@ -171,4 +174,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from crocodvo.errors import run_cli
+    sys.exit(run_cli("eval_model", main))

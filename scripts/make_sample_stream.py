@@ -60,4 +60,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from crocodvo.errors import run_cli
+    sys.exit(run_cli("make_sample_stream", main))

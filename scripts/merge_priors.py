@@ -33,11 +33,9 @@ def main(argv=None) -> int:
         merged = merge_priors([load_prior(path) for path in a.priors])  # restricted unpickling
         if a.forward_camera:
             merged = forward_camera_prior(merged)
-    except UnsafeCheckpointError as e:
-        print(f"merge_priors: error: {e}", file=sys.stderr)
-        return 2
-    except ValueError as e:
-        raise SystemExit(f"merge_priors: {e}")
+    except (UnsafeCheckpointError, ValueError, OSError) as e:
+        from crocodvo.errors import report
+        return report("merge_priors", e)
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     torch.save(merged, a.out)
     names = sorted({str(k[0]) for k in merged["keys"]})
@@ -46,4 +44,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from crocodvo.errors import run_cli
+    sys.exit(run_cli("merge_priors", main))

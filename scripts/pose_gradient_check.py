@@ -83,4 +83,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from crocodvo.errors import run_cli
+    sys.exit(run_cli("pose_gradient_check", lambda argv: main()))

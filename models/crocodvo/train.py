@@ -34,6 +34,7 @@ import os
 import random
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -49,7 +50,8 @@ from .config import DVOConfig, get_config
 from .dpt import DPTHead
 from .geometry import pose6_to_matrix
 from .losses import LossWeights, gaussian_blur, model_pair_loss, pair_loss
-from .model import CroCoDVO, freeze_backbone_for_adapters
+from .errors import TrainingWarning
+from .model import CroCoDVO, freeze_backbone_for_adapters, is_backbone_parameter
 from .safe_load import load_checkpoint
 
 # ---- recipes ----------------------------------------------------------------------------------
@@ -65,6 +67,8 @@ class TrainConfig:
     sequences: Optional[List[str]] = None  # folder names to use under data_root (None = all)
     intrinsics: Optional[List[float]] = None  # fx fy cx cy at the native resolution (override)
     strides: List[int] = field(default_factory=lambda: [1])
+    resize_frames: bool = False           # frames of several sizes in a sequence: resize each (its own
+                                          # intrinsics scaled) instead of refusing them (data/common.py)
     cache_frames: bool = False
     num_workers: int = 0
     # held-out evaluation (a sequence with depth and/or ground-truth poses)
@@ -146,6 +150,16 @@ class TrainConfig:
     eval_every: Optional[int] = None       # steps; None = at the end only
     ckpt_every: Optional[int] = 500        # steps; always at the end
     resume: Optional[str] = None           # a checkpoint path, or "auto" (out_dir/checkpoint.pth if present)
+    # The learning-rate schedule of a resumed run: "original" keeps the checkpoint's schedule
+    # length (a larger max_steps then continues at the schedule's end value, the cosine's
+    # floor); "stretch" lays the schedule over the new max_steps (the lr jumps back up).
+    resume_schedule: str = "original"
+    # No-motion check (not in the paper): without a pose prior, the photometric loss of the
+    # first motion_check_steps steps is compared with the identity warp's on the same batches
+    # (losses.pair_loss with T = I); a mean ratio of at least motion_check_ratio over the
+    # window's second half warns (TrainingWarning) that the pose learns no motion. 0: off.
+    motion_check_steps: int = 200
+    motion_check_ratio: float = 0.8
     threads: Optional[int] = None          # torch.set_num_threads on CPU
 
     def loss_weights(self) -> LossWeights:
@@ -198,6 +212,11 @@ PRESETS: Dict[str, Dict[str, Any]] = {
                             strides=[1, 2, 3, 4], cache_frames=True, log_every=20, eval_every=500,
                             ckpt_every=250, threads=1, eval_max_frames=90),
 }
+# A custom sequence (a folder of frames with intrinsics.txt, docs/TRAINING.md) at the small
+# size: the CPU recipe's model and optimisation on `folder` data. Every weight trains (no
+# pretrained small CroCo exists to freeze); like synthetic-small it needs a pose prior
+# (scripts/align_pairs.py --dataset folder) to learn motion. No fixed thread count.
+PRESETS["folder"] = dict(PRESETS["synthetic-small"], dataset="folder", threads=None)
 PRESET_NAMES = tuple(PRESETS)
 
 
@@ -382,6 +401,9 @@ def _param_groups(model: nn.Module, weight_decay: float, pose_head_lr_mult: floa
 
 
 def lr_at(tcfg: TrainConfig, step: int, total: int) -> float:
+    """The learning rate at `step` of a schedule `total` steps long: linear warm-up over
+    warmup_steps, then constant or a cosine from lr down to min_lr_ratio * lr at `total`
+    (and that floor after it)."""
     if tcfg.warmup_steps and step < tcfg.warmup_steps:
         return tcfg.lr * (step + 1) / tcfg.warmup_steps
     if tcfg.lr_schedule == "constant":
@@ -440,6 +462,7 @@ class Trainer:
         if tcfg.threads and self.dist.device.type == "cpu":
             torch.set_num_threads(int(tcfg.threads))
         seed_everything(tcfg.seed)
+        built = model is None
         if model is None:
             model, cfg = build_model(tcfg, log=self.log)
         else:
@@ -479,6 +502,11 @@ class Trainer:
             raise ValueError(f"{len(self.train_set)} pairs are fewer than one batch per rank "
                              f"({self.local_batch}, world size {self.dist.world_size})")
         self.total_steps = tcfg.max_steps or tcfg.epochs * self.steps_per_epoch
+        # The learning-rate schedule's length: total_steps, or on resume the checkpoint's
+        # (resume_schedule "original"); saved in the checkpoint as 'schedule_steps'.
+        self.schedule_steps = self.total_steps
+        if tcfg.resume_schedule not in ("original", "stretch"):
+            raise ValueError(f"resume_schedule must be 'original' or 'stretch', got {tcfg.resume_schedule!r}")
         self.step = 0
         self.weights = tcfg.loss_weights()
         self.pose_prior = None
@@ -494,17 +522,42 @@ class Trainer:
                      f"(depth {self.pose_prior.depth} m), used for "
                      f"{tcfg.pose_prior_steps if tcfg.pose_prior_steps is not None else 'all'} steps")
         self.history: List[Dict[str, Any]] = []
+        self._motion_window: List[Tuple[float, float, float, float]] = []
+        self.motion_check_ratio: Optional[float] = None  # the no-motion check's measured ratio
+        self._motion_start = 0
         if tcfg.resume:
             path = os.path.join(tcfg.out_dir, "checkpoint.pth") if tcfg.resume == "auto" else tcfg.resume
             if os.path.isfile(path):
                 self.load(path)
+                self._motion_start = self.step
             elif tcfg.resume != "auto":
                 raise FileNotFoundError(f"resume: {path} does not exist")
+        if built:  # once everything given has been read and checked
+            self._warn_frozen_random_backbone()
 
     # ---- logging ----
     def log(self, msg: str) -> None:
         if not self.quiet and (not hasattr(self, "dist") or self.dist.is_main):
             print(msg, flush=True)
+
+    def warn(self, msg: str) -> None:
+        """A TrainingWarning (rank 0 only): shown on stderr even with quiet."""
+        if self.dist.is_main:
+            warnings.warn(msg, TrainingWarning, stacklevel=3)
+
+    def _warn_frozen_random_backbone(self) -> None:
+        """A "+ad" variant (or freeze_backbone) freezes the CroCo backbone; with no CroCo
+        checkpoint (or CroCo-DVO checkpoint) loaded that backbone is its random initialisation."""
+        t = self.tcfg
+        frozen = [n for n, p in self.model.named_parameters() if not p.requires_grad and is_backbone_parameter(n)]
+        if not frozen or t.croco_checkpoint or t.init_checkpoint:
+            return
+        n_train = sum(p.numel() for p in self.model.parameters() if p.requires_grad)
+        n_all = sum(p.numel() for p in self.model.parameters())
+        why = "freeze_backbone" if t.freeze_backbone else f"variant {self.cfg.variant}"
+        self.warn(f"{why} freezes the backbone, but no CroCo checkpoint is loaded: the frozen backbone is "
+                  f"random, so only {n_train:,} of {n_all:,} parameters train (adapters and heads). Pass "
+                  "--croco-checkpoint FILE, or --full-finetune to train every weight.")
 
     def _write_metrics(self, rec: Dict[str, Any]) -> None:
         self.history.append(rec)
@@ -520,7 +573,7 @@ class Trainer:
         t = self.tcfg
         if not t.data_root:
             raise ValueError("data_root is required (or pass train_set)")
-        seqs = load_sequences(t.dataset, t.data_root, t.split_file, t.intrinsics, t.sequences)
+        seqs = load_sequences(t.dataset, t.data_root, t.split_file, t.intrinsics, t.sequences, t.resize_frames)
         ds = PairDataset(seqs, t.img_width, t.img_height, t.strides, cache=t.cache_frames)
         self.log(f"train data: {len(seqs)} sequences, {sum(len(s) for s in seqs)} frames, {len(ds)} pairs "
                  f"(strides {list(t.strides)})")
@@ -532,7 +585,8 @@ class Trainer:
         t = self.tcfg
         if not t.eval_root:
             return None
-        seqs = load_sequences(t.eval_dataset or t.dataset, t.eval_root, None, t.intrinsics, t.eval_sequences)
+        seqs = load_sequences(t.eval_dataset or t.dataset, t.eval_root, None, t.intrinsics, t.eval_sequences,
+                              t.resize_frames)
         return load_eval_sequence(seqs[0], t.eval_max_frames, t.eval_stride)
 
     # ---- checkpoints ----
@@ -546,7 +600,7 @@ class Trainer:
         save_training_checkpoint(tmp, self.deployed_model, self.cfg, optimizer=self.optimizer.state_dict(),
                                  step=self.step, epoch=self.step // self.steps_per_epoch,
                                  rng=_rng_state(), train_config=self.tcfg.to_dict(),
-                                 trainable=self.trainable, **extra)
+                                 trainable=self.trainable, schedule_steps=int(self.schedule_steps), **extra)
         os.replace(tmp, path)
         return path
 
@@ -567,6 +621,30 @@ class Trainer:
         if "rng" in ckpt:
             _set_rng_state(ckpt["rng"])
         self.log(f"resumed from {path} at step {self.step}")
+        self._resume_schedule(path, ckpt)
+
+    def _resume_schedule(self, path: str, ckpt: Dict[str, Any]) -> None:
+        """The schedule length of a resumed run (TrainConfig.resume_schedule), said in the log."""
+        t = self.tcfg
+        original = ckpt.get("schedule_steps")
+        if original is None:  # written before the schedule length was saved: its config's
+            old = ckpt.get("train_config") or {}
+            original = old.get("max_steps") or int(old.get("epochs", t.epochs)) * self.steps_per_epoch
+        original = int(original)
+        if t.resume_schedule == "original":
+            self.schedule_steps = original
+        if original == self.total_steps or t.lr_schedule == "constant" and not t.warmup_steps:
+            return
+        lr_orig = lr_at(t, self.step, original)
+        lr_new = lr_at(t, self.step, self.total_steps)
+        if t.resume_schedule == "original":
+            tail = (f"; steps {original}-{self.total_steps} run at its end value {lr_at(t, original, original):.3g}"
+                    if self.total_steps > original else "")
+            self.log(f"lr schedule: the original {original} steps kept (lr {lr_orig:.3g} at step {self.step}{tail}); "
+                     f"--resume-schedule stretch lays it over {self.total_steps} steps (lr {lr_new:.3g})")
+        else:
+            self.log(f"lr schedule: stretched from {original} to {self.total_steps} steps (lr at step {self.step}: "
+                     f"{lr_orig:.3g} -> {lr_new:.3g}); --resume-schedule original keeps it")
 
     # ---- one step ----
     def train_step(self, batch: Dict[str, torch.Tensor]) -> Dict[str, float]:
@@ -574,7 +652,7 @@ class Trainer:
         cur, prev, K = batch["cur"].to(dev), batch["prev"].to(dev), batch["K"].to(dev)
         mean = torch.tensor(self.cfg.mean, device=dev).view(1, 3, 1, 1)
         std = torch.tensor(self.cfg.std, device=dev).view(1, 3, 1, 1)
-        lr = lr_at(self.tcfg, self.step, self.total_steps)
+        lr = lr_at(self.tcfg, self.step, self.schedule_steps)
         for g in self.optimizer.param_groups:
             g["lr"] = lr * g.get("lr_mult", 1.0)
         prior = self._prior_poses(batch)
@@ -597,6 +675,12 @@ class Trainer:
             reg = pose_prior_loss(out_cur.pose6, out_prev.pose6, prior, self.pose_prior)
             terms["loss"] = terms["loss"] + self.tcfg.pose_prior_weight * reg
             terms["pose_prior"] = reg.detach()
+        if prior is None and self._motion_check_on():
+            with torch.no_grad():  # the identity warp's error on the same batch (no RNG, no gradient)
+                eye = torch.eye(4, device=dev).expand(cur.shape[0], 4, 4)
+                ident = pair_loss(img_cur, img_prev, out_cur.depth.detach(), out_prev.depth.detach(), eye, eye, K,
+                                  self.weights)
+            terms["photometric_identity"] = ident["photometric_unmasked"]
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         if self.tcfg.grad_clip:
@@ -612,7 +696,37 @@ class Trainer:
             stats["rot_deg"] = float(out_cur.pose6[:, :3].norm(dim=1).mean() * 180.0 / math.pi)
         stats["lr"] = lr
         stats["blur_sigma"] = sigma
+        if "photometric_identity" in stats:
+            self._motion_check(stats)
         return stats
+
+    # ---- the no-motion check ----
+    def _motion_check_on(self) -> bool:
+        n = self.tcfg.motion_check_steps
+        return bool(n) and n > 0 and self.pose_prior is None and self.step < n and self._motion_start < n
+
+    def _motion_check(self, stats: Dict[str, float]) -> None:
+        """Collects (photometric, identity) over the window; at its end, warns when the second
+        half's mean ratio is at least motion_check_ratio (TrainConfig)."""
+        t, step = self.tcfg, self.step - 1  # the step just taken
+        n = t.motion_check_steps
+        if step >= n // 2:
+            self._motion_window.append((stats["photometric_unmasked"], stats["photometric_identity"],
+                                        stats["trans_norm"], stats["rot_deg"]))
+        if self.step != n or not self._motion_window:
+            return
+        w = np.array(self._motion_window, dtype=np.float64)
+        ratio = float(w[:, 0].mean() / max(w[:, 1].mean(), 1e-12))
+        self.motion_check_ratio = ratio
+        self.log(f"no-motion check over steps {n // 2}-{n - 1}: photometric error {ratio:.3f}x the identity "
+                 f"warp's (warning at {t.motion_check_ratio:g}x or more)")
+        if ratio >= t.motion_check_ratio:
+            self.warn(f"the pose learns no motion: over steps {n // 2}-{n - 1} the photometric error is "
+                      f"{ratio:.3f}x that of the identity warp (no motion) on the same batches (threshold "
+                      f"{t.motion_check_ratio:g}; mean |t| {w[:, 2].mean():.4f}, rotation {w[:, 3].mean():.3f} deg). "
+                      "Without a pose prior this recipe does not find the camera's motion: make one with "
+                      f"scripts/align_pairs.py --dataset {t.dataset} --data-root DIR --out prior.pt and pass "
+                      "--pose-prior prior.pt (docs/TRAINING.md, 'Training on your own video').")
 
     @property
     def deployed_model(self) -> CroCoDVO:

@@ -208,7 +208,9 @@ def test_resume_with_weight_average_is_bit_identical(tmp_path, tiny_data):
 
 
 def test_adapter_variant_trains_only_adapters_and_heads(tmp_path, tiny_data):
-    tr = Trainer(_cfg(tmp_path, tiny_data, variant="dvo+dpt+ad", freeze_backbone=None), quiet=True)
+    from crocodvo.errors import TrainingWarning
+    with pytest.warns(TrainingWarning, match="the frozen backbone is random"):  # no CroCo checkpoint here
+        tr = Trainer(_cfg(tmp_path, tiny_data, variant="dvo+dpt+ad", freeze_backbone=None), quiet=True)
     before = {k: v.clone() for k, v in tr.model.state_dict().items()}
     tr.train()
     after = tr.model.state_dict()
