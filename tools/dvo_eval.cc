@@ -1196,6 +1196,14 @@ bool write_json_report(const Args& args, const Evaluation& ev, const StreamRun& 
   Json j(Json::Layout::Pretty, kJsonDigits);
   j.begin_object().str("model", args.model).str("input", args.data.input).str("dataset", ev.seq.dataset);
   j.str("mode", mode_name(ev.seq.mode)).integer("frames", ev.n_frames);
+  if (!args.data.sequence.empty()) j.str("sequence", args.data.sequence).str("sequence_note", ev.seq.note);
+  const Intrinsics& k = ev.seq.intrinsics;
+  if (k.valid()) {
+    j.begin_object("intrinsics", kOneLine).num("fx", k.fx).num("fy", k.fy).num("cx", k.cx).num("cy", k.cy);
+    j.integer("width", k.width).integer("height", k.height).str("source", ev.seq.intrinsics_source).end_object();
+  } else {
+    j.null("intrinsics");
+  }
   if (!args.model.empty()) model_info_json(j, args, run);
   depth_json(j, ev.dp, s);
   odometry_json(j, s);

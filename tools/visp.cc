@@ -325,7 +325,7 @@ bool load_castel(const fs::path& root, Sequence* s, std::string* error) {
   s->intrinsics = a.color;
   s->intrinsics_source = (dir / "chateau.xml").string();
   if (!add_depth(dir, "castel/depth_image_%04d.bin", 0, s, error)) return false;
-  whole(s, "moving (hand-held, no ground truth)", false);
+  whole(s, "moving slowly (no ground truth)", false);
   return true;
 }
 
@@ -366,7 +366,7 @@ const std::vector<VispSequence>& visp_sequences() {
       {"mbt-cube", "mbt/cube: 218 real frames, 640x480 grey, camera still, a hand moves a cube"},
       {"mire-2", "mire-2: 501 real frames, 384x288 grey, camera still, a hand moves a target box"},
       {"cube", "cube: 80 real frames, 384x288 grey, still (0-16), moving (16-70), still (70-79)"},
-      {"castel", "mbt-depth/castel: 30 real frames, 640x480 grey + SR300 depth, hand-held camera"},
+      {"castel", "mbt-depth/castel: 30 real frames, 640x480 grey + SR300 depth, the camera moving slowly"},
       {"castle-simu", "mbt-depth/Castle-simu: 40 rendered (Blender) frames, 640x480 grey + depth + poses"},
   };
   return v;
