@@ -441,8 +441,22 @@ TEST(VispLoader, PackageSequencesWhenInstalled) {
   cv::minMaxLoc(depth, &lo, &hi, nullptr, nullptr, depth > 0);
   EXPECT_GT(lo, 0.1);  // an SR300 at a tabletop castle: 0.18 to 0.82 m
   EXPECT_LT(hi, 1.0);
-  const cv::Mat grey = cv::imread(s.frames[0].image, cv::IMREAD_GRAYSCALE);
-  EXPECT_LT(depth_edge_distance(grey, depth), 3.5);  // aligned: about 2 px (identity: about 5)
+  // The alignment's choices against the alternatives, by the edge check on frame 10: the inverse of
+  // depth_M_color with the depth camera's distortion sits closest to the image's edges.
+  cv::Mat raw;
+  ASSERT_TRUE(read_visp_depth_bin(s.frames[10].gt_depth, &raw, &error)) << error;
+  const cv::Mat grey = cv::imread(s.frames[10].image, cv::IMREAD_GRAYSCALE);
+  auto edge_px = [&](const DepthAlignment& a) { return depth_edge_distance(grey, align_depth_to_color(raw, a)); };
+  const double chosen = edge_px(s.alignment);
+  EXPECT_LT(chosen, 3.0);  // 2.3 px measured
+  DepthAlignment other = s.alignment;
+  other.depth_model = InverseBrownConrady{};
+  EXPECT_LT(chosen + 0.5, edge_px(other));  // pinhole depth camera: 3.7 px
+  other = s.alignment;
+  other.color_from_depth = identity4();
+  EXPECT_LT(chosen + 1.0, edge_px(other));  // no extrinsic: 4.8 px
+  other.color_from_depth = inverse_rigid(s.alignment.color_from_depth);
+  EXPECT_LT(chosen + 1.0, edge_px(other));  // depth_M_color taken the other way: 6.7 px
 
   o.sequence = "castle-simu";
   ASSERT_TRUE(load_sequence(o, &s, &error)) << error;
