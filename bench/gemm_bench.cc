@@ -350,7 +350,7 @@ std::vector<Row> run_conv_section(const Options& o, pthreadpool_t pool) {
     std::vector<uint16_t> wh(wf.size());
     for (std::size_t i = 0; i < wf.size(); ++i) wh[i] = half_bits(wf[i]);
     const std::vector<float> bias = random_floats(cs.cout, 13, 0.1f);
-    std::vector<std::vector<float>> outs(8, std::vector<float>(out_n, 0.0f));
+    std::vector<std::vector<float>> outs(1 + 3 * o.families.size(), std::vector<float>(out_n, 0.0f));
     std::size_t next_out = 0;
     std::vector<Impl> impls;
     int peer = -1;
@@ -367,16 +367,35 @@ std::vector<Row> run_conv_section(const Options& o, pthreadpool_t pool) {
     peer = 0;
     impls.push_back({"xnnpack-pool", nullptr, [op, pool] { xnn_run_operator(op, pool); }, xo, {}, {}});
 #endif
+    // int8: weights per output channel, the input per tensor (the runtime quantises the input map
+    // in an op of its own before the convolution; only the convolution is timed here).
+    std::vector<int8_t> wq(wf.size());
+    std::vector<float> wscale(cs.cout);
+    const std::size_t taps = std::size_t(k) * k * cs.cin;
+    for (int co = 0; co < cs.cout; ++co) {
+      float amax = 0.0f;
+      for (std::size_t i = 0; i < taps; ++i) amax = std::max(amax, std::fabs(wf[co * taps + i]));
+      wscale[co] = amax > 0 ? amax / 127.0f : 1.0f;
+      for (std::size_t i = 0; i < taps; ++i) wq[co * taps + i] = static_cast<int8_t>(std::lrint(wf[co * taps + i] / wscale[co]));
+    }
+    const dvo::kernels::InputScale in_scale =
+        dvo::kernels::dynamic_input_scale(dvo::kernels::conv_input_absmax(in.data(), 0, in.size(), false));
+    std::vector<std::vector<int8_t>> in_q;
+    in_q.reserve(o.families.size());  // the items hold pointers into it
     std::vector<Buffer> packed;
     std::vector<std::unique_ptr<dvo::kernels::PackedConv>> pcs;
     std::vector<std::vector<Buffer>> scratch;
-    scratch.reserve(2 * o.families.size());  // the items hold pointers into it
+    scratch.reserve(3 * o.families.size());  // the items hold pointers into it
     for (Family f : o.families) {
-      for (WeightType t : {WeightType::kF32, WeightType::kF16}) {
+      for (WeightType t : {WeightType::kF32, WeightType::kF16, WeightType::kS8}) {
+        if (t == WeightType::kS8 && !dvo::kernels::family_has_conv(f, t)) continue;
         packed.push_back(alloc64(dvo::kernels::packed_conv_bytes(f, t, cs.cout, k, cs.cin)));
         pcs.push_back(std::make_unique<dvo::kernels::PackedConv>());
-        dvo::kernels::pack_conv(f, t, t == WeightType::kF16 ? static_cast<const void*>(wh.data()) : wf.data(),
-                                bias.data(), cs.cout, k, cs.cin, packed.back().get(), pcs.back().get());
+        const void* w = t == WeightType::kF16 ? static_cast<const void*>(wh.data())
+                        : t == WeightType::kS8 ? static_cast<const void*>(wq.data())
+                                               : static_cast<const void*>(wf.data());
+        dvo::kernels::pack_conv(f, t, w, t == WeightType::kS8 ? wscale.data() : nullptr, bias.data(), cs.cout, k,
+                                cs.cin, packed.back().get(), pcs.back().get());
         scratch.emplace_back();
         for (int i = 0; i < T; ++i) scratch.back().push_back(alloc64(dvo::kernels::conv_scratch_bytes(*pcs.back(), cs.w)));
         float* out = outs[next_out++].data();
@@ -391,7 +410,16 @@ std::vector<Row> run_conv_section(const Options& o, pthreadpool_t pool) {
         io.out_w = ow;
         io.stride = cs.stride;
         io.pad = pad;
-        impls.push_back({std::string(dvo::kernels::family_name(f)) + (t == WeightType::kF16 ? " f16" : " f32"),
+        if (t == WeightType::kS8) {
+          const int cpad = pcs.back()->in_c_pad;
+          in_q.emplace_back(std::size_t(cs.h) * cs.w * cpad);
+          dvo::kernels::quantize_conv_input(in.data(), 0, std::size_t(cs.h) * cs.w, cs.cin, cpad, in_scale.inv, false,
+                                            in_q.back().data());
+          io.in_q = in_q.back().data();
+          io.in_scale = in_scale.scale;
+        }
+        const char* type_name = t == WeightType::kF16 ? " f16" : t == WeightType::kS8 ? " s8" : " f32";
+        impls.push_back({std::string(dvo::kernels::family_name(f)) + type_name,
                          [pc, scr, io, oh, T](int i) {
                            dvo::kernels::conv2d_run(*pc, io, split_begin(oh, i, T), split_begin(oh, i + 1, T),
                                                     (*scr)[i].get());

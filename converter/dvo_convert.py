@@ -59,6 +59,9 @@ PRECISIONS = ("fp32", "fp16", "int8")
 POS_EMBED_BUFFERS = ("enc_pos_embed", "dec_pos_embed")
 STAGES = ("patch_embed", "encoder", "decoder", "linear_head", "dpt", "pose")
 # What an int8 stage stores its 3x3 convolutions as (the runtime has no int8 convolutions).
+# What int8 stages store the 3x3 convolutions as: int8 (per-channel weights, the input quantised
+# per tensor at run time), fp16 or fp32.
+INT8_CONV_CHOICES = ("int8", "fp16", "fp32")
 DEFAULT_INT8_CONVS = "fp16"
 # --precision int8 quantises the stages where int8 pays and the error budget allows; the others
 # default to fp16 (measured per stage on the bundled random models, docs/QUANTIZATION.md: the
@@ -513,7 +516,7 @@ def _stored_dtype(kind: str, precision: str, int8_convs: str) -> str:
         return "F16"
     if kind in ("linear", "patch", "conv1x1"):   # Linear layers to the runtime
         return "I8"
-    return "F16" if int8_convs == "fp16" else "F32"
+    return {"int8": "I8", "fp16": "F16"}.get(int8_convs, "F32")
 
 
 def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=None, layer_precision=None,
@@ -526,8 +529,8 @@ def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=No
     """
     if precision not in PRECISIONS:
         raise ConvertError(f"--precision {precision}: expected one of {', '.join(PRECISIONS)}")
-    if int8_convs not in ("fp16", "fp32"):
-        raise ConvertError(f"--int8-convs {int8_convs}: expected fp16 or fp32")
+    if int8_convs not in INT8_CONV_CHOICES:
+        raise ConvertError(f"--int8-convs {int8_convs}: expected one of {', '.join(INT8_CONV_CHOICES)}")
     stages = parse_stage_precision(stage_precision)
     layers = _parse_assignments(layer_precision, "--layer-precision")
     used = {k: False for k in layers}
@@ -690,8 +693,8 @@ def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[in
                                                  packing=pack, scale=scales, axis=0, input_scale=s_in))
         else:
             tensors.append(dvo_format.TensorData(k, q.reshape(a.shape), scale=scales, axis=0, input_scale=s_in))
-    if any(p[2] == "int8" and p[0] == "conv" for p in plan.values()):
-        notes.append(f"int8: 3x3 convolutions stored {int8_convs} (the runtime has no int8 convolutions)")
+    if any(p[2] == "int8" and p[0] == "conv" for p in plan.values()) and int8_convs != "int8":
+        notes.append(f"int8: 3x3 convolutions stored {int8_convs} (--int8-convs)")
     if pack != "reference":
         notes.append(f"--pack {pack}: int8/fp16 Linear weights pre-packed; fp32 weights and convolutions stay in "
                      f"the reference layout (packed by the runtime at load)")
@@ -789,7 +792,7 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"per-stage precision overrides; stages: {', '.join(STAGES)}")
     p.add_argument("--layer-precision", metavar="MODULE=P,...",
                    help="per-layer overrides by module name or name prefix, e.g. depth_head.head.4=fp32")
-    p.add_argument("--int8-convs", default=DEFAULT_INT8_CONVS, choices=("fp16", "fp32"),
+    p.add_argument("--int8-convs", default=DEFAULT_INT8_CONVS, choices=INT8_CONV_CHOICES,
                    help=f"what int8 stages store 3x3 convolutions as (default {DEFAULT_INT8_CONVS})")
     p.add_argument("--pack", default="reference", choices=dvo_packing.FAMILIES,
                    help="store int8/fp16 Linear weights in this kernel family's layout (default reference)")

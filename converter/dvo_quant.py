@@ -90,6 +90,8 @@ def _rows_of(kind: str, x, module):
         rows = cols.transpose(1, 2).reshape(-1, c * p * p)
         gh, gw = h // p, w // p
         return rows, lambda y: y.reshape(b, gh, gw, -1).permute(0, 3, 1, 2).contiguous()
+    if kind == "conv":  # a k x k convolution quantises its whole input map with one scale: one row per image
+        return x.reshape(x.shape[0], -1), None
     raise ValueError(kind)
 
 
@@ -119,6 +121,8 @@ def quantize_activations(x2d, static_scale: float):
 def emulate_int8(kind: str, module, x, q_w, s_w, static_scale: float):
     """The runtime's int8 layer on x: exact integer dot products (float64 holds them exactly)."""
     torch = _torch()
+    if kind == "conv":
+        return _emulate_int8_conv(module, x, q_w, s_w, static_scale)
     rows, back = _rows_of(kind, x, module)
     q, sa = quantize_activations(rows, static_scale)
     acc = q.to(torch.float64) @ q_w.to(torch.float64).t()
@@ -126,6 +130,19 @@ def emulate_int8(kind: str, module, x, q_w, s_w, static_scale: float):
     if module.bias is not None:
         y = y + module.bias.detach().to(torch.float32)[None, :]
     return back(y)
+
+
+def _emulate_int8_conv(module, x, q_w, s_w, static_scale: float):
+    """The runtime's int8 k x k convolution (linear.h, ConvIo): the input map quantised per tensor,
+    exact integer sums over the taps, float(acc) * (s_in * s_w) + bias."""
+    torch = _torch()
+    q, sa = quantize_activations(x.reshape(x.shape[0], -1), static_scale)
+    w = q_w.to(torch.float64).reshape(module.weight.shape)
+    acc = torch.nn.functional.conv2d(q.reshape(x.shape).to(torch.float64), w, None, module.stride, module.padding)
+    y = acc.to(torch.float32) * (sa[:, None, None, None] * s_w[None, :, None, None])
+    if module.bias is not None:
+        y = y + module.bias.detach().to(torch.float32)[None, :, None, None]
+    return y
 
 
 # ---- calibration and report ---------------------------------------------------------------
@@ -348,6 +365,9 @@ def _macs_per_stream(model, frames, cfg, names: Sequence[str], kinds: Mapping[st
 
     def hook(name):
         def h(mod, inp, out):
+            if kinds[name] == "conv":  # every output element: in_c x kh x kw multiply-adds
+                macs[name] += float(out.numel()) * mod.weight[0].numel()
+                return
             rows, _ = _rows_of(kinds[name], inp[0].detach(), mod)
             macs[name] += float(rows.shape[0]) * rows.shape[1] * mod.weight.shape[0]
         return h

@@ -45,8 +45,9 @@ struct LinearEntry {
   const LinearImpl* impl;
 };
 struct ConvEntry {
-  PanelLayout layout;
+  PanelLayout layout;  // over [out_c][kernel * kernel * in_c_pad]
   const ConvImpl* impl;
+  int channel_multiple = 1;  // in_c_pad = in_c rounded up to it (int8: the kernel's k group)
 };
 
 struct FamilyEntry {
@@ -80,13 +81,16 @@ const FamilyEntry kFamilies[kNumFamilies] = {
      {{kReferenceF32Layout, &kReferenceLinear[0]},
       {kReferenceF16Layout, &kReferenceLinear[1]},
       {kReferenceS8Layout, &kReferenceLinear[2]}},
-     {{kReferenceF32Layout, &kReferenceConvF32}, {kReferenceF16Layout, &kReferenceConvF16}, {}},
+     {{kReferenceF32Layout, &kReferenceConvF32}, {kReferenceF16Layout, &kReferenceConvF16},
+      {kReferenceS8Layout, &kReferenceConvS8}},
      reference_float_ops},
     {Family::kX86Avx2, "x86_avx2", 1, avx2_cpu,
      {{kX86Avx2F32Layout, DVO_X86_ONLY(kX86Avx2LinearF32)},
       {kX86Avx2F16Layout, DVO_X86_ONLY(kX86Avx2LinearF16)},
       {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2LinearS8)}},
-     {{kX86Avx2F32Layout, DVO_X86_ONLY(kX86Avx2ConvF32)}, {kX86Avx2F16Layout, DVO_X86_ONLY(kX86Avx2ConvF16)}, {}},
+     {{kX86Avx2F32Layout, DVO_X86_ONLY(kX86Avx2ConvF32)},
+      {kX86Avx2F16Layout, DVO_X86_ONLY(kX86Avx2ConvF16)},
+      {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2ConvS8), 4}},
      avx2_float_ops},
     {Family::kX86Vnni, "x86_vnni", 0, vnni_cpu,
      {{kX86VnniF32Layout, DVO_X86_ONLY(kX86VnniLinearF32)},
@@ -94,7 +98,8 @@ const FamilyEntry kFamilies[kNumFamilies] = {
       {kX86VnniS8Layout, DVO_X86_ONLY(kX86VnniLinearS8)}},
      {{kX86VnniConvF32Layout, DVO_X86_ONLY(kX86VnniConvF32)},
       {kX86VnniConvF16Layout, DVO_X86_ONLY(kX86VnniConvF16)},
-      {}},
+      // x86_avx2's int8 convolution (vpmaddubsw), which every x86_vnni CPU runs.
+      {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2ConvS8), 4}},
      vnni_float_ops},
     {Family::kArmNeon, "arm_neon", 3, neon_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
@@ -168,15 +173,18 @@ void resolve(const LinearImpl& impl, Family f, WeightType t, int n, int k, Packe
   r->scratch_bytes = impl.scratch_bytes;
 }
 
-void resolve(const ConvImpl& impl, Family f, WeightType t, int out_c, int kernel, int in_c, PackedConv* r) {
+void resolve(const ConvEntry& e, Family f, WeightType t, int out_c, int kernel, int in_c, PackedConv* r) {
   r->family = f;
   r->type = t;
   r->out_c = out_c;
   r->kernel = kernel;
   r->in_c = in_c;
-  r->run = impl.run;
-  r->scratch_bytes = impl.scratch_bytes;
+  r->in_c_pad = ceil_div(in_c, e.channel_multiple) * e.channel_multiple;
+  r->run = e.impl->run;
+  r->scratch_bytes = e.impl->scratch_bytes;
 }
+
+int padded_channels(const ConvEntry& e, int in_c) { return ceil_div(in_c, e.channel_multiple) * e.channel_multiple; }
 
 // The reference needs one row of scores per call.
 std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
@@ -184,8 +192,9 @@ std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::si
 }  // namespace
 
 namespace detail {
-const FloatOps kReferenceFloatOps = {"reference", ref::attention_f32, reference_attention_scratch_floats,
-                                     ref::layer_norm_f32, ref::gelu_f32, ref::pose_refine_rows};
+const FloatOps kReferenceFloatOps = {"reference",          ref::attention_f32,       reference_attention_scratch_floats,
+                                     ref::layer_norm_f32,  ref::gelu_f32,            ref::pose_refine_rows,
+                                     conv_input_absmax,    quantize_conv_input};
 std::size_t no_linear_scratch(const PackedLinear&, int) { return 0; }
 std::size_t no_conv_scratch(const PackedConv&, int) { return 0; }
 }  // namespace detail
@@ -280,24 +289,29 @@ void unpack_linear(Family f, WeightType t, const void* packed, int n, int k, voi
 }
 
 std::size_t packed_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c) {
-  return layout_bytes(conv_entry(conv_family(f, t), t).layout, out_c, kernel * kernel * in_c);
+  const ConvEntry& e = conv_entry(conv_family(f, t), t);
+  return layout_bytes(e.layout, out_c, kernel * kernel * padded_channels(e, in_c));
 }
 
-void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
-               void* out, PackedConv* result) {
+void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,
+               int kernel, int in_c, void* out, PackedConv* result) {
   f = conv_family(f, t);
   const ConvEntry& e = conv_entry(f, t);
-  layout_pack(e.layout, weights_ohwi, nullptr, out_c, kernel * kernel * in_c, out);
+  layout_pack_padded(e.layout, weights_ohwi, scales, out_c, kernel * kernel, in_c, padded_channels(e, in_c), out);
+  PackedLinear view;  // the layout's weights and side tables
+  layout_view(e.layout, out, out_c, kernel * kernel * padded_channels(e, in_c), &view);
   result->weights = out;
+  result->scales = view.scales;
   result->bias = bias;
-  resolve(*e.impl, f, t, out_c, kernel, in_c, result);
+  resolve(e, f, t, out_c, kernel, in_c, result);
 }
 
-void view_reference_conv(WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
-                         PackedConv* result) {
+void view_reference_conv(WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,
+                         int kernel, int in_c, PackedConv* result) {
   result->weights = weights_ohwi;
+  result->scales = t == WeightType::kS8 ? scales : nullptr;
   result->bias = bias;
-  resolve(*own_conv(Family::kReference, t), Family::kReference, t, out_c, kernel, in_c, result);
+  resolve(conv_entry(Family::kReference, t), Family::kReference, t, out_c, kernel, in_c, result);
 }
 
 }  // namespace dvo::kernels

@@ -39,16 +39,20 @@ Placement placement(const PanelLayout& l, int k) {
 
 bool row_major(const PanelLayout& l) { return l.nr == 1 && l.kb == 1; }
 
+// Source rows of `segments` runs of `seg` elements; run s, element c goes to packed column
+// s * seg_pad + c.
 template <typename T>
-void place(const PanelLayout& l, const T* src, int n, int k, T* dst) {
-  if (row_major(l)) {
+void place(const PanelLayout& l, const T* src, int n, int segments, int seg, int seg_pad, T* dst) {
+  const int k = segments * seg_pad;
+  if (row_major(l) && seg == seg_pad) {
     if (n > 0 && k > 0) std::memcpy(dst, src, std::size_t(n) * k * sizeof(T));
     return;
   }
   const Placement at = placement(l, k);
   for (int col = 0; col < n; ++col) {
-    const T* row = src + std::size_t(col) * k;
-    for (int i = 0; i < k; ++i) dst[at.at(col, i)] = row[i];
+    const T* row = src + std::size_t(col) * segments * seg;
+    for (int s = 0; s < segments; ++s)
+      for (int c = 0; c < seg; ++c) dst[at.at(col, s * seg_pad + c)] = row[std::size_t(s) * seg + c];
   }
 }
 
@@ -65,11 +69,11 @@ void gather(const PanelLayout& l, const T* packed, int n, int k, T* dst) {
   }
 }
 
-void place_any(const PanelLayout& l, const void* w, int n, int k, void* out) {
+void place_any(const PanelLayout& l, const void* w, int n, int segments, int seg, int seg_pad, void* out) {
   switch (l.elem_bytes) {
-    case 4: place(l, static_cast<const uint32_t*>(w), n, k, static_cast<uint32_t*>(out)); break;
-    case 2: place(l, static_cast<const uint16_t*>(w), n, k, static_cast<uint16_t*>(out)); break;
-    default: place(l, static_cast<const uint8_t*>(w), n, k, static_cast<uint8_t*>(out)); break;
+    case 4: place(l, static_cast<const uint32_t*>(w), n, segments, seg, seg_pad, static_cast<uint32_t*>(out)); break;
+    case 2: place(l, static_cast<const uint16_t*>(w), n, segments, seg, seg_pad, static_cast<uint16_t*>(out)); break;
+    default: place(l, static_cast<const uint8_t*>(w), n, segments, seg, seg_pad, static_cast<uint8_t*>(out)); break;
   }
 }
 
@@ -135,11 +139,18 @@ std::size_t layout_side_offset(const PanelLayout& l, int n, int k, Side side) {
 }
 
 void layout_pack(const PanelLayout& l, const void* w, const float* scales, int n, int k, void* out) {
+  layout_pack_padded(l, w, scales, n, 1, k, k, out);
+}
+
+void layout_pack_padded(const PanelLayout& l, const void* w, const float* scales, int n, int segments, int seg,
+                        int seg_pad, void* out) {
+  const int k = segments * seg_pad;
   uint8_t* base = static_cast<uint8_t*>(out);
   std::memset(base, 0, layout_bytes(l, n, k));
-  place_any(l, w, n, k, base);
+  place_any(l, w, n, segments, seg, seg_pad, base);
+  // The side tables read the source rows: its padding would add only zeros.
   for (Side s : l.sides)
-    if (s != Side::kNone) write_side(s, w, scales, n, k, base + layout_side_offset(l, n, k, s));
+    if (s != Side::kNone) write_side(s, w, scales, n, segments * seg, base + layout_side_offset(l, n, k, s));
 }
 
 void layout_unpack(const PanelLayout& l, const void* packed, int n, int k, void* w, float* scales) {

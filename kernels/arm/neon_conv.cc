@@ -116,6 +116,8 @@ struct NeonConvKernel {
       for (int j = 0; j < 4; ++j) {
         float32x4_t x = vaddq_f32(acc[r][j], bias[j]);
         if (t.res0) x = vaddq_f32(x, vld1q_f32(res + 4 * j));
+        // torch.relu: v < 0 ? 0 : v (NaN and -0 pass).
+        if (g.relu) x = vreinterpretq_f32_u32(vbicq_u32(vreinterpretq_u32_f32(x), vcltq_f32(x, vdupq_n_f32(0.0f))));
         vst1q_f32(v + 4 * j, x);
       }
       std::memcpy(o, v, nc * sizeof(float));

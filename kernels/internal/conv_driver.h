@@ -12,8 +12,8 @@
 // across rows (stride s * in_w * in_c).
 // Loops, outer to inner: groups of output rows (~kGroupPixels pixels; their input rows stay in
 // L2) -> panels (a panel's kernel^2 * in_c x PS weights stay in L2 for the whole group) -> pixel
-// tiles -> taps -> input channels. Epilogue per element: v = acc + bias; v += residual; the
-// reference's order.
+// tiles -> taps -> input channels. Epilogue per element: v = acc + bias; v += residual;
+// v = max(v, 0) when relu; the reference's order (int8: v = float(acc) * (in_scale * scale) first).
 //
 // Determinism: one output element is always the FMA chain over its valid taps in (ky, kx) order
 // and the input channels in order, from +0, then the epilogue: independent of the tile, the row
@@ -22,36 +22,58 @@
 // Kernel is the including file's micro-kernel, a struct in its anonymous namespace (so every
 // instantiation has internal linkage and that file's ISA flags):
 //   static constexpr int kNr, kMr, kGroupPixels;
-//   template <int MR, int PS, typename WT> static void tile(const Tile&, const Geometry&, const WT* w0);
+//   template <int MR, int PS, typename WT> static void tile(const TileOf<In>&, const Geometry&, const WT* w0);
 //     MR pixels x kNr channels; w0 at the tile's first valid tap of the panel slice.
+// Float weights (WT float or half bits) read the float input map; int8 weights read the quantised
+// one (ConvIo::in_q), In = int8_t. Either way a pixel holds w.in_c_pad channels.
 #pragma once
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
+#include <type_traits>
 
 #include "dvo/kernels/linear.h"
 
 namespace dvo::kernels::detail::conv {
 
 // The geometry of one tile: MR pixels, pixel r's first valid tap (ky0, kx0) input at in0 + r * pix_in.
-struct Tile {
-  const float* in0;
+template <typename In>
+struct TileOf {
+  const In* in0;
   std::ptrdiff_t pix_in;
   int ky_n, kx_n;
   float* out0;  // pixel 0, channel 0 of the panel slice
   const float* res0;
   std::ptrdiff_t pix_out;
 };
+using Tile = TileOf<float>;
+using TileS8 = TileOf<int8_t>;
 
 struct Geometry {
   std::ptrdiff_t row_in;  // in_w * in_c
-  int in_c, kernel;
-  const float* bias;  // at the slice's first channel, or null
-  int ncols;          // 1..kNr valid channels
+  int in_c, kernel;       // in_c: channels per input pixel (the padded count for int8)
+  const float* bias;      // at the slice's first channel, or null
+  int ncols;              // 1..kNr valid channels
+  bool relu;              // max(v, 0) last
+  const float* scales;    // int8: the slice's weight scales
+  float in_scale;         // int8: the input map's scale
+  bool in_nonneg;         // int8: every input q >= 0
 };
 
+// The input map a weight type reads.
+template <typename WT>
+using InputOf = std::conditional_t<std::is_same_v<WT, int8_t>, int8_t, float>;
+template <typename WT>
+static const InputOf<WT>* input_map(const ConvIo& io) {
+  if constexpr (std::is_same_v<WT, int8_t>)
+    return io.in_q;
+  else
+    return io.in;
+}
+
 template <class Kernel, int PS, typename WT, int MR = Kernel::kMr>
-inline void tile_of_pixels(int n, const Tile& t, const Geometry& g, const WT* w0) {
+inline void tile_of_pixels(int n, const TileOf<InputOf<WT>>& t, const Geometry& g, const WT* w0) {
   if constexpr (MR > 0) {
     if (n == MR)
       Kernel::template tile<MR, PS>(t, g, w0);
@@ -62,7 +84,7 @@ inline void tile_of_pixels(int n, const Tile& t, const Geometry& g, const WT* w0
 
 // A run of n pixels with the same valid taps, split into tiles of balanced size <= kMr.
 template <class Kernel, int PS, typename WT>
-inline void segment(int n, Tile t, std::ptrdiff_t pix_in_step, const Geometry& g, const WT* w0) {
+inline void segment(int n, TileOf<InputOf<WT>> t, std::ptrdiff_t pix_in_step, const Geometry& g, const WT* w0) {
   const int tiles = (n + Kernel::kMr - 1) / Kernel::kMr;
   for (int i = 0, done = 0; i < tiles; ++i) {
     const int cnt = (n - done) / (tiles - i);  // balanced: sizes differ by at most one
@@ -81,11 +103,14 @@ static inline void valid_taps(int o, int stride, int pad, int kernel, int in_siz
   *last = std::max(*first, std::min(kernel, in_size - i));
 }
 
-// Output rows [oy_begin, oy_end) for panel width PS and weight type WT (float or half bits).
+// Output rows [oy_begin, oy_end) for panel width PS and weight type WT (float, half bits or int8).
 template <class Kernel, int PS, typename WT>
 void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
   static_assert(PS % Kernel::kNr == 0, "a panel is a whole number of tile slices");
-  const int k = w.kernel, s = io.stride, pad = io.pad, cin = w.in_c, cout = w.out_c;
+  using In = InputOf<WT>;
+  using TileT = TileOf<In>;
+  const In* in_map = input_map<WT>(io);
+  const int k = w.kernel, s = io.stride, pad = io.pad, cin = w.in_c_pad, cout = w.out_c;
   if (oy_end <= oy_begin || io.out_w <= 0 || cout <= 0) return;
   const WT* packed = static_cast<const WT*>(w.weights);
   const std::size_t panel_elems = std::size_t(k) * k * cin * PS;
@@ -94,7 +119,7 @@ void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
   const int span = io.in_w + pad - k;
   const int ox_hi = std::max(ox_lo, std::min(io.out_w, span >= 0 ? span / s + 1 : 0));
   auto in_at = [&](int oy, int ox, int ky0, int kx0) {
-    return io.in + (std::ptrdiff_t(oy * s - pad + ky0) * io.in_w + (ox * s - pad + kx0)) * cin;
+    return in_map + (std::ptrdiff_t(oy * s - pad + ky0) * io.in_w + (ox * s - pad + kx0)) * cin;
   };
   const std::ptrdiff_t pix_out_row = std::ptrdiff_t(cout);             // next pixel along a row
   const std::ptrdiff_t pix_out_col = std::ptrdiff_t(io.out_w) * cout;  // next pixel down a column
@@ -107,7 +132,8 @@ void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
         if (c0 >= cout) break;
         const WT* wp = packed + p * panel_elems + h * Kernel::kNr;
         const Geometry geo{std::ptrdiff_t(io.in_w) * cin, cin, k, w.bias ? w.bias + c0 : nullptr,
-                           std::min(Kernel::kNr, cout - c0)};
+                           std::min(Kernel::kNr, cout - c0), io.relu, w.scales ? w.scales + c0 : nullptr,
+                           io.in_scale, io.in_nonneg};
         auto out_at = [&](int oy, int ox) { return io.out + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0; };
         auto res_at = [&](int oy, int ox) {
           return io.residual ? io.residual + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0 : nullptr;
@@ -116,8 +142,8 @@ void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
         for (int oy = g0; oy < g1 && ox_hi > ox_lo; ++oy) {
           int ky0, ky1;
           valid_taps(oy, s, pad, k, io.in_h, &ky0, &ky1);
-          const Tile t{in_at(oy, ox_lo, ky0, 0), std::ptrdiff_t(s) * cin, ky1 - ky0, k, out_at(oy, ox_lo),
-                       res_at(oy, ox_lo), pix_out_row};
+          const TileT t{in_at(oy, ox_lo, ky0, 0), std::ptrdiff_t(s) * cin, ky1 - ky0, k, out_at(oy, ox_lo),
+                        res_at(oy, ox_lo), pix_out_row};
           segment<Kernel, PS>(ox_hi - ox_lo, t, t.pix_in, geo, wp + std::ptrdiff_t(ky0) * k * cin * PS);
         }
         // Border columns: runs of rows with the same valid ky, pixels down the column.
@@ -136,8 +162,8 @@ void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
               if (a != ky0 || b != ky1) break;
             }
             const std::ptrdiff_t step = std::ptrdiff_t(s) * io.in_w * cin;
-            const Tile t{in_at(oy, ox, ky0, kx0), step, ky1 - ky0, kx1 - kx0, out_at(oy, ox), res_at(oy, ox),
-                         pix_out_col};
+            const TileT t{in_at(oy, ox, ky0, kx0), step, ky1 - ky0, kx1 - kx0, out_at(oy, ox), res_at(oy, ox),
+                          pix_out_col};
             segment<Kernel, PS>(run, t, step, geo, wp + (std::ptrdiff_t(ky0) * k + kx0) * cin * PS);
             oy += run;
           }

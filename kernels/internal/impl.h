@@ -26,9 +26,9 @@ std::size_t no_conv_scratch(const PackedConv&, int);
 // The tables, by family (the defining file in brackets). Referenced only from dispatch.cc's family
 // table, and only in builds for the architecture that has them.
 extern const LinearImpl kReferenceLinear[kNumWeightTypes];  // [reference/linear_ref.cc]
-extern const ConvImpl kReferenceConvF32, kReferenceConvF16;
+extern const ConvImpl kReferenceConvF32, kReferenceConvF16, kReferenceConvS8;
 extern const LinearImpl kX86Avx2LinearF32, kX86Avx2LinearF16, kX86Avx2LinearS8;  // [x86/avx2_*.cc]
-extern const ConvImpl kX86Avx2ConvF32, kX86Avx2ConvF16;
+extern const ConvImpl kX86Avx2ConvF32, kX86Avx2ConvF16, kX86Avx2ConvS8;
 extern const LinearImpl kX86VnniLinearF32, kX86VnniLinearF16, kX86VnniLinearS8;  // [x86/vnni_*.cc]
 extern const ConvImpl kX86VnniConvF32, kX86VnniConvF16;
 extern const LinearImpl kArmNeonLinearF32, kArmNeonLinearF16, kArmNeonLinearS8;  // [arm/neon_*.cc]
@@ -44,6 +44,11 @@ extern const FloatOps kArmNeonFloatOps;    // [arm/neon_float_ops.cc]
 void x86_avx2_layer_norm(const float* x, int ldx, const float* gamma, const float* beta, float eps, float* y,
                          int ldy, int dim, int row_begin, int row_end);
 void x86_avx2_gelu(float* x, std::size_t n);
+// The int8 convolution input's max and quantisation (AVX2), shared by both x86 tables
+// (kernels/x86/avx2_s8.cc).
+float x86_avx2_input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu);
+void x86_avx2_quantize_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                             bool relu, int8_t* q);
 // The AVX2 pose refinement rows, shared by both x86 tables (kernels/x86/avx2_pose_refine.cc).
 void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);
 void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);  // arm/neon_pose_refine.cc

@@ -44,6 +44,11 @@ std::size_t layout_side_offset(const PanelLayout& l, int n, int k, Side side);
 // Packs row-major W [n][k] (elements of elem_bytes) and, for kScales, `scales` [n] into `out`
 // (layout_bytes long): every byte is written, padding zero.
 void layout_pack(const PanelLayout& l, const void* w, const float* scales, int n, int k, void* out);
+// layout_pack of a source whose rows are `segments` runs of `seg` elements, each padded with zeros
+// to `seg_pad` in the packed matrix (a convolution's taps, their input channels padded to the
+// kernel's channel group): the packed matrix is [n][segments * seg_pad].
+void layout_pack_padded(const PanelLayout& l, const void* w, const float* scales, int n, int segments, int seg,
+                        int seg_pad, void* out);
 // The inverse: W [n][k] into `w`, and the scales [n] into `scales` when both exist.
 void layout_unpack(const PanelLayout& l, const void* packed, int n, int k, void* w, float* scales);
 // Points weights, scales, col_sums and weight_max_half of `r` into packed bytes.

@@ -11,6 +11,7 @@
 // ((oy-ky)/s, (ox-kx)/s) when both divisions are exact and in range; each tap is a dot product of
 // length Cin of in[iy][ix][:] with w[ky][kx][co][:]. Taps are visited in increasing (ky, kx).
 #include <algorithm>
+#include <cmath>
 
 #include "common.h"
 #include "dvo/kernels/reference.h"
@@ -64,6 +65,7 @@ inline void conv_block(const Conv2dArgs& g, const ConvGeom& geo, int oy, int ox0
       float v = d.result(r, c);
       if (g.bias) v = g.bias[co0 + c] + v;
       if (g.residual) v += g.residual[o + c];
+      if (g.relu && v < 0.0f) v = 0.0f;  // torch.relu: NaN and -0 pass
       g.out[o + c] = v;
     }
   }

@@ -2,6 +2,7 @@
 // blocks of output channels, int8 weights with the shared per-row activation quantisation and
 // exact int32 accumulation. These define the results every SIMD family must reproduce.
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 
 #include "dvo/kernels/reference.h"
@@ -93,6 +94,7 @@ void conv_f32_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_en
   a.pad = io.pad;
   a.out = io.out;
   a.residual = io.residual;
+  a.relu = io.relu;
   ref::conv2d_nhwc_f32(a, oy_begin, oy_end);
 }
 
@@ -123,7 +125,41 @@ void conv_f16_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_en
           }
         }
         const std::size_t o = (std::size_t(oy) * io.out_w + ox) * w.out_c + co;
-        io.out[o] = io.residual ? acc + io.residual[o] : acc;
+        float v = io.residual ? acc + io.residual[o] : acc;
+        if (io.relu && v < 0.0f) v = 0.0f;  // torch.relu: NaN and -0 pass
+        io.out[o] = v;
+      }
+    }
+  }
+}
+
+// int8: OHWI q [out_c][kernel][kernel][in_c] with per-channel scales, on the quantised input map
+// (in_c_pad = in_c for this family); the exact int32 sum over the valid taps, then the float
+// expression of linear.h's ConvIo.
+void conv_s8_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
+  const int8_t* q = static_cast<const int8_t*>(w.weights);
+  const int k = w.kernel, cin = w.in_c_pad;
+  for (int oy = oy_begin; oy < oy_end; ++oy) {
+    for (int ox = 0; ox < io.out_w; ++ox) {
+      for (int co = 0; co < w.out_c; ++co) {
+        int32_t acc = 0;
+        for (int ky = 0; ky < k; ++ky) {
+          const int iy = oy * io.stride + ky - io.pad;
+          if (iy < 0 || iy >= io.in_h) continue;
+          for (int kx = 0; kx < k; ++kx) {
+            const int ix = ox * io.stride + kx - io.pad;
+            if (ix < 0 || ix >= io.in_w) continue;
+            const int8_t* x = io.in_q + (std::size_t(iy) * io.in_w + ix) * cin;
+            const int8_t* wt = q + ((std::size_t(co) * k + ky) * k + kx) * w.in_c;
+            for (int ci = 0; ci < w.in_c; ++ci) acc += int32_t(x[ci]) * int32_t(wt[ci]);
+          }
+        }
+        const std::size_t o = (std::size_t(oy) * io.out_w + ox) * w.out_c + co;
+        float v = static_cast<float>(acc) * (io.in_scale * w.scales[co]);
+        if (w.bias) v += w.bias[co];
+        if (io.residual) v += io.residual[o];
+        if (io.relu && v < 0.0f) v = 0.0f;  // torch.relu: NaN and -0 pass
+        io.out[o] = v;
       }
     }
   }
@@ -135,5 +171,6 @@ extern const LinearImpl kReferenceLinear[kNumWeightTypes] = {
     {no_linear_scratch, f32_run}, {f16_scratch, f16_run}, {s8_scratch, s8_run}};
 extern const ConvImpl kReferenceConvF32{no_conv_scratch, conv_f32_run};
 extern const ConvImpl kReferenceConvF16{conv_f16_scratch, conv_f16_run};
+extern const ConvImpl kReferenceConvS8{no_conv_scratch, conv_s8_run};
 
 }  // namespace dvo::kernels::detail

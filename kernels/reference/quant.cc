@@ -25,6 +25,42 @@ float quantize_row_s8(const float* a, int k, float static_scale, int8_t* q) {
   return scale;
 }
 
+}  // namespace dvo::kernels::detail
+
+namespace dvo::kernels {
+
+float conv_input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu) {
+  float amax = 0.0f;
+  for (std::size_t i = begin; i < end; ++i) amax = std::fmax(amax, relu ? std::fmax(in[i], 0.0f) : std::fabs(in[i]));
+  return amax;
+}
+
+InputScale dynamic_input_scale(float amax) {
+  InputScale s;
+  if (amax > 0.0f) {
+    s.scale = amax / 127.0f;
+    s.inv = 127.0f / amax;
+  }
+  return s;
+}
+
+void quantize_conv_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                         bool relu, int8_t* q) {
+  for (std::size_t p = begin; p < end; ++p) {
+    const float* x = in + p * std::size_t(in_c);
+    int8_t* o = q + p * std::size_t(in_c_pad);
+    for (int c = 0; c < in_c; ++c) {
+      const float v = relu ? std::fmax(x[c], 0.0f) : x[c];
+      o[c] = static_cast<int8_t>(std::fmin(127.0f, std::fmax(-127.0f, std::nearbyint(v * inv))));
+    }
+    for (int c = in_c; c < in_c_pad; ++c) o[c] = 0;
+  }
+}
+
+}  // namespace dvo::kernels
+
+namespace dvo::kernels::detail {
+
 float half_to_float(uint16_t h) {
   const uint32_t sign = uint32_t(h & 0x8000u) << 16;
   const uint32_t exp = (h >> 10) & 0x1Fu;

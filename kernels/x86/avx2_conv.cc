@@ -11,6 +11,8 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
+#include <type_traits>
 
 #include "internal/conv_driver.h"
 #include "internal/impl.h"
@@ -25,10 +27,14 @@ namespace {
 
 using conv::Geometry;
 using conv::Tile;
+using conv::TileS8;
 
 inline __m256i tail_mask(int n) {  // lanes [0, n) set, n in [0, 8]
   return _mm256_cmpgt_epi32(_mm256_set1_epi32(n), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
 }
+
+// torch.relu: v < 0 ? 0 : v (NaN and -0 pass).
+inline __m256 relu8(__m256 v) { return _mm256_andnot_ps(_mm256_cmp_ps(v, _mm256_setzero_ps(), _CMP_LT_OQ), v); }
 
 inline __m256 load8(const float* p) { return _mm256_load_ps(p); }
 inline __m256 load8(const uint16_t* p) { return _mm256_cvtph_ps(_mm_load_si128(reinterpret_cast<const __m128i*>(p))); }
@@ -80,6 +86,10 @@ struct Avx2ConvKernel {
         v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
         v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
       }
+      if (g.relu) {
+        v0 = relu8(v0);
+        v1 = relu8(v1);
+      }
       _mm256_maskstore_ps(o, m0, v0);
       _mm256_maskstore_ps(o + 8, m1, v1);
     }
@@ -88,8 +98,102 @@ struct Avx2ConvKernel {
 static_assert(Avx2ConvKernel::kNr == kX86Avx2F32Layout.nr && Avx2ConvKernel::kNr == kX86Avx2F16Layout.nr,
               "the tile is one panel of the layout");
 
+// int8 (kX86Avx2S8Layout over the taps, input channels padded to 4: one 4-byte group of a pixel
+// against 16 channels x 4 is 64 bytes of weights, two ymm): vpmaddubsw + vpmaddwd, exact int32
+// sums as the int8 Linear (avx2_s8.cc). A signed input uses the sign trick |a| * (sign(a) w);
+// an input known to be >= 0 (a ReLU'd map) goes straight into vpmaddubsw as u8 (q <= 127, so a
+// pair sum is at most 2 * 127 * 127 and never saturates). Epilogue: the reference's float
+// expression float(acc) * (in_scale * scale) + bias + residual, relu, one IEEE operation at a time.
+// Up to 4 pixels x 16 channels: 8 ymm accumulators.
+struct Avx2ConvS8Kernel {
+  static constexpr int kNr = 16;
+  static constexpr int kMr = 4;
+  static constexpr int kGroupPixels = 168;
+
+  template <int MR, int PS, typename WT>
+  static void tile(const TileS8& t, const Geometry& g, const WT* __restrict w0) {
+    static_assert(std::is_same_v<WT, int8_t>, "int8 weights");
+    if (g.in_nonneg)
+      dots<MR, PS, false>(t, g, w0);
+    else
+      dots<MR, PS, true>(t, g, w0);
+  }
+
+  template <int MR, int PS, bool kSigned>
+  static void dots(const TileS8& t, const Geometry& g, const int8_t* __restrict w0) {
+    static_assert(PS == kNr, "one panel per tile");
+    __m256i c0[MR], c1[MR];
+#pragma GCC unroll 8
+    for (int r = 0; r < MR; ++r) c0[r] = c1[r] = _mm256_setzero_si256();
+    const __m256i ones = _mm256_set1_epi16(1);
+    const int groups = g.in_c / 4;
+    for (int ky = 0; ky < t.ky_n; ++ky) {
+      for (int kx = 0; kx < t.kx_n; ++kx) {
+        const int8_t* ar[MR];
+#pragma GCC unroll 8
+        for (int r = 0; r < MR; ++r) ar[r] = t.in0 + r * t.pix_in + ky * g.row_in + std::ptrdiff_t(kx) * g.in_c;
+        const int8_t* b = w0 + (std::ptrdiff_t(ky) * g.kernel + kx) * g.in_c * PS;
+        for (int gi = 0; gi < groups; ++gi) {
+          const __m256i b0 = _mm256_load_si256(reinterpret_cast<const __m256i*>(b + std::ptrdiff_t(gi) * 64));
+          const __m256i b1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(b + std::ptrdiff_t(gi) * 64 + 32));
+#pragma GCC unroll 8
+          for (int r = 0; r < MR; ++r) {
+            int32_t a4;
+            std::memcpy(&a4, ar[r] + 4 * gi, 4);
+            const __m256i av = _mm256_set1_epi32(a4);
+            __m256i p0, p1;
+            if constexpr (kSigned) {
+              const __m256i aa = _mm256_abs_epi8(av);
+              p0 = _mm256_maddubs_epi16(aa, _mm256_sign_epi8(b0, av));
+              p1 = _mm256_maddubs_epi16(aa, _mm256_sign_epi8(b1, av));
+            } else {
+              p0 = _mm256_maddubs_epi16(av, b0);
+              p1 = _mm256_maddubs_epi16(av, b1);
+            }
+            c0[r] = _mm256_add_epi32(c0[r], _mm256_madd_epi16(p0, ones));
+            c1[r] = _mm256_add_epi32(c1[r], _mm256_madd_epi16(p1, ones));
+          }
+        }
+      }
+    }
+    const __m256i m0 = tail_mask(std::min(g.ncols, 8));
+    const __m256i m1 = tail_mask(std::max(g.ncols - 8, 0));
+    const __m256 sa = _mm256_set1_ps(g.in_scale);
+    const __m256 s0 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales, m0));
+    const __m256 s1 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales + 8, m1));
+    const __m256 bias0 = g.bias ? _mm256_maskload_ps(g.bias, m0) : _mm256_setzero_ps();
+    const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
+#pragma GCC unroll 8
+    for (int r = 0; r < MR; ++r) {
+      float* o = t.out0 + r * t.pix_out;
+      __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
+      __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
+      if (g.bias) {
+        v0 = _mm256_add_ps(v0, bias0);
+        v1 = _mm256_add_ps(v1, bias1);
+      }
+      if (t.res0) {
+        const float* q = t.res0 + r * t.pix_out;
+        v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
+        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
+      }
+      if (g.relu) {
+        v0 = relu8(v0);
+        v1 = relu8(v1);
+      }
+      _mm256_maskstore_ps(o, m0, v0);
+      _mm256_maskstore_ps(o + 8, m1, v1);
+    }
+  }
+};
+static_assert(Avx2ConvS8Kernel::kNr == kX86Avx2S8Layout.nr && kX86Avx2S8Layout.kb == 4,
+              "a tile is one panel of 4-byte channel groups");
+
 void run_f32(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
   conv::run<Avx2ConvKernel, 16, float>(w, io, oy_begin, oy_end);
+}
+void run_s8(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
+  conv::run<Avx2ConvS8Kernel, 16, int8_t>(w, io, oy_begin, oy_end);
 }
 void run_f16(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
   conv::run<Avx2ConvKernel, 16, uint16_t>(w, io, oy_begin, oy_end);
@@ -110,5 +214,6 @@ void x86_avx2_conv_run(const PackedConv& w, int panel_width, const ConvIo& io, i
 
 extern const ConvImpl kX86Avx2ConvF32{no_conv_scratch, run_f32};
 extern const ConvImpl kX86Avx2ConvF16{no_conv_scratch, run_f16};
+extern const ConvImpl kX86Avx2ConvS8{no_conv_scratch, run_s8};
 
 }  // namespace dvo::kernels::detail

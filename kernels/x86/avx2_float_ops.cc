@@ -242,7 +242,8 @@ void x86_avx2_gelu(float* x, std::size_t n) {
   }
 }
 
-extern const FloatOps kX86Avx2FloatOps = {"x86_avx2", attention, attention_scratch_floats, x86_avx2_layer_norm,
-                                          x86_avx2_gelu, x86_avx2_pose_refine_rows};
+extern const FloatOps kX86Avx2FloatOps = {"x86_avx2",          attention,     attention_scratch_floats,
+                                          x86_avx2_layer_norm, x86_avx2_gelu, x86_avx2_pose_refine_rows,
+                                          x86_avx2_input_absmax, x86_avx2_quantize_input};
 
 }  // namespace dvo::kernels::detail

@@ -101,6 +101,51 @@ float x86_quantize_row_avx2(const float* a, int k, float static_scale, uint8_t x
 // Bytes per quantised activation row in scratch: whole k-groups, 64-byte rows.
 std::size_t x86_s8_act_stride(int k) { return align64(std::size_t(kgroups(k)) * 4); }
 
+// ---- the input of an int8 convolution (linear.h, quantize_conv_input) -----------------------------
+// The reference's operations lane for lane: max(|x|, m) (relu: max(x, 0) first; the max returns its
+// second operand for NaN, as std::fmax ignores NaN), then x * inv, round half to even, clamp.
+float x86_avx2_input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu) {
+  const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF)), zero = _mm256_setzero_ps();
+  __m256 m0 = zero, m1 = zero;
+  std::size_t i = begin;
+  for (; i + 16 <= end; i += 16) {
+    __m256 a = _mm256_loadu_ps(in + i), b = _mm256_loadu_ps(in + i + 8);
+    a = relu ? _mm256_max_ps(a, zero) : _mm256_and_ps(a, abs_mask);
+    b = relu ? _mm256_max_ps(b, zero) : _mm256_and_ps(b, abs_mask);
+    m0 = _mm256_max_ps(a, m0);
+    m1 = _mm256_max_ps(b, m1);
+  }
+  alignas(32) float lanes[8];
+  _mm256_store_ps(lanes, _mm256_max_ps(m0, m1));
+  float amax = 0.0f;
+  for (float v : lanes) amax = std::fmax(amax, v);
+  for (; i < end; ++i) amax = std::fmax(amax, relu ? std::fmax(in[i], 0.0f) : std::fabs(in[i]));
+  return amax;
+}
+
+void x86_avx2_quantize_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                             bool relu, int8_t* q) {
+  const __m256 vinv = _mm256_set1_ps(inv), lo = _mm256_set1_ps(-127.0f), hi = _mm256_set1_ps(127.0f);
+  const __m256 zero = _mm256_setzero_ps();
+  for (std::size_t p = begin; p < end; ++p) {
+    const float* x = in + p * std::size_t(in_c);
+    uint8_t* o = reinterpret_cast<uint8_t*>(q + p * std::size_t(in_c_pad));
+    int c = 0;
+    for (; c + 8 <= in_c; c += 8) {
+      __m256 v = _mm256_loadu_ps(x + c);
+      if (relu) v = _mm256_max_ps(v, zero);
+      __m256 r = _mm256_round_ps(_mm256_mul_ps(v, vinv), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+      r = _mm256_min_ps(_mm256_max_ps(r, lo), hi);  // NaN -> -127, as fmin(127, fmax(-127, NaN))
+      store_bytes8(o + c, r, 0);
+    }
+    for (; c < in_c; ++c) {
+      const float v = relu ? std::fmax(x[c], 0.0f) : x[c];
+      o[c] = static_cast<uint8_t>(static_cast<int8_t>(std::fmin(127.0f, std::fmax(-127.0f, std::nearbyint(v * inv)))));
+    }
+    if (in_c_pad > in_c) std::memset(o + in_c, 0, std::size_t(in_c_pad - in_c));
+  }
+}
+
 namespace {
 
 // ---- shared epilogue (AVX2) ----------------------------------------------------------------------

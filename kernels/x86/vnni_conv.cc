@@ -29,6 +29,11 @@ using conv::Tile;
 
 inline __mmask16 tail_mask(int n) { return n >= 16 ? __mmask16(0xffff) : __mmask16((1u << n) - 1); }  // n in [0, 16]
 
+// torch.relu: v < 0 ? 0 : v (NaN and -0 pass).
+inline __m512 relu16(__m512 v) {
+  return _mm512_maskz_mov_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_NLT_UQ), v);
+}
+
 inline __m512 load16(const float* p) { return _mm512_load_ps(p); }
 inline __m512 load16(const uint16_t* p) {
   return _mm512_cvtph_ps(_mm256_load_si256(reinterpret_cast<const __m256i*>(p)));
@@ -80,6 +85,10 @@ struct VnniConvKernel {
         const float* q = t.res0 + r * t.pix_out;
         v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, q));
         v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, q + 16));
+      }
+      if (g.relu) {
+        v0 = relu16(v0);
+        v1 = relu16(v1);
       }
       _mm512_mask_storeu_ps(o, m0, v0);
       _mm512_mask_storeu_ps(o + 16, m1, v1);

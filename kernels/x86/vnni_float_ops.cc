@@ -145,7 +145,8 @@ void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n
 
 }  // namespace
 
-extern const FloatOps kX86VnniFloatOps = {"x86_vnni", attention, attention_scratch_floats, x86_avx2_layer_norm,
-                                          x86_avx2_gelu, x86_avx2_pose_refine_rows};
+extern const FloatOps kX86VnniFloatOps = {"x86_vnni",          attention,     attention_scratch_floats,
+                                          x86_avx2_layer_norm, x86_avx2_gelu, x86_avx2_pose_refine_rows,
+                                          x86_avx2_input_absmax, x86_avx2_quantize_input};
 
 }  // namespace dvo::kernels::detail

@@ -65,13 +65,17 @@ class Binder {
     const float* b = bias ? f32(prefix + ".bias", {out_c}) : nullptr;
     if (!t || status_ != DVO_OK) return c;
     WeightType type;
-    if (!weight_type(prefix, t, /*allow_int8=*/false, &type) || !plain_layout(prefix, t)) return c;
+    if (!weight_type(prefix, t, /*allow_int8=*/true, &type) || !plain_layout(prefix, t)) return c;
+    // int8: per-output-channel scales; the input map is quantised per tensor, with the file's
+    // calibrated scale or, when it has none, the map's own max |x| per frame.
+    const float* scales = type == WeightType::kS8 ? int8_scales(prefix, t, out_c, &c.input_scale) : nullptr;
+    if (status_ != DVO_OK) return c;
     if (family_ == Family::kReference) {
-      kernels::view_reference_conv(type, t->data, b, out_c, kernel, in_c, &c.packed);  // zero copy
+      kernels::view_reference_conv(type, t->data, scales, b, out_c, kernel, in_c, &c.packed);  // zero copy
     } else {
       void* dst = allocate(kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
       if (!dst) return c;
-      kernels::pack_conv(family_, type, t->data, b, out_c, kernel, in_c, dst, &c.packed);
+      kernels::pack_conv(family_, type, t->data, scales, b, out_c, kernel, in_c, dst, &c.packed);
       ++storage_->layers;
     }
     note_scratch(kernels::conv_scratch_bytes(c.packed, hp_.img_width));

@@ -25,9 +25,10 @@ struct NormW {
   int dim = 0;
 };
 
-struct ConvW {  // k x k convolution, OHWI (fp32 or fp16 in the file)
+struct ConvW {  // k x k convolution, OHWI (fp32, fp16 or int8 with per-channel scales in the file)
   kernels::PackedConv packed;
   int out_c = 0, kernel = 0, in_c = 0;
+  float input_scale = 0;  // int8: the calibrated scale of the input map; 0: per frame (dynamic)
 };
 
 struct ConvTransposeW {  // [kh][kw][Cout][Cin], fp32 (tiny: never quantised)

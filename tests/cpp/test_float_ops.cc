@@ -19,6 +19,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <cstdio>
 #include <cstring>
 #include <random>
@@ -202,6 +203,34 @@ TEST_P(FloatOpsTest, LayerNormBitIdentical) {
       ops().layer_norm(inplace.data(), ld, g, b, 1e-6f, inplace.data(), ld, dim, 0, rows);
       for (int r = 0; r < rows; ++r)
         for (int j = 0; j < dim; ++j) ASSERT_EQ(inplace[std::size_t(r) * ld + j], want[std::size_t(r) * ld + j]);
+    }
+  }
+}
+
+// The int8 convolution's input: the max and the integers equal the reference's, on odd channel
+// counts, NaN, infinities, -0 and values on rounding ties, signed and ReLU'd.
+TEST_P(FloatOpsTest, ConvInputQuantisationBitIdentical) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  std::mt19937 rng(9);
+  for (int in_c : {1, 3, 8, 13, 16, 33}) {
+    const int pixels = 23, in_c_pad = (in_c + 15) / 16 * 16;
+    std::vector<float> x = random_vec(std::size_t(pixels) * in_c, rng, -4.0f, 3.0f);
+    x[0] = std::nanf("");
+    x[x.size() / 2] = -0.0f;
+    x[x.size() / 3] = std::numeric_limits<float>::infinity();
+    for (std::size_t i = 5; i < x.size(); i += 11) x[i] = std::round(x[i] * 2.0f) * 0.5f;  // ties at inv = 1
+    for (bool relu : {false, true}) {
+      for (std::size_t end : {std::size_t(0), std::size_t(7), std::size_t(16), x.size()})
+        ASSERT_EQ(ref.input_absmax(x.data(), 1, std::max<std::size_t>(end, 1), relu),
+                  ops().input_absmax(x.data(), 1, std::max<std::size_t>(end, 1), relu))
+            << "in_c " << in_c << " end " << end << " relu " << relu;
+      for (float inv : {1.0f, 127.0f / 3.9f, 0.5f}) {
+        std::vector<int8_t> want(std::size_t(pixels) * in_c_pad, 99), got(want.size(), 98);
+        ref.quantize_input(x.data(), 0, pixels, in_c, in_c_pad, inv, relu, want.data());
+        ops().quantize_input(x.data(), 0, 9, in_c, in_c_pad, inv, relu, got.data());
+        ops().quantize_input(x.data(), 9, pixels, in_c, in_c_pad, inv, relu, got.data());
+        ASSERT_EQ(want, got) << "in_c " << in_c << " inv " << inv << " relu " << relu;
+      }
     }
   }
 }

@@ -658,7 +658,7 @@ PackedC pack_conv(Family f, WeightType t, const ConvData& d) {
   const std::size_t bytes = dk::packed_conv_bytes(f, t, c.out_c, c.kernel, c.in_c);
   p.mem = std::make_unique<Aligned>(bytes);
   const void* w = t == WeightType::kF16 ? static_cast<const void*>(d.wh.data()) : d.wf.data();
-  dk::pack_conv(f, t, w, c.bias ? d.bias.data() : nullptr, c.out_c, c.kernel, c.in_c, p.mem->get(), &p.w);
+  dk::pack_conv(f, t, w, nullptr, c.bias ? d.bias.data() : nullptr, c.out_c, c.kernel, c.in_c, p.mem->get(), &p.w);
   EXPECT_TRUE(p.mem->guard_intact()) << family_label(f) << ": pack_conv wrote past packed_conv_bytes";
   return p;
 }

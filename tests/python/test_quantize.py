@@ -374,6 +374,39 @@ def test_int8_within_budget(model, family):
                            f"{(bad + 1).tolist()}: {d['translation_dir_deg'][bad]}")
 
 
+# The DPT head in int8 too (its 3x3 convolutions: per-channel weights, the input map quantised per
+# tensor at run time): the trained model's recipe with --stage-precision dpt=int8 --int8-convs int8.
+TRAINED_INT8_DPT = dict(TRAINED_INT8, stage_precision="dpt=int8", int8_convs="int8")
+
+
+@pytest.fixture(scope="module")
+def trained_int8_dpt(tmp_path_factory):
+    from conftest import require_file
+    from dvo_convert import convert
+    require_file(dvo_ctypes.LIBRARY, "the shared runtime library")
+    folder = str(tmp_path_factory.mktemp("int8_dpt"))
+    paths = {"fp32": os.path.join(folder, "fp32.dvo"), "int8": os.path.join(folder, "int8_dpt.dvo")}
+    convert(TRAINED_CHECKPOINT, paths["fp32"])
+    convert(TRAINED_CHECKPOINT, paths["int8"], **TRAINED_INT8_DPT)
+    lib, frames = dvo_ctypes.load(), sample_frames()
+    return {"paths": paths, "runs": {(p, f): run_stream(lib, paths[p], f, frames) for p in paths for f in RUN_FAMILIES}}
+
+
+@pytest.mark.parametrize("family", RUN_FAMILIES)
+def test_int8_dpt_convolutions_within_budget(trained_int8_dpt, family):
+    f = dvo_format.read_dvo(trained_int8_dpt["paths"]["int8"])
+    convs = [t for t in f.meta["table"] if t["name"].startswith("depth_head.scratch.") and t["name"].endswith("conv1.weight")]
+    assert convs and all(t["dtype"] == "I8" for t in convs), "the residual units' convolutions are int8"
+    runs = trained_int8_dpt["runs"]
+    d = differences(runs[("int8", family)]["results"], runs[("fp32", family)]["results"])
+    tag = f"int8 (DPT too) vs fp32, crocodvo-small-trained, {runs[('int8', family)]['info']['kernels']}"
+    print("\n" + describe(tag, d))
+    assert d["absrel"].max() > 0
+    assert d["absrel"].max() <= INT8_DEPTH_ABSREL, tag
+    assert d["rotation_deg"].max() <= INT8_ROTATION_DEG, tag
+    assert d["translation_dir_deg"].max() <= INT8_TRANSLATION_DIR_DEG, tag
+
+
 @pytest.mark.parametrize("family", RUN_FAMILIES)
 def test_fp16_within_budget(model, family):
     ref = model["runs"][("fp32", family)]["results"]

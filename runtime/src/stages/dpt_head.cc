@@ -8,16 +8,28 @@ namespace {
 
 using ops::Map;
 
-// relu -> conv1 -> relu -> conv2, plus the unit's input. Returns the output map (the relu copy's
-// buffer, free again once conv1 has read it).
+bool is_int8(const ConvW& c) { return c.packed.type == kernels::WeightType::kS8; }
+
+// relu -> conv1 -> relu -> conv2, plus the unit's input. The ReLU after conv1 is its epilogue's;
+// an int8 conv1 also reads relu(x) itself (folded into its input's quantisation), a float one
+// needs a ReLU'd copy. Returns the output map.
 Map residual_unit(ExecContext& ctx, const ResidualUnitW& u, const Map& x) {
-  const Map act = ops::new_map(ctx, x.h, x.w, x.c, "dpt.rcu.act");
   const Map mid = ops::new_map(ctx, x.h, x.w, x.c, "dpt.rcu.mid");
-  ops::relu_copy(ctx, x, act);
-  ops::conv2d(ctx, u.conv1, act, mid, 1, 1);
-  ops::relu(ctx, ops::as_mat(mid));
-  ops::conv2d(ctx, u.conv2, mid, act, 1, 1, &x);
-  return act;
+  const Map out = ops::new_map(ctx, x.h, x.w, x.c, "dpt.rcu.out");
+  ops::ConvFusion first;
+  first.relu_out = true;
+  if (is_int8(u.conv1)) {
+    first.relu_in = true;
+    ops::conv2d(ctx, u.conv1, x, mid, 1, 1, nullptr, first);
+  } else {
+    ops::relu_copy(ctx, x, out);  // out's buffer as the ReLU'd copy until conv2 writes it
+    ops::conv2d(ctx, u.conv1, out, mid, 1, 1, nullptr, first);
+  }
+  // mid is ReLU'd: an int8 conv2 quantises it as a non-negative map (relu_in is then exact).
+  ops::ConvFusion second;
+  second.relu_in = is_int8(u.conv2);
+  ops::conv2d(ctx, u.conv2, mid, out, 1, 1, &x, second);
+  return out;
 }
 
 // out = out_conv(up2x(unit2(path + unit1(skip)))) cropped to out_h x out_w (skip optional).
@@ -79,8 +91,9 @@ void dpt_depth_head(ExecContext& ctx, const Model& m, const Hooks& hooks, Buffer
   const Map h1 = ops::new_map(ctx, 2 * path.h, 2 * path.w, h0.c, "dpt.head1");
   ops::resize_bilinear(ctx, h0, h1, /*align_corners=*/true);
   const Map h2 = ops::new_map(ctx, h1.h, h1.w, w.head2.out_c, "dpt.head2");
-  ops::conv2d(ctx, w.head2, h1, h2, 1, 1);
-  ops::relu(ctx, ops::as_mat(h2));
+  ops::ConvFusion relu_after;
+  relu_after.relu_out = true;
+  ops::conv2d(ctx, w.head2, h1, h2, 1, 1, nullptr, relu_after);
   const Map logits = ops::new_map(ctx, h2.h, h2.w, 1, "dpt.logits");
   ops::conv1x1_window(ctx, w.head4, h2, logits);
   ctx.op({logits.buf, depth}, [&] {

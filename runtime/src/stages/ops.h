@@ -186,12 +186,41 @@ inline void attention(ExecContext& ctx, const Mat& q, const Mat& kmat, const Mat
   });
 }
 
+// What a convolution fuses around its kernel (all exact: the same bits as the separate ops).
+struct ConvFusion {
+  bool relu_in = false;   // the kernel reads relu(in): int8 layers fold it into the input's
+                          // quantisation; float layers need the input already ReLU'd (the caller's)
+  bool relu_out = false;  // relu(v) last in the epilogue
+};
+
+// The threads' partial maxima of an int8 convolution's input map (one reduction per layer).
+constexpr int kMaxPoolThreads = 64;
+
+// max |x| (of relu(x) with relu) over a whole map, split over the threads.
+inline float map_absmax(const ExecContext& ctx, const Map& m, const float* x, bool relu) {
+  ThreadPool& pool = ctx.pool();
+  const auto absmax = ctx.float_ops().input_absmax;
+  float partial[kMaxPoolThreads] = {};
+  const std::size_t n = m.floats(), threads = std::size_t(pool.size());
+  pool.parallel_for(pool.size(), 1, [&](int b, int e, int) {
+    for (int t = b; t < e; ++t) partial[t] = absmax(x, n * t / threads, n * (t + 1) / threads, relu);
+  });
+  float amax = 0.0f;
+  for (std::size_t t = 0; t < threads; ++t) amax = std::fmax(amax, partial[t]);
+  return amax;
+}
+
 // NHWC k x k convolution through the layer's kernel family; residual (same shape as out) is
-// added when given.
+// added when given. An int8 layer (kS8) first quantises its input per tensor into a scratch map
+// of in_c_pad channels (linear.h, quantize_conv_input): max |x| over the map, then the integers,
+// both split over the threads, then the convolution, in one op.
 inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out, int stride, int pad,
-                   const Map* residual = nullptr) {
+                   const Map* residual = nullptr, ConvFusion fuse = {}) {
   const Buffer res = residual ? residual->buf : in.buf;
-  ctx.op({in.buf, out.buf, res}, [&] {
+  const bool int8 = c.packed.type == kernels::WeightType::kS8;
+  const std::size_t pixels = std::size_t(in.h) * in.w;
+  const Buffer q = int8 ? ctx.scratch((pixels * c.packed.in_c_pad + 3) / 4, "conv.input_q") : in.buf;
+  ctx.op({in.buf, out.buf, res, q}, [&] {
     kernels::ConvIo io;
     io.in = ctx.f32(in.buf);
     io.in_h = in.h;
@@ -202,7 +231,21 @@ inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& o
     io.stride = stride;
     io.pad = pad;
     io.residual = residual ? ctx.f32(residual->buf) : nullptr;
-    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int t) {
+    io.relu = fuse.relu_out;
+    ThreadPool& pool = ctx.pool();
+    if (int8) {
+      const kernels::InputScale s = c.input_scale > 0 ? kernels::InputScale{c.input_scale, 1.0f / c.input_scale}
+                                                      : kernels::dynamic_input_scale(map_absmax(ctx, in, io.in, fuse.relu_in));
+      int8_t* qmap = ctx.as<int8_t>(q);
+      const auto quantize = ctx.float_ops().quantize_input;
+      pool.parallel_for(in.h, 1, [&](int b, int e, int) {
+        quantize(io.in, std::size_t(b) * in.w, std::size_t(e) * in.w, in.c, c.packed.in_c_pad, s.inv, fuse.relu_in, qmap);
+      });
+      io.in_q = qmap;
+      io.in_scale = s.scale;
+      io.in_nonneg = fuse.relu_in;
+    }
+    pool.parallel_for(out.h, 1, [&](int b, int e, int t) {
       kernels::conv2d_run(c.packed, io, b, e, ctx.kernel_scratch(t));
     });
   });

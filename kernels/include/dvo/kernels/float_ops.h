@@ -8,6 +8,7 @@
 //   attention   float scores and softmax in another summation order, exp by a polynomial
 //               (<= 2 ulp): |out - ref| <= 2e-5 * max |v| for unit-scale q and k
 //   gelu        erf by Abramowitz-Stegun 7.1.26 (|error| <= 1.5e-7): |y - ref| <= 1e-6 * max(1, |x|)
+//   input_absmax, quantize_input  bit-identical
 //   pose_refine_rows  each pixel's terms bit-identical, a row's sums in another order (lane sums):
 //               the valid count exact, the cost within 1e-12 relative, H_ij within
 //               1e-12 sqrt(H_ii H_jj) and g_i within 1e-12 sqrt(2 cost H_ii)
@@ -34,6 +35,11 @@ struct FloatOps {
   void (*gelu)(float* x, std::size_t n);
   // As ref::pose_refine_rows.
   void (*pose_refine_rows)(const ref::PoseRefineArgs& args, int y_begin, int y_end);
+  // As conv_input_absmax and quantize_conv_input (linear.h): the input of an int8 convolution;
+  // bit-identical to them.
+  float (*input_absmax)(const float* in, std::size_t begin, std::size_t end, bool relu);
+  void (*quantize_input)(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                         bool relu, int8_t* q);
 };
 
 // The family's table; the reference table for a family without its own (or not in this build).

@@ -121,6 +121,11 @@ inline void linear_run(const PackedLinear& w, const float* a, int lda, float* c,
 }
 
 // ---- 3x3 / strided convolutions of the DPT head (NHWC, OHWI weights) ----------------------------
+// out[oy][ox][co] = relu?(sum_taps in . w[co] (+ bias[co]) (+ residual[oy][ox][co])).
+// kF32 / kF16 layers read `in`. kS8 layers read the input quantised per tensor, `in_q` =
+// q [in_h][in_w][in_c_pad] with real = in_scale * q (quantize_conv_input), and compute
+//   v = float(acc) * (in_scale * scales[co]); v += bias[co]; v += residual; relu
+// with acc the exact int32 sum over the valid taps: every family gives the same bits.
 struct ConvIo {
   const float* in = nullptr;
   int in_h = 0, in_w = 0;
@@ -128,6 +133,10 @@ struct ConvIo {
   int out_h = 0, out_w = 0;
   int stride = 1, pad = 0;
   const float* residual = nullptr;  // [out_h][out_w][out_c], added when not null
+  bool relu = false;                // v < 0 ? 0 : v after the residual (torch.relu: NaN and -0 pass)
+  const int8_t* in_q = nullptr;     // kS8 only
+  float in_scale = 0.0f;
+  bool in_nonneg = false;           // kS8: every q >= 0 (a ReLU'd input): kernels may skip sign handling
 };
 
 struct PackedConv;
@@ -136,20 +145,39 @@ using ConvScratchFn = std::size_t (*)(const PackedConv& w, int in_w);
 
 struct PackedConv {
   Family family = Family::kReference;
-  WeightType type = WeightType::kF32;  // kF32 or kF16
+  WeightType type = WeightType::kF32;
   int out_c = 0, kernel = 0, in_c = 0;
+  int in_c_pad = 0;                // channels per pixel of the packed taps (and of ConvIo::in_q)
   const void* weights = nullptr;
   const float* bias = nullptr;
+  const float* scales = nullptr;   // [out_c], kS8 only
   ConvRunFn run = nullptr;
   ConvScratchFn scratch_bytes = nullptr;
 };
 
 std::size_t packed_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c);
-void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
-               void* out, PackedConv* result);
-// Points `result` at the file's OHWI weights of a reference-layout convolution (zero copy).
-void view_reference_conv(WeightType t, const void* weights_ohwi, const float* bias, int out_c, int kernel, int in_c,
-                         PackedConv* result);
+// weights_ohwi: float, half bits or int8 (kS8: with `scales` [out_c], symmetric per channel).
+void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,
+               int kernel, int in_c, void* out, PackedConv* result);
+// Points `result` at the file's OHWI weights (and kS8 scales) of a reference-layout convolution
+// (zero copy).
+void view_reference_conv(WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,
+                         int kernel, int in_c, PackedConv* result);
+
+// The input of a kS8 convolution, quantised per tensor with the int8 Linear's rule
+// (quantize_row_s8 over the whole map): dynamic, scale = amax / 127 and q = clamp(nearbyint(x * inv),
+// -127, 127) with inv = 127 / amax (both 1 when amax is 0); or a static (calibrated) scale s,
+// inv = 1 / s. With `relu`, x is max(x, 0) first (the ReLU of a residual unit fused into the
+// read), and every q >= 0. Channels [in_c, in_c_pad) are zero.
+struct InputScale {
+  float scale = 1.0f, inv = 1.0f;
+};
+InputScale dynamic_input_scale(float amax);
+// The max of |x| (of max(x, 0) with relu) over elements [begin, end), for a parallel reduction.
+float conv_input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu);
+// Pixels [begin, end) of in [pixels][in_c] into q [pixels][in_c_pad].
+void quantize_conv_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                         bool relu, int8_t* q);
 inline std::size_t conv_scratch_bytes(const PackedConv& w, int in_w) { return w.scratch_bytes(w, in_w); }
 
 // Output rows [oy_begin, oy_end), same semantics as reference conv2d_nhwc_f32.

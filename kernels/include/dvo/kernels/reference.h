@@ -108,6 +108,7 @@ struct Conv2dArgs {
   int kernel = 1, stride = 1, pad = 0;
   float* out = nullptr;         // [out_h][out_w][out_c]
   const float* residual = nullptr;
+  bool relu = false;            // out = v < 0 ? 0 : v (torch.relu), v = acc + bias + residual
 };
 int conv2d_out_size(int in, int kernel, int stride, int pad);
 void conv2d_nhwc_f32(const Conv2dArgs& args, int oy_begin, int oy_end);
