@@ -18,7 +18,8 @@
 # (only the first N frames of each sequence: the tests' quick run; not with --update-docs).
 #
 # Time: 869 frames x 5 runs; about 2.5 minutes on the 2-core development machine with the build
-# up to date (measured 2026-12-22: 152 s with the machine shared, load average about 3).
+# up to date (measured 2026-12-22 with the machine shared by other builds: 130 s at a load average
+# of 5.6, 153 s at 7).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -111,7 +112,7 @@ fi
 
 # The report: every table from the runs' JSON.
 /usr/bin/python3 - "$out" <<'EOF'
-import glob, json, math, os, sys
+import glob, json, math, os, sys, textwrap
 
 out = sys.argv[1]
 meta = json.load(open(os.path.join(out, "meta.json")))
@@ -286,7 +287,9 @@ md.append("**Time per frame** (`push_frame`, 160x128, 2 threads, the mean over t
           "machine is shared, so only a rough figure).\n")
 md.append(table(["model", "frames", "ms/frame"], rows))
 
-text = "\n".join(md)
+# Prose wrapped at 100 columns (docs/ style); tables as they are.
+text = "\n".join(m if m.startswith("|") else textwrap.fill(m.strip(), 100, break_on_hyphens=False) + "\n"
+                 for m in md)
 open(os.path.join(out, "report.md"), "w").write("# Real cameras (ViSP): the bundled model\n\n" + text)
 open(os.path.join(out, "tables.md"), "w").write(text)
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
@@ -304,8 +307,19 @@ if begin not in text or end not in text:
 head, rest = text.split(begin, 1)
 open(doc, "w").write(head + begin + "\n" + tables + rest[rest.index(end):])
 EOF
-  check="$out/plots/castel.align_000020.png"  # the alignment check the section shows
-  if [ -f "$check" ]; then cp "$check" docs/img/eval_real_castel_align.png; fi
+  check="$out/plots/castel.align_000020.png"  # the alignment check the section shows, at half size
+  if [ -f "$check" ]; then
+    /usr/bin/python3 - "$check" docs/img/eval_real_castel_align.png <<'EOF'
+import sys
+import numpy as np
+sys.path.insert(0, "models")
+from crocodvo import pngio
+img = pngio.read_png(sys.argv[1]).astype(np.float32)
+h, w = img.shape[0] // 2 * 2, img.shape[1] // 2 * 2
+half = img[:h, :w].reshape(h // 2, 2, w // 2, 2, -1).mean(axis=(1, 3))
+pngio.write_png(sys.argv[2], np.round(half).astype(np.uint8), filter_type="adaptive")
+EOF
+  fi
   echo "eval_real: updated docs/EVALUATION.md"
 fi
 echo "eval_real: $out/report.md, $out/summary.json"
