@@ -17,6 +17,13 @@ include(${DVO_ROOT}/tests/cpp/quant_tests.cmake)
 # mid-stream, shared models on threads.
 dvo_add_test(test_reliability SOURCES test_reliability.cc test_util.cc LABELS reliability)
 
+# Faults injected (docs/RELIABILITY.md, "Faults injected"): every allocation of open and create
+# failed in turn, a model file truncated or replaced after open, a worker thread that cannot start
+# (pthread_create interposed: thread_faults.cc).
+dvo_add_test(test_faults ALLOC_FAULTS SOURCES test_faults.cc thread_faults.cc test_util.cc
+  LABELS faults TIMEOUT 900)
+target_link_libraries(test_faults PRIVATE ${CMAKE_DL_LIBS})
+
 # The soak (label "soak"): a short stream in the default suite; scripts/ci_sanitizers.sh runs the
 # binary for 10,000 frames (DVO_SOAK_FRAMES in the environment of a direct run sets the count).
 set(DVO_SOAK_FRAMES 300 CACHE STRING "Frames of the soak test when ctest runs it")

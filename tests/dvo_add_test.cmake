@@ -5,6 +5,7 @@
 #   dvo_add_test(<binary>
 #     SOURCES <file>...          under tests/cpp/ (relative names) or absolute paths
 #     [ALLOC_COUNTER]            count heap allocations (tests/cpp/alloc_counter.h): see below
+#     [ALLOC_FAULTS]             ALLOC_COUNTER, and make allocations fail on request: see below
 #     [KERNEL_INTERNALS]         the kernels' private headers too (kernels/: internal/impl.h, ...)
 #     [COMPILE_OPTIONS <opt>...] after -Wall -Wextra
 #     [TEST_PREFIX <prefix>]     before every ctest name (kernels., families., quant.)
@@ -21,6 +22,11 @@
 # (tests/cpp/alloc_counter.cc). Sanitizer builds (DVO_ALLOC_COUNTER=OFF, scripts/ci_sanitizers.sh)
 # must not fight the sanitizer's allocator: they count through its allocator hooks instead
 # (tests/cpp/alloc_counter_sanitizer.cc).
+#
+# ALLOC_FAULTS: injected allocation failures and live-block counts (alloc_counter.h). Plain builds
+# have them in alloc_counter.cc; sanitizer builds add tests/cpp/alloc_faults_sanitizer.cc, which
+# under ASan replaces malloc and operator new over ASan's own (so only binaries that ask for it
+# give up ASan's new/malloc mismatch check) and under TSan reports them unavailable.
 find_package(GTest REQUIRED)
 include(GoogleTest)
 find_package(Threads REQUIRED)
@@ -30,16 +36,19 @@ if(NOT DVO_ALLOC_COUNTER AND NOT DVO_SANITIZE)
 endif()
 
 function(dvo_add_test name)
-  cmake_parse_arguments(PARSE_ARGV 1 ARG "ALLOC_COUNTER;KERNEL_INTERNALS" "TEST_PREFIX;LABELS;ENVIRONMENT;TIMEOUT"
+  cmake_parse_arguments(PARSE_ARGV 1 ARG "ALLOC_COUNTER;ALLOC_FAULTS;KERNEL_INTERNALS" "TEST_PREFIX;LABELS;ENVIRONMENT;TIMEOUT"
                         "SOURCES;COMPILE_OPTIONS")
   if(ARG_UNPARSED_ARGUMENTS OR NOT ARG_SOURCES)
     message(FATAL_ERROR "dvo_add_test(${name}): SOURCES needed; unknown arguments: ${ARG_UNPARSED_ARGUMENTS}")
   endif()
-  if(ARG_ALLOC_COUNTER)
+  if(ARG_ALLOC_COUNTER OR ARG_ALLOC_FAULTS)
     if(DVO_ALLOC_COUNTER)
       list(APPEND ARG_SOURCES alloc_counter.cc)
     else()
       list(APPEND ARG_SOURCES alloc_counter_sanitizer.cc)
+      if(ARG_ALLOC_FAULTS)
+        list(APPEND ARG_SOURCES alloc_faults_sanitizer.cc)
+      endif()
     endif()
   endif()
   list(TRANSFORM ARG_SOURCES PREPEND ${DVO_ROOT}/tests/cpp/ REGEX "^[^/]")

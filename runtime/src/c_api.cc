@@ -1,6 +1,7 @@
 // The C boundary: handles wrap the C++ objects; nothing throws across it (allocation failures at
-// open/create are caught and reported as DVO_ERROR_OUT_OF_MEMORY).
+// open/create are caught and reported as DVO_ERROR_OUT_OF_MEMORY, with what was built freed).
 #include <cstring>
+#include <memory>
 #include <new>
 
 #include "dvo/dvo.h"
@@ -24,15 +25,10 @@ void copy_string(char* dst, std::size_t cap, const std::string& src) {
   dst[n] = '\0';
 }
 
-// DVO_CORE_NO_EXCEPTIONS builds (-fno-exceptions -fno-rtti, docs/DEPLOYMENT.md) have no try/catch:
-// a failed allocation at open/create then ends in std::terminate (abort) instead of
-// DVO_ERROR_OUT_OF_MEMORY. The frame path allocates nothing, so it behaves the same either way.
-#if defined(__cpp_exceptions) || defined(__EXCEPTIONS)
-#define DVO_HAS_EXCEPTIONS 1
-#else
-#define DVO_HAS_EXCEPTIONS 0
-#endif
-
+// The last line of defence at the boundary: nothing throws across it. Open and create guard each of
+// their allocating steps themselves (catch_alloc_failure, errors.h), so their messages name what
+// could not be allocated; this catches what is left. DVO_CORE_NO_EXCEPTIONS builds have no
+// try/catch (errors.h): there a failed allocation at open/create aborts.
 template <typename F>
 dvo_status guarded(F&& f) {
 #if DVO_HAS_EXCEPTIONS
@@ -48,6 +44,21 @@ dvo_status guarded(F&& f) {
 #endif
 }
 
+// Opens a model into a new handle; on failure everything built so far is freed (the handle owns
+// the mapping, the tensor index and the packed weights).
+template <typename Open>
+dvo_status open_model(dvo_model** out_model, Open&& open) {
+  return guarded([&] {
+    std::unique_ptr<dvo_model> m;
+    DVO_RETURN_IF_ERROR(dvo::catch_alloc_failure("the model handle", [&] {
+      m = std::make_unique<dvo_model>();
+      return DVO_OK;
+    }));
+    DVO_RETURN_IF_ERROR(open(m->impl));
+    *out_model = m.release();
+    return DVO_OK;
+  });
+}
 
 }  // namespace
 
@@ -96,16 +107,7 @@ dvo_status dvo_model_open_file_ex(const char* path, const dvo_model_options* opt
   if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
   *out_model = nullptr;
   if (!path) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "path is null");
-  return guarded([&] {
-    auto* m = new dvo_model;
-    const dvo_status s = m->impl.open_file(path, o);
-    if (s != DVO_OK) {
-      delete m;
-      return s;
-    }
-    *out_model = m;
-    return DVO_OK;
-  });
+  return open_model(out_model, [&](dvo::Model& m) { return m.open_file(path, o); });
 }
 
 dvo_status dvo_model_open_memory_ex(const void* data, size_t size, const dvo_model_options* options,
@@ -113,16 +115,7 @@ dvo_status dvo_model_open_memory_ex(const void* data, size_t size, const dvo_mod
   const dvo_model_options o = options ? *options : dvo_model_default_options();
   if (!out_model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_model is null");
   *out_model = nullptr;
-  return guarded([&] {
-    auto* m = new dvo_model;
-    const dvo_status s = m->impl.open_memory(data, size, o);
-    if (s != DVO_OK) {
-      delete m;
-      return s;
-    }
-    *out_model = m;
-    return DVO_OK;
-  });
+  return open_model(out_model, [&](dvo::Model& m) { return m.open_memory(data, size, o); });
 }
 
 void dvo_model_close(dvo_model* model) { delete model; }
@@ -202,13 +195,14 @@ dvo_status dvo_session_create(const dvo_model* model, const dvo_session_options*
   if (!model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model is null");
   const dvo_session_options o = options ? *options : dvo_session_default_options();
   return guarded([&] {
-    auto* s = new dvo_session;
-    const dvo_status st = s->impl.init(model->impl, o);
-    if (st != DVO_OK) {
-      delete s;
-      return st;
-    }
-    *out_session = s;
+    // On failure the handle's destructor joins the workers already started and frees the arena.
+    std::unique_ptr<dvo_session> s;
+    DVO_RETURN_IF_ERROR(dvo::catch_alloc_failure("the session handle", [&] {
+      s = std::make_unique<dvo_session>();
+      return DVO_OK;
+    }));
+    DVO_RETURN_IF_ERROR(s->impl.init(model->impl, o));
+    *out_session = s.release();
     return DVO_OK;
   });
 }

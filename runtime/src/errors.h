@@ -3,9 +3,20 @@
 #pragma once
 
 #include <cstring>
+#include <new>
 #include <type_traits>
 
 #include "dvo/dvo.h"
+
+// Builds with exceptions (the default) turn std::bad_alloc thrown by the standard containers at
+// model open and session create into DVO_ERROR_OUT_OF_MEMORY. DVO_CORE_NO_EXCEPTIONS builds
+// (-fno-exceptions, docs/DEPLOYMENT.md) have no try/catch: there a failed allocation at open or
+// create ends in std::terminate (abort). The frame path allocates nothing, so it is the same in both.
+#if defined(__cpp_exceptions) || defined(__EXCEPTIONS)
+#define DVO_HAS_EXCEPTIONS 1
+#else
+#define DVO_HAS_EXCEPTIONS 0
+#endif
 
 namespace dvo {
 
@@ -27,6 +38,24 @@ int raw_enum_value(const E& e) {
   std::underlying_type_t<E> v;
   std::memcpy(&v, &e, sizeof(v));
   return static_cast<int>(v);
+}
+
+// Runs `f` (returning a dvo_status); a std::bad_alloc thrown inside it is returned as
+// DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate <what>". Whatever `f` built is freed by
+// its owners' destructors as the exception unwinds (RAII), so the caller gets a status and no leak.
+// Nested guards name the innermost thing: a guard inside a guarded call wins.
+template <typename F>
+dvo_status catch_alloc_failure(const char* what, F&& f) {
+#if DVO_HAS_EXCEPTIONS
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    return fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate %s", what);
+  }
+#else
+  (void)what;
+  return f();
+#endif
 }
 
 }  // namespace dvo

@@ -49,8 +49,11 @@ void MemoryPlan::finalize() {
   std::vector<std::size_t> order;
   for (std::size_t i = 0; i < entries_.size(); ++i)
     if (!entries_[i].persistent && entries_[i].first >= 0) order.push_back(i);
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-    return entries_[a].bytes > entries_[b].bytes;
+  // Largest first, ties in declaration order. std::sort with the index as tie-break, not
+  // std::stable_sort: that one allocates a temporary buffer and quietly sorts without it when the
+  // allocation fails, and session creation reports every failed allocation (OUT_OF_MEMORY).
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return entries_[a].bytes != entries_[b].bytes ? entries_[a].bytes > entries_[b].bytes : a < b;
   });
 
   std::vector<std::size_t> placed;

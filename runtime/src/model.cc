@@ -66,10 +66,17 @@ dvo_status Model::choose_family(const dvo_model_options& options) {
 dvo_status Model::finish_open() {
   const fb::Model* root = file_.root();
   DVO_RETURN_IF_ERROR(read_hparams(root->hparams(), &hp_));
-  DVO_RETURN_IF_ERROR(bind_weights(file_, hp_, family_, &w_, &packed_));
-  name_ = root->name() ? root->name()->str() : "";
-  variant_ = root->variant() ? root->variant()->str() : "";
-  return DVO_OK;
+  // The binder's tensor names and layer tables, and the packed weights' block list, are standard
+  // containers: an allocation failure there throws, and is returned as OUT_OF_MEMORY (the blocks
+  // already packed are owned by packed_ and freed with the model).
+  DVO_RETURN_IF_ERROR(catch_alloc_failure("the weight bindings (tensor names, layer tables)", [&] {
+    return bind_weights(file_, hp_, family_, &w_, &packed_);
+  }));
+  return catch_alloc_failure("the model's name and variant", [&] {
+    name_ = root->name() ? root->name()->str() : "";
+    variant_ = root->variant() ? root->variant()->str() : "";
+    return DVO_OK;
+  });
 }
 
 bool Model::depth_uses_decoder() const {

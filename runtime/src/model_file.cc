@@ -259,19 +259,23 @@ dvo_status ModelFile::verify_metadata() {
 }
 
 dvo_status ModelFile::index_tensors() {
-  const auto* list = root_->tensors();
-  tensors_.clear();
-  tensors_.reserve(list->size());
-  by_name_.clear();
-  for (flatbuffers::uoffset_t i = 0; i < list->size(); ++i) {
-    const fb::Tensor* t = list->Get(i);
-    TensorRecord r;
-    DVO_RETURN_IF_ERROR(read_tensor(t, &r));
-    if (!by_name_.emplace(r.name, tensors_.size()).second)
-      return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' appears twice", t->name()->c_str());
-    tensors_.push_back(std::move(r));
-  }
-  return DVO_OK;
+  // The index (records, shapes, the name map) is standard containers: a failed allocation throws
+  // and is returned as OUT_OF_MEMORY; what was indexed is freed with the file.
+  return catch_alloc_failure("the tensor index (records, shapes, names)", [&] {
+    const auto* list = root_->tensors();
+    tensors_.clear();
+    tensors_.reserve(list->size());
+    by_name_.clear();
+    for (flatbuffers::uoffset_t i = 0; i < list->size(); ++i) {
+      const fb::Tensor* t = list->Get(i);
+      TensorRecord r;
+      DVO_RETURN_IF_ERROR(read_tensor(t, &r));
+      if (!by_name_.emplace(r.name, tensors_.size()).second)
+        return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' appears twice", t->name()->c_str());
+      tensors_.push_back(std::move(r));
+    }
+    return DVO_OK;
+  });
 }
 
 // One tensor record: its shape, dtype and data bounds, its quantisation parameters, and (for float

@@ -224,12 +224,20 @@ dvo_status Session::plan(const Model& model, const dvo_session_options& options,
   Session s;
   s.model_ = &model;
   s.options_ = options;
-  s.declare_persistent(out, options.num_threads);
-  ExecContext ctx(out, options.num_threads);
-  s.run_program(ctx);
-  if (!out->ok()) return fail(DVO_ERROR_INVALID_MODEL, "%s", out->error().c_str());
-  out->finalize();
-  return DVO_OK;
+  return s.plan_into(out, options.num_threads);
+}
+
+dvo_status Session::plan_into(MemoryPlan* plan, int num_threads) {
+  // The plan's entries and placement are standard containers: a failed allocation throws and is
+  // returned as OUT_OF_MEMORY (the plan is freed with its owner).
+  return catch_alloc_failure("the memory plan (buffer table, op lifetimes, placement)", [&] {
+    declare_persistent(plan, num_threads);
+    ExecContext ctx(plan, num_threads);
+    run_program(ctx);
+    if (!plan->ok()) return fail(DVO_ERROR_INVALID_MODEL, "%s", plan->error().c_str());
+    plan->finalize();
+    return DVO_OK;
+  });
 }
 
 Session::~Session() {
@@ -246,13 +254,7 @@ dvo_status Session::init(const Model& model, const dvo_session_options& options)
   input_w_ = options.input_width ? options.input_width : hp.img_width;
   input_h_ = options.input_height ? options.input_height : hp.img_height;
 
-  declare_persistent(&plan_, options.num_threads);
-  {
-    ExecContext ctx(&plan_, options.num_threads);
-    run_program(ctx);
-  }
-  if (!plan_.ok()) return fail(DVO_ERROR_INVALID_MODEL, "%s", plan_.error().c_str());
-  plan_.finalize();
+  DVO_RETURN_IF_ERROR(plan_into(&plan_, options.num_threads));
 
   const std::size_t bytes = plan_.arena_bytes();
   if (options.arena) {
@@ -262,10 +264,12 @@ dvo_status Session::init(const Model& model, const dvo_session_options& options)
     arena_ = static_cast<uint8_t*>(options.arena);
   } else {
     arena_ = static_cast<uint8_t*>(std::aligned_alloc(DVO_ALIGNMENT, align_up(std::max<std::size_t>(bytes, 1))));
-    if (!arena_) return fail(DVO_ERROR_OUT_OF_MEMORY, "cannot allocate the %zu-byte arena", bytes);
+    if (!arena_) return fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate the %zu-byte arena", bytes);
     owns_arena_ = true;
   }
-  pool_ = std::make_unique<ThreadPool>(options.num_threads);
+  // Last: a worker that cannot start fails the creation with the workers before it joined, and the
+  // destructor frees the arena.
+  DVO_RETURN_IF_ERROR(ThreadPool::create(options.num_threads, &pool_));
   fill_rope_tables();
   reset();
   return DVO_OK;

@@ -43,6 +43,8 @@ class Session {
   // self_check, pose_refine and the intrinsics they need.
   static dvo_status check_geometry_options(const dvo_session_options& o);
   void declare_persistent(MemoryPlan* plan, int num_threads);
+  // declare_persistent, then the frame program in planning mode, then placement.
+  dvo_status plan_into(MemoryPlan* plan, int num_threads);
   // The frame program, for planning and for running (exec_context.h).
   void run_program(ExecContext& ctx);
   // The pose head's raw output -> pose_T (the identity on a stream's first frame).

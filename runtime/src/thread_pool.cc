@@ -1,6 +1,9 @@
 #include "thread_pool.h"
 
 #include <algorithm>
+#include <system_error>
+
+#include "errors.h"
 
 namespace dvo {
 namespace {
@@ -10,11 +13,50 @@ constexpr int kSpinPolls = 20000;
 }  // namespace
 
 ThreadPool::ThreadPool(int num_threads) : num_threads_(std::max(1, num_threads)) {
-  workers_.reserve(static_cast<std::size_t>(num_threads_ - 1));
-  for (int t = 1; t < num_threads_; ++t) workers_.emplace_back(&ThreadPool::worker_main, this, t);
+  start_status_ = start_workers();
+  if (start_status_ != DVO_OK) num_threads_ = 1;  // every worker joined: the caller runs it all
 }
 
-ThreadPool::~ThreadPool() {
+dvo_status ThreadPool::create(int num_threads, std::unique_ptr<ThreadPool>* out) {
+  DVO_RETURN_IF_ERROR(catch_alloc_failure("the thread pool", [&] {
+    *out = std::make_unique<ThreadPool>(num_threads);
+    return DVO_OK;
+  }));
+  const dvo_status s = (*out)->start_status();
+  if (s != DVO_OK) out->reset();  // the message is the constructor's
+  return s;
+}
+
+dvo_status ThreadPool::start_workers() {
+  const int wanted = num_threads_ - 1;
+#if DVO_HAS_EXCEPTIONS
+  try {
+    workers_.reserve(static_cast<std::size_t>(wanted));
+    for (int t = 1; t < num_threads_; ++t) workers_.emplace_back(&ThreadPool::worker_main, this, t);
+  } catch (const std::system_error& e) {
+    // pthread_create failed (EAGAIN: a thread limit or no memory for the stack).
+    const int started = static_cast<int>(workers_.size());
+    stop_workers();
+    return fail(DVO_ERROR_OUT_OF_MEMORY,
+                "cannot start worker thread %d of %d (num_threads = %d): %s; %d started and joined again; "
+                "fewer threads (num_threads = 1 starts none) may fit",
+                started + 1, wanted, num_threads_, e.what(), started);
+  } catch (const std::bad_alloc&) {
+    const int started = static_cast<int>(workers_.size());
+    stop_workers();
+    return fail(DVO_ERROR_OUT_OF_MEMORY,
+                "out of memory: cannot allocate worker thread %d of %d (num_threads = %d); %d started and "
+                "joined again",
+                started + 1, wanted, num_threads_, started);
+  }
+#else
+  workers_.reserve(static_cast<std::size_t>(wanted));
+  for (int t = 1; t < num_threads_; ++t) workers_.emplace_back(&ThreadPool::worker_main, this, t);
+#endif
+  return DVO_OK;
+}
+
+void ThreadPool::stop_workers() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     stop_.store(true, std::memory_order_release);
@@ -22,7 +64,10 @@ ThreadPool::~ThreadPool() {
   }
   wake_.notify_all();
   for (auto& w : workers_) w.join();
+  workers_.clear();
 }
+
+ThreadPool::~ThreadPool() { stop_workers(); }
 
 void ThreadPool::run_chunks(int thread) {
   for (;;) {

@@ -6,9 +6,12 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <thread>
 #include <vector>
+
+#include "dvo/dvo.h"
 
 namespace dvo {
 
@@ -16,8 +19,17 @@ class ThreadPool {
  public:
   using RangeFn = void (*)(void* ctx, int begin, int end, int thread);
 
+  // Starts num_threads - 1 workers into *out. A worker that cannot be started (pthread_create
+  // fails: thread limit, no memory for its stack; std::thread throws) is DVO_ERROR_OUT_OF_MEMORY,
+  // the message naming the thread and the system's reason; the workers already started are
+  // stopped and joined first, so nothing is left running. (DVO_CORE_NO_EXCEPTIONS builds abort.)
+  static dvo_status create(int num_threads, std::unique_ptr<ThreadPool>* out);
+
+  // Starts the workers; when one cannot be started, the pool joins those it started and runs
+  // everything on the caller's thread (size() == 1), and start_status() says why.
   explicit ThreadPool(int num_threads);
   ~ThreadPool();
+  dvo_status start_status() const { return start_status_; }
   ThreadPool(const ThreadPool&) = delete;
   ThreadPool& operator=(const ThreadPool&) = delete;
 
@@ -37,11 +49,14 @@ class ThreadPool {
   }
 
  private:
+  dvo_status start_workers();
+  void stop_workers();
   void worker_main(int thread);
   void run_chunks(int thread);
 
   int num_threads_;
   std::vector<std::thread> workers_;
+  dvo_status start_status_ = DVO_OK;
 
   // The current job; written by the caller before `generation_` is bumped.
   RangeFn fn_ = nullptr;

@@ -73,7 +73,7 @@ class Binder {
     if (family_ == Family::kReference) {
       kernels::view_reference_conv(type, t->data, scales, b, out_c, kernel, in_c, &c.packed);  // zero copy
     } else {
-      void* dst = allocate(kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
+      void* dst = allocate(prefix, kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
       if (!dst) return c;
       kernels::pack_conv(family_, type, t->data, scales, b, out_c, kernel, in_c, dst, &c.packed);
       ++storage_->layers;
@@ -221,7 +221,7 @@ class Binder {
         return l;
       }
     } else if (file_packing == fb::Packing::Reference) {
-      void* dst = allocate(kernels::packed_linear_bytes(family_, type, out, in));
+      void* dst = allocate(prefix, kernels::packed_linear_bytes(family_, type, out, in));
       if (!dst) return l;
       kernels::pack_linear(family_, type, t->data, scales, b, out, in, dst, &l.packed);
       ++storage_->layers;
@@ -238,13 +238,16 @@ class Binder {
     return l;
   }
 
-  void* allocate(std::size_t bytes) {
+  void* allocate(const std::string& prefix, std::size_t bytes) {
     void* p = std::aligned_alloc(64, (std::max<std::size_t>(bytes, 1) + 63) / 64 * 64);
     if (!p) {
-      fail_once(fail(DVO_ERROR_OUT_OF_MEMORY, "cannot allocate %zu bytes of packed weights", bytes));
+      fail_once(fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate %zu bytes of packed weights for '%s.weight'",
+                     bytes, prefix.c_str()));
       return nullptr;
     }
-    storage_->blocks.emplace_back(static_cast<uint8_t*>(p), std::free);
+    // Owned before the list grows: if growing it throws, the block is freed, not leaked.
+    std::unique_ptr<uint8_t, void (*)(void*)> block(static_cast<uint8_t*>(p), std::free);
+    storage_->blocks.push_back(std::move(block));
     storage_->bytes += bytes;
     return p;
   }

@@ -11,6 +11,10 @@
 // still running: those allocations are the sanitizer's, not the runtime's (a plain build makes
 // none; alloc_counter.cc counts everything there). The runtime itself never calls
 // pthread_getattr_np, so an allocation with it on the stack is the sanitizer's.
+//
+// live_heap_blocks() counts every block the hooks see, the sanitizer's thread start-up included
+// (it frees those blocks again before the thread's function runs). Injected allocation failures are
+// in alloc_faults_sanitizer.cc.
 #include <dlfcn.h>
 #include <execinfo.h>
 #include <sanitizer/allocator_interface.h>
@@ -24,6 +28,7 @@
 namespace {
 std::atomic<bool> g_counting{false};
 std::atomic<uint64_t> g_count{0};
+std::atomic<int64_t> g_live{0};  // blocks allocated minus blocks freed since the hooks went in
 thread_local bool t_in_hook = false;  // backtrace() inside the hook must not recurse into it
 
 bool from_sanitizer_thread_start() {
@@ -38,13 +43,16 @@ bool from_sanitizer_thread_start() {
 }
 
 void on_malloc(const volatile void*, size_t) {
+  g_live.fetch_add(1, std::memory_order_relaxed);
   if (!g_counting.load(std::memory_order_relaxed) || t_in_hook) return;
   // Only while counting: a passing test has no allocation to look at, so this costs nothing there.
   t_in_hook = true;
   if (!from_sanitizer_thread_start()) g_count.fetch_add(1, std::memory_order_relaxed);
   t_in_hook = false;
 }
-void on_free(const volatile void*) {}
+void on_free(const volatile void* p) {
+  if (p) g_live.fetch_sub(1, std::memory_order_relaxed);
+}
 
 bool install() {
   // backtrace() loads the unwinder (libgcc_s) on its first call, which allocates: do that now,
@@ -69,5 +77,12 @@ uint64_t stop_counting_allocations() {
   g_counting.store(false);
   return g_count.load();
 }
+
+int64_t live_heap_blocks() {
+  if (!g_installed) __builtin_trap();
+  return g_live.load();
+}
+
+int64_t live_heap_bytes() { return static_cast<int64_t>(__sanitizer_get_current_allocated_bytes()); }
 
 }  // namespace dvo_test

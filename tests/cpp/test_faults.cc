@@ -1,0 +1,400 @@
+// Faults injected (docs/RELIABILITY.md, "Faults injected"): each fault a clear status, nothing
+// leaked, the model still usable.
+//
+//   AllocationFaults  every heap allocation of dvo_model_open_file / _memory, dvo_session_arena_size
+//                     and dvo_session_create made to fail, one at a time and with every later one
+//                     failing too: DVO_ERROR_OUT_OF_MEMORY naming what, no live block left
+//                     (alloc_counter.h; LSan in scripts/ci_sanitizers.sh), a later open / session
+//                     with the same outputs as before
+//   ThreadFaults      a worker thread that cannot start (pthread_create EAGAIN, interposed by
+//                     thread_faults.cc): OUT_OF_MEMORY naming the thread, the others joined
+#include <dirent.h>
+#include <fcntl.h>
+#include <malloc.h>
+#include <signal.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <functional>
+#include <limits>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "alloc_counter.h"
+#include "reliability_util.h"
+#include "thread_faults.h"
+
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
+#define DVO_FAULTS_UNDER_SANITIZER 1
+#endif
+#endif
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define DVO_FAULTS_UNDER_SANITIZER 1
+#endif
+
+#if defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define DVO_FAULTS_UNDER_TSAN 1
+#endif
+#endif
+#if defined(__SANITIZE_THREAD__)
+#define DVO_FAULTS_UNDER_TSAN 1
+#endif
+
+namespace dvo_test {
+namespace {
+
+// The leak check where threads come and go: live heap blocks, exact in plain and ASan builds; under
+// TSan, whose malloc hook misses some of the allocations its free hook then reports (the block count
+// drifts down with nothing leaked), the allocator's own count of live bytes, exact there.
+int64_t live_heap() {
+#ifdef DVO_FAULTS_UNDER_TSAN
+  return live_heap_bytes();
+#else
+  return live_heap_blocks();
+#endif
+}
+
+// ---- models, frames, reference outputs ---------------------------------------------------------
+
+// A model of the fault tests: a golden one (frames of the golden set) or a zoo one (its own size:
+// synthetic frames).
+struct FaultModel {
+  std::string name, path;
+};
+
+FaultModel golden_model(const char* name) { return {name, golden_case(name).model_path}; }
+FaultModel zoo_int8_model() {
+  return {"crocodvo-small-trained-int8", std::string(DVO_GOLDEN_DIR) + "/../../models/zoo/crocodvo-small-trained-int8.dvo"};
+}
+
+// Two frames at the model's resolution: the golden set's first two, or noise and a checkerboard.
+std::vector<std::vector<uint8_t>> frames_for(const dvo_model_info& info) {
+  if (info.width == golden().width && info.height == golden().height) return {golden().frames[0], golden().frames[1]};
+  return {make_image(Pattern::kNoise, info.width, info.height, 7), make_image(Pattern::kChecker, info.width, info.height)};
+}
+
+dvo_model_info info_of(const dvo_model* m) {
+  dvo_model_info info;
+  std::memset(&info, 0, sizeof(info));
+  EXPECT_EQ(dvo_model_get_info(m, &info), DVO_OK);
+  return info;
+}
+
+// Intrinsics a camera could have at the model's resolution: 0.8 W focal, the principal point in the
+// middle. self_check and pose_refine on.
+dvo_session_options geometry_options(const dvo_model_info& info, int threads = 2) {
+  dvo_session_options o = dvo_session_default_options();
+  o.num_threads = threads;
+  o.self_check = 1;
+  o.pose_refine = 1;
+  o.fx = o.fy = 0.8f * info.width;
+  o.cx = 0.5f * info.width - 0.5f;
+  o.cy = 0.5f * info.height - 0.5f;
+  return o;
+}
+
+// The outputs of a fresh session with `o` on the model's two frames (empty if something failed).
+std::vector<FrameOutput> stream_outputs(const dvo_model* m, const dvo_session_options& o) {
+  const dvo_model_info info = info_of(m);
+  const auto frames = frames_for(info);
+  std::vector<FrameOutput> out;
+  SessionHandle s;
+  if (dvo_session_create(m, &o, &s.s) != DVO_OK) {
+    ADD_FAILURE() << "session: " << dvo_last_error();
+    return out;
+  }
+  for (const auto& f : frames) {
+    const dvo_image img = image_of(f, info.width, info.height);
+    dvo_frame_result r;
+    if (dvo_session_push_frame(s.s, &img, &r) != DVO_OK) {
+      ADD_FAILURE() << "frame: " << dvo_last_error();
+      return {};
+    }
+    out.push_back(capture_output(r));
+  }
+  return out;
+}
+
+bool same_outputs(const std::vector<FrameOutput>& a, const std::vector<FrameOutput>& b) {
+  if (a.size() != b.size() || a.empty()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (!same_bits(a[i], b[i])) return false;
+  return true;
+}
+
+// ---- allocation failures -----------------------------------------------------------------------
+
+#define SKIP_WITHOUT_ALLOCATION_FAULTS()                                                                  \
+  do {                                                                                                    \
+    if (!allocation_faults_available())                                                                   \
+      GTEST_SKIP() << "this build cannot make an allocation fail (TSan's operator new is not replaceable; " \
+                      "the plain and ASan builds run it)";                                                \
+  } while (0)
+
+// What a failing call left: its status, message, whether the armed failure fired, the change in
+// live heap blocks, whether a handle came back.
+struct FailedCall {
+  dvo_status status;
+  bool fired;
+  int64_t leaked;
+  bool handle;
+  std::string message;
+};
+
+struct Sweep {
+  uint64_t allocations = 0;  // what a successful call makes on this thread
+  int failed_cleanly = 0;    // runs with the failure injected that met every expectation
+  int runs = 0;
+  std::set<std::string> messages;
+};
+
+// Makes every allocation `call` performs on this thread fail, N = 1 .. count one at a time, then
+// N = 1 .. count with every later one failing as well; then checks N = count + 1 succeeds.
+// `call` returns its status and whether it handed back a handle; `release` frees that handle.
+Sweep fail_every_allocation(const std::string& what, const std::function<dvo_status(bool*)>& call,
+                            const std::function<void()>& release) {
+  Sweep sweep;
+  bool handle = false;
+  // Warm-up: one-time process state (cpuinfo's tables, a thread stack in glibc's cache) is made
+  // here, not counted below.
+  for (int i = 0; i < 2; ++i) {
+    if (call(&handle) != DVO_OK) {
+      ADD_FAILURE() << what << ": " << dvo_last_error();
+      return sweep;
+    }
+    release();
+  }
+  const int64_t live0 = live_heap_blocks();
+  const uint64_t a0 = thread_allocations();
+  const dvo_status ok = call(&handle);
+  sweep.allocations = thread_allocations() - a0;
+  release();
+  EXPECT_EQ(ok, DVO_OK) << what;
+  EXPECT_EQ(live_heap_blocks(), live0) << what << ": a successful call and its release leave blocks behind";
+  EXPECT_GT(sweep.allocations, 0u) << what;
+
+  int reported = 0;
+  for (int mode = 0; mode < 2; ++mode) {
+    for (uint64_t n = 1; n <= sweep.allocations; ++n) {
+      const int64_t before = live_heap_blocks();
+      fail_nth_allocation(n, /*and_after=*/mode == 1);
+      handle = false;
+      const dvo_status s = call(&handle);
+      const bool fired = disarm_allocation_failure();
+      const int64_t leaked = live_heap_blocks() - before;
+      // Nothing above allocated: the blocks counted are the call's alone.
+      const FailedCall f{s, fired, leaked, handle, dvo_last_error()};
+      if (f.handle) release();
+      ++sweep.runs;
+      const bool named = f.message.find("cannot allocate") != std::string::npos ||
+                         f.message.find("cannot start worker thread") != std::string::npos;
+      const bool clean = f.status == DVO_ERROR_OUT_OF_MEMORY && f.fired && f.leaked == 0 && !f.handle && named;
+      if (clean) {
+        ++sweep.failed_cleanly;
+        sweep.messages.insert(f.message);
+      } else if (reported++ < 5) {
+        ADD_FAILURE() << what << ": allocation " << n << (mode ? " and every later one" : "") << " failing: "
+                      << dvo_status_name(f.status) << " (fired " << f.fired << ", " << f.leaked
+                      << " blocks leaked, handle " << f.handle << "): " << f.message;
+      }
+    }
+  }
+  EXPECT_EQ(sweep.failed_cleanly, sweep.runs) << what;
+  // One past the count: nothing fails, the call succeeds.
+  fail_nth_allocation(sweep.allocations + 1);
+  const dvo_status past = call(&handle);
+  EXPECT_FALSE(disarm_allocation_failure()) << what << ": it allocates more than the count measured";
+  EXPECT_EQ(past, DVO_OK) << what << ": " << dvo_last_error();
+  if (past == DVO_OK) release();
+  std::printf("[faults] %s: %llu allocations, %d of %d injected failures OUT_OF_MEMORY with no block left\n",
+              what.c_str(), static_cast<unsigned long long>(sweep.allocations), sweep.failed_cleanly, sweep.runs);
+  int shown = 0;  // a few of the distinct messages
+  for (const std::string& m : sweep.messages)
+    if (shown++ < 6) std::printf("[faults]   \"%s\"\n", m.c_str());
+  if (sweep.messages.size() > 6) std::printf("[faults]   ... %zu distinct messages\n", sweep.messages.size());
+  return sweep;
+}
+
+void sweep_model(const FaultModel& fm) {
+  SCOPED_TRACE(fm.name);
+  const AlignedBytes bytes = read_file_aligned(fm.path);
+  ASSERT_GT(bytes.size, 0u) << fm.path;
+  dvo_model* m = nullptr;
+  auto release = [&] {
+    dvo_model_close(m);
+    m = nullptr;
+  };
+  // The reference: what the model gives before any failure.
+  ASSERT_EQ(dvo_model_open_file(fm.path.c_str(), &m), DVO_OK) << dvo_last_error();
+  const dvo_session_options o = geometry_options(info_of(m));
+  const std::vector<FrameOutput> want = stream_outputs(m, o);
+  release();
+  ASSERT_FALSE(want.empty());
+
+  fail_every_allocation("dvo_model_open_file " + fm.name, [&](bool* h) {
+    const dvo_status s = dvo_model_open_file(fm.path.c_str(), &m);
+    *h = m != nullptr;
+    return s;
+  }, release);
+  fail_every_allocation("dvo_model_open_memory " + fm.name, [&](bool* h) {
+    const dvo_status s = dvo_model_open_memory(bytes.get(), bytes.size, &m);
+    *h = m != nullptr;
+    return s;
+  }, release);
+
+  // After every failure the file still opens into the same model.
+  ASSERT_EQ(dvo_model_open_file(fm.path.c_str(), &m), DVO_OK) << dvo_last_error();
+  EXPECT_TRUE(same_outputs(stream_outputs(m, o), want)) << "a model opened after the failed opens";
+
+  dvo_arena_info arena;
+  fail_every_allocation("dvo_session_arena_size " + fm.name, [&](bool* h) {
+    *h = false;
+    return dvo_session_arena_size(m, &o, &arena);
+  }, [] {});
+  dvo_session* s = nullptr;
+  fail_every_allocation("dvo_session_create " + fm.name + " (2 threads, self_check, pose_refine)", [&](bool* h) {
+    const dvo_status st = dvo_session_create(m, &o, &s);
+    *h = s != nullptr;
+    return st;
+  }, [&] {
+    dvo_session_destroy(s);
+    s = nullptr;
+  });
+  // The model is untouched by the failed creates: a new session gives the same outputs.
+  EXPECT_TRUE(same_outputs(stream_outputs(m, o), want)) << "a session created after the failed creates";
+  release();
+}
+
+TEST(AllocationFaults, DptAdaptersRope) {
+  SKIP_WITHOUT_ALLOCATION_FAULTS();
+  sweep_model(golden_model("dvo_dpt_ad-rope"));
+}
+
+TEST(AllocationFaults, LinearHeadCosine) {
+  SKIP_WITHOUT_ALLOCATION_FAULTS();
+  sweep_model(golden_model("dvo-cosine"));
+}
+
+TEST(AllocationFaults, Int8Model) {
+  SKIP_WITHOUT_ALLOCATION_FAULTS();
+  sweep_model(zoo_int8_model());
+}
+
+// The frame path allocates nothing on the calling thread: with every allocation failing, frames
+// still run and give the same outputs.
+TEST(AllocationFaults, FramesRunWithEveryAllocationFailing) {
+  SKIP_WITHOUT_ALLOCATION_FAULTS();
+  const FaultModel fm = golden_model("dvo_dpt_ad-rope");
+  ModelHandle model;
+  ASSERT_EQ(dvo_model_open_file(fm.path.c_str(), &model.m), DVO_OK);
+  const dvo_model_info info = info_of(model.m);
+  const dvo_session_options o = geometry_options(info);
+  const std::vector<FrameOutput> want = stream_outputs(model.m, o);
+  const auto frames = frames_for(info);
+  SessionHandle s;
+  ASSERT_EQ(dvo_session_create(model.m, &o, &s.s), DVO_OK);
+  std::vector<FrameOutput> got(frames.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) got[i].depth.resize(want[i].depth.size());  // no allocation below
+  bool all_ok = true;
+  const dvo_image bad{frames[0].data(), info.width + 1, info.height, 3 * info.width};
+  dvo_frame_result r;
+  fail_nth_allocation(1, /*and_after=*/true);
+  all_ok &= dvo_session_push_frame(s.s, &bad, &r) == DVO_ERROR_INVALID_ARGUMENT;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const dvo_image img = image_of(frames[i], info.width, info.height);
+    all_ok &= dvo_session_push_frame(s.s, &img, &r) == DVO_OK;
+    capture_into(r, &got[i]);
+  }
+  const bool fired = disarm_allocation_failure();
+  EXPECT_TRUE(all_ok) << dvo_last_error();
+  EXPECT_FALSE(fired) << "push_frame allocated on the calling thread";
+  EXPECT_TRUE(same_outputs(got, want));
+}
+
+// ---- thread creation ---------------------------------------------------------------------------
+
+int count_threads() {
+  int n = 0;
+  DIR* d = opendir("/proc/self/task");
+  if (!d) return -1;
+  while (dirent* e = readdir(d))
+    if (e->d_name[0] != '.') ++n;
+  closedir(d);
+  return n;
+}
+
+// The thread count once two reads 20 ms apart agree (a joined thread's entry may linger a moment).
+int settled_thread_count() {
+  int last = count_threads();
+  for (int i = 0; i < 100; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const int now = count_threads();
+    if (now == last) return now;
+    last = now;
+  }
+  return last;
+}
+
+TEST(ThreadFaults, AWorkerThatCannotStartIsOutOfMemoryWithTheOthersJoined) {
+  const FaultModel fm = golden_model("dvo_dpt_ad-cosine");
+  ModelHandle model;
+  ASSERT_EQ(dvo_model_open_file(fm.path.c_str(), &model.m), DVO_OK);
+  const dvo_model_info info = info_of(model.m);
+  // TSan starts a helper thread at the process's first pthread_create: let it start before counting.
+  std::thread([] {}).join();
+  const std::vector<FrameOutput> want = stream_outputs(model.m, geometry_options(info, 1));
+  ASSERT_FALSE(want.empty());
+  const int threads_before = settled_thread_count();
+  int cases = 0;
+  for (int threads : {2, 3, 8}) {
+    const dvo_session_options o = geometry_options(info, threads);
+    {  // warm-up: glibc caches the stacks of joined threads
+      SessionHandle s;
+      ASSERT_EQ(dvo_session_create(model.m, &o, &s.s), DVO_OK);
+    }
+    for (int k = 1; k < threads; ++k) {
+      SCOPED_TRACE("num_threads " + std::to_string(threads) + ", worker " + std::to_string(k) + " fails");
+      const int64_t live = live_heap();
+      dvo_session* s = nullptr;
+      fail_nth_thread_creation(k, EAGAIN);
+      const dvo_status st = dvo_session_create(model.m, &o, &s);
+      const bool fired = disarm_thread_creation_failure();
+      const int64_t leaked = live_heap() - live;  // before the message's own copy below
+      const std::string message = dvo_last_error();
+      EXPECT_TRUE(fired);
+      EXPECT_EQ(st, DVO_ERROR_OUT_OF_MEMORY) << message;
+      EXPECT_EQ(s, nullptr);
+      dvo_session_destroy(s);
+      const std::string want_text = "cannot start worker thread " + std::to_string(k) + " of " + std::to_string(threads - 1);
+      EXPECT_NE(message.find(want_text), std::string::npos) << message;
+      EXPECT_NE(message.find(std::strerror(EAGAIN)), std::string::npos) << message;
+      EXPECT_NE(message.find(std::to_string(k - 1) + " started and joined again"), std::string::npos) << message;
+      EXPECT_EQ(leaked, 0) << "live heap left by the failed create";
+      EXPECT_EQ(settled_thread_count(), threads_before) << "a worker of the failed session still runs";
+      if (k == 1 && threads == 8) std::printf("[faults] \"%s\"\n", message.c_str());
+      ++cases;
+    }
+    // The model is as it was: a session with these threads starts and gives the reference outputs.
+    EXPECT_TRUE(same_outputs(stream_outputs(model.m, o), want)) << threads << " threads";
+  }
+  std::printf("[faults] thread creation: %d failed creates, each OUT_OF_MEMORY, workers joined, 0 blocks left\n",
+              cases);
+}
+
+}  // namespace
+}  // namespace dvo_test
