@@ -6,6 +6,8 @@
 //                     failing too: DVO_ERROR_OUT_OF_MEMORY naming what, no live block left
 //                     (alloc_counter.h; LSan in scripts/ci_sanitizers.sh), a later open / session
 //                     with the same outputs as before
+//   MappedFile        a model file truncated after open: SIGBUS (the documented promise); replaced
+//                     by rename: the open model keeps the bytes it opened
 //   ThreadFaults      a worker thread that cannot start (pthread_create EAGAIN, interposed by
 //                     thread_faults.cc): OUT_OF_MEMORY naming the thread, the others joined
 #include <dirent.h>
@@ -324,6 +326,94 @@ TEST(AllocationFaults, FramesRunWithEveryAllocationFailing) {
   EXPECT_TRUE(all_ok) << dvo_last_error();
   EXPECT_FALSE(fired) << "push_frame allocated on the calling thread";
   EXPECT_TRUE(same_outputs(got, want));
+}
+
+// ---- the mapped file ---------------------------------------------------------------------------
+
+std::string temp_dir() {
+  const char* t = std::getenv("TMPDIR");
+  return t && *t ? t : "/tmp";
+}
+
+// A private copy of `src` (a unique name in TMPDIR); "" on failure.
+std::string temp_copy(const std::string& src, const char* tag) {
+  std::string path = temp_dir() + "/dvo-faults-" + tag + "-XXXXXX";
+  const int fd = mkstemp(&path[0]);
+  if (fd < 0) return "";
+  const std::vector<uint8_t> bytes = read_file(src);
+  const bool ok = ::write(fd, bytes.data(), bytes.size()) == static_cast<ssize_t>(bytes.size());
+  ::close(fd);
+  if (!ok) {
+    ::unlink(path.c_str());
+    return "";
+  }
+  return path;
+}
+
+// Opens a private copy of `src`, truncates it to nothing under the open model and pushes a frame;
+// exits 0 only if that frame returned (the death test's child).
+[[noreturn]] void truncate_under_open_model(const std::string& src) {
+  // The default action, not a sanitizer's report: the promise is the signal itself. No core file.
+  signal(SIGBUS, SIG_DFL);
+  const rlimit no_core = {0, 0};
+  setrlimit(RLIMIT_CORE, &no_core);
+  const std::string path = temp_copy(src, "truncated");
+  dvo_model* m = nullptr;
+  if (path.empty() || dvo_model_open_file(path.c_str(), &m) != DVO_OK) _exit(2);
+  // Keep a descriptor and remove the name: the dying child leaves no file behind.
+  const int fd = ::open(path.c_str(), O_RDWR);
+  ::unlink(path.c_str());
+  dvo_session_options o = dvo_session_default_options();
+  o.num_threads = 1;
+  dvo_session* s = nullptr;
+  if (fd < 0 || dvo_session_create(m, &o, &s) != DVO_OK) _exit(3);
+  if (::ftruncate(fd, 0) != 0) _exit(4);
+  const dvo_image img = image_of(golden().frames[0], golden().width, golden().height);
+  dvo_frame_result r;
+  dvo_session_push_frame(s, &img, &r);
+  _exit(0);  // not reached: the weights' pages are gone
+}
+
+// The promise (docs/API.md, dvo_model_open_file): the file is mapped, not copied; truncating it
+// while the model is open makes the next read of a lost page SIGBUS. The test truncates the file
+// under an open model and pushes a frame: the process dies of SIGBUS, as documented.
+TEST(MappedFile, TruncatedAfterOpenIsSigbus) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const std::string src = golden_case("dvo_dpt_ad-rope").model_path;
+  EXPECT_EXIT(truncate_under_open_model(src), ::testing::KilledBySignal(SIGBUS), "");
+}
+
+// What to do instead: replace a model file by rename. The open model keeps the inode it mapped;
+// its sessions go on with the same outputs, and a new open reads the new file.
+TEST(MappedFile, ReplacedByRenameKeepsTheOpenedBytes) {
+  const FaultModel a = golden_model("dvo_dpt_ad-rope"), b = golden_model("dvo-cosine");
+  const std::string path = temp_copy(a.path, "renamed");
+  ASSERT_FALSE(path.empty());
+  ModelHandle model;
+  ASSERT_EQ(dvo_model_open_file(path.c_str(), &model.m), DVO_OK);
+  dvo_session_options o = dvo_session_default_options();
+  const std::vector<FrameOutput> before = stream_outputs(model.m, o);
+  SessionHandle s;
+  ASSERT_EQ(dvo_session_create(model.m, &o, &s.s), DVO_OK);
+
+  const std::string next = temp_copy(b.path, "next");
+  ASSERT_FALSE(next.empty());
+  ASSERT_EQ(::rename(next.c_str(), path.c_str()), 0);
+
+  std::vector<FrameOutput> after;
+  for (const auto& f : frames_for(info_of(model.m))) {
+    const dvo_image img = image_of(f, golden().width, golden().height);
+    dvo_frame_result r;
+    ASSERT_EQ(dvo_session_push_frame(s.s, &img, &r), DVO_OK);
+    after.push_back(capture_output(r));
+  }
+  EXPECT_TRUE(same_outputs(after, before)) << "the running session";
+  EXPECT_TRUE(same_outputs(stream_outputs(model.m, o), before)) << "a session created after the rename";
+  ModelHandle reopened;
+  ASSERT_EQ(dvo_model_open_file(path.c_str(), &reopened.m), DVO_OK);
+  EXPECT_EQ(info_of(reopened.m).dpt, 0) << "a new open reads the new file (dvo-cosine, linear head)";
+  EXPECT_EQ(info_of(model.m).dpt, 1);
+  ::unlink(path.c_str());
 }
 
 // ---- thread creation ---------------------------------------------------------------------------
