@@ -5,6 +5,9 @@
 #
 #   bash scripts/ci_sanitizers.sh            # all three
 #   DVO_SANITIZERS="asan" bash scripts/ci_sanitizers.sh   # a subset: asan, tsan, soak
+#   DVO_SANITIZER_BUILD_DIR=DIR DVO_BUILD_DIR=REL bash scripts/ci_sanitizers.sh
+#       # the asan and tsan builds in DIR/asan and DIR/tsan, the soak's Release build in REL
+#       # (both default to build/): separate trees for runs side by side
 #
 # Sanitizer builds set DVO_ALLOC_COUNTER=OFF: test_runtime then counts allocations through the
 # sanitizer's allocator hooks instead of interposing malloc (which would fight the sanitizer).
@@ -26,10 +29,13 @@ export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1}
 no_aslr=()
 if setarch "$(uname -m)" -R true 2>/dev/null; then no_aslr=(setarch "$(uname -m)" -R); fi
 
+sanitizer_root=${DVO_SANITIZER_BUILD_DIR:-$root/build}
+release_build=${DVO_BUILD_DIR:-$root/build}
+
 configure_and_test() {  # name, sanitizers, soak frames, extra ctest args...
   local name=$1 sanitize=$2 soak_frames=$3
   shift 3
-  local dir="$root/build/$name" t0
+  local dir="$sanitizer_root/$name" t0
   t0=$(date +%s)
   mkdir -p "$dir"
   CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
@@ -59,9 +65,9 @@ configure_and_test() {  # name, sanitizers, soak frames, extra ctest args...
 release_soak() {
   local t0 rc=0
   t0=$(date +%s)
-  [ -x build/tests/test_soak ] || bash scripts/build.sh || return 1
-  nice cmake --build build -j "$jobs" --target test_soak || return 1
-  DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES:-10000} build/tests/test_soak || rc=$?
+  [ -x "$release_build/tests/test_soak" ] || DVO_BUILD_DIR="$release_build" bash scripts/build.sh || return 1
+  nice cmake --build "$release_build" -j "$jobs" --target test_soak || return 1
+  DVO_SOAK_FRAMES=${DVO_SOAK_FRAMES:-10000} "$release_build/tests/test_soak" || rc=$?
   echo "ci_sanitizers: soak ran in $(($(date +%s) - t0)) s$([ $rc -eq 0 ] || echo ": FAILED")"
   return $rc
 }
@@ -70,6 +76,8 @@ release_soak() {
 # memory check samples every 100 frames from frame 100 on, and resets come at frame 500, 1500, ...
 # ASan (7-26 ms a frame on 2 cores, by load): 2,000 frames, 20 samples and two resets. TSan
 # (77-200 ms a frame): 200 frames, the least that still compares two samples.
+# test_faults' ManySessions runs its full 1,000 sessions in both (ASan 10 s, TSan 32 s on 2 loaded
+# cores); DVO_FAULT_SESSIONS in CMake lowers it for a slower machine.
 # Every part runs even when an earlier one failed, so one CI log shows all failures.
 failed=""
 for w in $which; do

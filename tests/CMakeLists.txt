@@ -19,9 +19,11 @@ dvo_add_test(test_reliability SOURCES test_reliability.cc test_util.cc LABELS re
 
 # Faults injected (docs/RELIABILITY.md, "Faults injected"): every allocation of open and create
 # failed in turn, a model file truncated or replaced after open, a worker thread that cannot start
-# (pthread_create interposed: thread_faults.cc).
+# (pthread_create interposed: thread_faults.cc), many sessions from four threads, bad options.
+# DVO_FAULT_SESSIONS: sessions of ManySessions (1,000; lower it for a slow emulator).
+set(DVO_FAULT_SESSIONS 1000 CACHE STRING "Sessions ManySessions creates and destroys when ctest runs it")
 dvo_add_test(test_faults ALLOC_FAULTS SOURCES test_faults.cc thread_faults.cc test_util.cc
-  LABELS faults TIMEOUT 900)
+  LABELS faults ENVIRONMENT DVO_FAULT_SESSIONS=${DVO_FAULT_SESSIONS} TIMEOUT 900)
 target_link_libraries(test_faults PRIVATE ${CMAKE_DL_LIBS})
 
 # The soak (label "soak"): a short stream in the default suite; scripts/ci_sanitizers.sh runs the

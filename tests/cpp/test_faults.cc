@@ -10,6 +10,8 @@
 //                     by rename: the open model keeps the bytes it opened
 //   ThreadFaults      a worker thread that cannot start (pthread_create EAGAIN, interposed by
 //                     thread_faults.cc): OUT_OF_MEMORY naming the thread, the others joined
+//   ManySessions      1,000 sessions created and destroyed on one model from 4 threads at once
+//                     (DVO_FAULT_SESSIONS sets the count): no leak, no growth, reference outputs
 #include <dirent.h>
 #include <fcntl.h>
 #include <malloc.h>
@@ -484,6 +486,112 @@ TEST(ThreadFaults, AWorkerThatCannotStartIsOutOfMemoryWithTheOthersJoined) {
   }
   std::printf("[faults] thread creation: %d failed creates, each OUT_OF_MEMORY, workers joined, 0 blocks left\n",
               cases);
+}
+
+// ---- many sessions, many threads ---------------------------------------------------------------
+
+int fault_sessions() {
+  const char* env = std::getenv("DVO_FAULT_SESSIONS");
+  const int n = env ? std::atoi(env) : 1000;
+  return n >= 8 ? n : 8;
+}
+
+TEST(ManySessions, CreatedAndDestroyedOnOneModelFromFourThreads) {
+  constexpr int kThreads = 4;
+  const int total = fault_sessions();
+  const int per_thread = total / kThreads;
+  ModelHandle model;
+  ASSERT_EQ(dvo_model_open_file(golden_case("dvo-cosine").model_path.c_str(), &model.m), DVO_OK);
+  const int w = golden().width, h = golden().height;
+  dvo_session_options one = dvo_session_default_options();
+  one.num_threads = 1;
+  const std::vector<FrameOutput> want = stream_outputs(model.m, one);  // single-threaded reference
+  ASSERT_EQ(want.size(), 2u);
+
+  std::atomic<int> failures{0}, mismatches{0}, frames_run{0};
+  // Session i of a thread: 1 or 2 threads (i % 2), 1 or 2 frames (i / 2 % 2).
+  auto work = [&](int sessions) {
+    std::vector<std::thread> threads;
+    for (int t = 0; t < kThreads; ++t) {
+      threads.emplace_back([&, t] {
+        FrameOutput got;
+        for (int i = 0; i < sessions; ++i) {
+          dvo_session_options o = dvo_session_default_options();
+          o.num_threads = 1 + (i + t) % 2;
+          dvo_session* s = nullptr;
+          if (dvo_session_create(model.m, &o, &s) != DVO_OK) {
+            failures.fetch_add(1);
+            continue;
+          }
+          const int frames = 1 + (i / 2) % 2;
+          for (int f = 0; f < frames; ++f) {
+            const dvo_image img = image_of(golden().frames[std::size_t(f)], w, h);
+            dvo_frame_result r;
+            if (dvo_session_push_frame(s, &img, &r) != DVO_OK) {
+              failures.fetch_add(1);
+              break;
+            }
+            capture_into(r, &got);
+            if (!same_bits(got, want[std::size_t(f)])) mismatches.fetch_add(1);
+            frames_run.fetch_add(1);
+          }
+          dvo_session_destroy(s);
+        }
+      });
+    }
+    for (auto& th : threads) th.join();
+  };
+
+#if defined(__GLIBC__) && !defined(DVO_FAULTS_UNDER_SANITIZER)
+  // glibc raises its mmap threshold to the size of each mmap'd block freed, and then keeps later
+  // session arenas in per-thread heaps it rarely trims: VmRSS then swings by megabytes with which
+  // thread got which heap. A fixed threshold maps every block of 64 KiB or more (the arenas) and
+  // unmaps it on free, so VmRSS follows what is held.
+  mallopt(M_MMAP_THRESHOLD, 64 * 1024);
+#endif
+  // Warm-up: the allocator's per-thread arenas, glibc's cache of thread stacks.
+  work(8);
+  frames_run.store(0);
+  const int64_t blocks0 = live_heap_blocks(), bytes0 = live_heap_bytes();
+  // Ten rounds, VmRSS after each: a leak makes it climb round after round. The later five rounds
+  // may not pass the earlier five's highest by more than 512 KiB (measured: under 150 KiB).
+  constexpr int kRounds = 10;
+  long rss[kRounds];
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int round = 0; round < kRounds; ++round) {
+    work(per_thread / kRounds + (round < per_thread % kRounds ? 1 : 0));
+    rss[round] = resident_kib();
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const int64_t blocks1 = live_heap_blocks(), bytes1 = live_heap_bytes();
+  const long early = *std::max_element(rss, rss + kRounds / 2), late = *std::max_element(rss + kRounds / 2, rss + kRounds);
+
+  EXPECT_EQ(failures.load(), 0) << dvo_last_error();
+  EXPECT_EQ(mismatches.load(), 0) << "outputs differ from the single-threaded reference";
+#ifndef DVO_FAULTS_UNDER_TSAN  // TSan's hooks miscount blocks (live_heap above): its bytes are exact
+  EXPECT_EQ(blocks1, blocks0) << "live heap blocks after " << kThreads * per_thread << " sessions";
+#endif
+#ifdef DVO_FAULTS_UNDER_SANITIZER
+  // The sanitizers count the bytes asked for: exact.
+  EXPECT_EQ(bytes1, bytes0) << "live heap bytes after " << kThreads * per_thread << " sessions";
+#else
+  // glibc's usable sizes: the same blocks may come back a few bytes larger or smaller (the thread
+  // bookkeeping it keeps for cached stacks); a growth of 4 bytes per session would still pass this.
+  EXPECT_LE(std::llabs(static_cast<long long>(bytes1 - bytes0)), 4096LL)
+      << "live heap bytes after " << kThreads * per_thread << " sessions: " << bytes0 << " -> " << bytes1;
+#endif
+#ifndef DVO_FAULTS_UNDER_SANITIZER
+  // The sanitizers' quarantine and shadow memory make VmRSS grow without a leak: there the exact
+  // counts above are the check.
+  EXPECT_LE(late - early, 512) << "VmRSS climbed from at most " << early << " KiB to " << late << " KiB";
+#endif
+  std::string rounds;
+  for (long r : rss) rounds += " " + std::to_string(r);
+  std::printf("[faults] %d sessions on %d threads (%d frames) in %.2f s: live blocks %lld -> %lld, bytes %lld -> %lld; "
+              "VmRSS after each round (KiB):%s (highest of rounds 6-10 %+ld against 1-5)\n",
+              kThreads * per_thread, kThreads, frames_run.load(), seconds, static_cast<long long>(blocks0),
+              static_cast<long long>(blocks1), static_cast<long long>(bytes0), static_cast<long long>(bytes1),
+              rounds.c_str(), late - early);
 }
 
 }  // namespace
