@@ -121,7 +121,8 @@ dvo_status dvo_model_open_memory_ex(const void* data, size_t size, const dvo_mod
 void dvo_model_close(dvo_model* model) { delete model; }
 
 dvo_status dvo_model_get_info(const dvo_model* model, dvo_model_info* out) {
-  if (!model || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model or out_info is null");
+  if (!model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model is null");
+  if (!out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_info is null");
   const dvo::HParams& h = model->impl.hparams();
   std::memset(out, 0, sizeof(*out));
   out->format_version_major = model->impl.file().preamble().version_major;
@@ -175,7 +176,8 @@ dvo_session_options dvo_session_default_options(void) {
 
 dvo_status dvo_session_arena_size(const dvo_model* model, const dvo_session_options* options,
                                   dvo_arena_info* out) {
-  if (!model || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model or out_info is null");
+  if (!model) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "model is null");
+  if (!out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_info is null");
   const dvo_session_options o = options ? *options : dvo_session_default_options();
   return guarded([&] {
     dvo::MemoryPlan plan;
@@ -216,13 +218,15 @@ dvo_status dvo_session_reset(dvo_session* session) {
 }
 
 dvo_status dvo_session_push_frame(dvo_session* session, const dvo_image* image, dvo_frame_result* out) {
-  if (!session || !image || !out)
-    return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session, image or out_result is null");
+  if (!session) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session is null");
+  if (!image) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "image is null");
+  if (!out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_result is null");
   return session->impl.push_frame(*image, out);
 }
 
 dvo_status dvo_session_get_stats(const dvo_session* session, dvo_session_stats* out) {
-  if (!session || !out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session or out_stats is null");
+  if (!session) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "session is null");
+  if (!out) return dvo::fail(DVO_ERROR_INVALID_ARGUMENT, "out_stats is null");
   session->impl.stats(out);
   return DVO_OK;
 }

@@ -46,7 +46,8 @@ dvo_status Model::choose_family(const dvo_model_options& options) {
   using kernels::Family;
   const int requested = raw_enum_value(options.kernels);
   if (requested < DVO_KERNELS_AUTO || requested > DVO_KERNELS_AUTO + kernels::kNumFamilies)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown kernels option %d", requested);
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "kernels = %d is not a dvo_kernels value (%d to %d)", requested,
+                DVO_KERNELS_AUTO, DVO_KERNELS_AUTO + kernels::kNumFamilies);
   if (options.kernels != DVO_KERNELS_AUTO) {
     family_ = family_of(options.kernels);
   } else if (const char* env = std::getenv("DVO_KERNELS"); env && *env && std::strcmp(env, "auto") != 0) {

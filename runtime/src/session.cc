@@ -66,37 +66,83 @@ void scaled_pose6(const float* raw, const HParams& hp, float pose6[6]) {
 }  // namespace
 
 dvo_status Session::check_options(const Model& model, const dvo_session_options& o) {
+  (void)model;
   if (o.num_threads < 1 || o.num_threads > kMaxThreads)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "num_threads = %d, must be in [1, %d]", o.num_threads, kMaxThreads);
   if ((o.input_width == 0) != (o.input_height == 0))
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "input_width and input_height must both be 0 (model size) or both set");
-  if (o.input_width < 0 || o.input_height < 0 || o.input_width > kMaxInputSide || o.input_height > kMaxInputSide)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "input size %dx%d is outside [1, %d]", o.input_width, o.input_height,
-                kMaxInputSide);
+    return fail(DVO_ERROR_INVALID_ARGUMENT,
+                "input_width = %d, input_height = %d: both 0 (the model's size) or both set", o.input_width,
+                o.input_height);
+  if (o.input_width < 0 || o.input_width > kMaxInputSide)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "input_width = %d is outside [1, %d] (0: the model's size)",
+                o.input_width, kMaxInputSide);
+  if (o.input_height < 0 || o.input_height > kMaxInputSide)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "input_height = %d is outside [1, %d] (0: the model's size)",
+                o.input_height, kMaxInputSide);
   const int pixel_format = raw_enum_value(o.pixel_format);
   if (pixel_format != DVO_PIXEL_RGB8 && pixel_format != DVO_PIXEL_BGR8)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "unknown pixel_format %d", pixel_format);
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "pixel_format = %d is not a dvo_pixel_format (RGB8 = 0, BGR8 = 1)",
+                pixel_format);
   if (o.arena && reinterpret_cast<uintptr_t>(o.arena) % DVO_ALIGNMENT != 0)
-    return fail(DVO_ERROR_INVALID_ARGUMENT, "arena must be %d-byte aligned", DVO_ALIGNMENT);
-  (void)model;
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "arena must be %d-byte aligned (address %% %d = %u)", DVO_ALIGNMENT,
+                DVO_ALIGNMENT, static_cast<unsigned>(reinterpret_cast<uintptr_t>(o.arena) % DVO_ALIGNMENT));
+  if (!o.arena && o.arena_size != 0)
+    return fail(DVO_ERROR_INVALID_ARGUMENT,
+                "arena_size = %zu but arena is null: pass the memory, or leave both 0 for a session-owned arena",
+                o.arena_size);
   return DVO_OK;
 }
 
-dvo_status Session::check_geometry_options(const dvo_session_options& o) {
+// The intrinsics are read only when self_check or pose_refine is on. They are the pinhole camera at
+// the model's resolution W x H, pixel centres at integer coordinates, so the image spans
+// [-0.5, W - 0.5] x [-0.5, H - 0.5]. Refused is what no camera whose frames are resized to the
+// model's resolution can have: a value that is not finite, a focal length that is not positive or
+// outside [W / 100, 1000 W] (fy: H), i.e. a field of view above 178.9 degrees or below 0.06, and a
+// principal point outside the image.
+dvo_status Session::check_geometry_options(const Model& model, const dvo_session_options& o) {
   if (o.self_check != 0 && o.self_check != 1)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check = %d, must be 0 (off) or 1", o.self_check);
   if (o.pose_refine != 0 && o.pose_refine != 1)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "pose_refine = %d, must be 0 (off) or 1", o.pose_refine);
   if (!o.self_check && !o.pose_refine) return DVO_OK;
   const char* who = o.self_check ? "self_check" : "pose_refine";
-  const float k[4] = {o.fx, o.fy, o.cx, o.cy};
-  for (float v : k)
-    if (!std::isfinite(v)) return fail(DVO_ERROR_INVALID_ARGUMENT, "%s: the intrinsics fx fy cx cy must be finite", who);
-  if (!(o.fx > 0) || !(o.fy > 0))
+  const HParams& hp = model.hparams();
+  const struct {
+    const char* name;
+    float value;
+  } k[4] = {{"fx", o.fx}, {"fy", o.fy}, {"cx", o.cx}, {"cy", o.cy}};
+  for (const auto& f : k)
+    if (!std::isfinite(f.value))
+      return fail(DVO_ERROR_INVALID_ARGUMENT, "%s = 1: the intrinsic %s = %g is not finite", who, f.name,
+                  static_cast<double>(f.value));
+  if (o.fx == 0 || o.fy == 0)
     return fail(DVO_ERROR_INVALID_ARGUMENT,
                 "%s = 1 needs the camera intrinsics: set fx, fy, cx, cy (pixels at the model's resolution; "
                 "0 = unknown, it cannot run)",
                 who);
+  for (int axis = 0; axis < 2; ++axis) {
+    const char* name = axis == 0 ? "fx" : "fy";
+    const float f = axis == 0 ? o.fx : o.fy;
+    const int side = axis == 0 ? hp.img_width : hp.img_height;
+    const float lo = static_cast<float>(side) / 100, hi = static_cast<float>(side) * 1000;
+    if (!(f >= lo && f <= hi))
+      return fail(DVO_ERROR_INVALID_ARGUMENT,
+                  "%s = 1: the intrinsic %s = %g pixels is outside [%g, %g], %s / 100 to 1000 %s at the model's "
+                  "%dx%d (intrinsics are in pixels at the model's resolution)",
+                  who, name, static_cast<double>(f), static_cast<double>(lo), static_cast<double>(hi),
+                  axis == 0 ? "W" : "H", axis == 0 ? "W" : "H",
+                  hp.img_width, hp.img_height);
+  }
+  for (int axis = 0; axis < 2; ++axis) {
+    const char* name = axis == 0 ? "cx" : "cy";
+    const float c = axis == 0 ? o.cx : o.cy;
+    const int side = axis == 0 ? hp.img_width : hp.img_height;
+    if (!(c >= -0.5f && c <= side - 0.5f))
+      return fail(DVO_ERROR_INVALID_ARGUMENT,
+                  "%s = 1: the principal point's %s = %g lies outside the image, [-0.5, %g] at the model's %dx%d "
+                  "(pixel centres at integer coordinates)",
+                  who, name, static_cast<double>(c), side - 0.5, hp.img_width, hp.img_height);
+  }
   return DVO_OK;
 }
 
@@ -220,7 +266,7 @@ void Session::pose_to_matrix(ExecContext& ctx) {
 
 dvo_status Session::plan(const Model& model, const dvo_session_options& options, MemoryPlan* out) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
-  DVO_RETURN_IF_ERROR(check_geometry_options(options));
+  DVO_RETURN_IF_ERROR(check_geometry_options(model, options));
   Session s;
   s.model_ = &model;
   s.options_ = options;
@@ -247,7 +293,7 @@ Session::~Session() {
 
 dvo_status Session::init(const Model& model, const dvo_session_options& options) {
   DVO_RETURN_IF_ERROR(check_options(model, options));
-  DVO_RETURN_IF_ERROR(check_geometry_options(options));
+  DVO_RETURN_IF_ERROR(check_geometry_options(model, options));
   model_ = &model;
   options_ = options;
   const HParams& hp = model.hparams();
@@ -259,8 +305,9 @@ dvo_status Session::init(const Model& model, const dvo_session_options& options)
   const std::size_t bytes = plan_.arena_bytes();
   if (options.arena) {
     if (options.arena_size < bytes)
-      return fail(DVO_ERROR_BUFFER_TOO_SMALL, "arena of %zu bytes given, the session needs %zu", options.arena_size,
-                  bytes);
+      return fail(DVO_ERROR_BUFFER_TOO_SMALL,
+                  "arena_size = %zu bytes is below the %zu this session needs (dvo_session_arena_size)",
+                  options.arena_size, bytes);
     arena_ = static_cast<uint8_t*>(options.arena);
   } else {
     arena_ = static_cast<uint8_t*>(std::aligned_alloc(DVO_ALIGNMENT, align_up(std::max<std::size_t>(bytes, 1))));

@@ -41,7 +41,7 @@ class Session {
 
   static dvo_status check_options(const Model& model, const dvo_session_options& o);
   // self_check, pose_refine and the intrinsics they need.
-  static dvo_status check_geometry_options(const dvo_session_options& o);
+  static dvo_status check_geometry_options(const Model& model, const dvo_session_options& o);
   void declare_persistent(MemoryPlan* plan, int num_threads);
   // declare_persistent, then the frame program in planning mode, then placement.
   dvo_status plan_into(MemoryPlan* plan, int num_threads);

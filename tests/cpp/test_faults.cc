@@ -12,6 +12,7 @@
 //                     thread_faults.cc): OUT_OF_MEMORY naming the thread, the others joined
 //   ManySessions      1,000 sessions created and destroyed on one model from 4 threads at once
 //                     (DVO_FAULT_SESSIONS sets the count): no leak, no growth, reference outputs
+//   BadOptions        bad numbers and pointers in the options: refused naming the field
 #include <dirent.h>
 #include <fcntl.h>
 #include <malloc.h>
@@ -592,6 +593,191 @@ TEST(ManySessions, CreatedAndDestroyedOnOneModelFromFourThreads) {
               kThreads * per_thread, kThreads, frames_run.load(), seconds, static_cast<long long>(blocks0),
               static_cast<long long>(blocks1), static_cast<long long>(bytes0), static_cast<long long>(bytes1),
               rounds.c_str(), late - early);
+}
+
+// ---- bad numbers in the options ----------------------------------------------------------------
+
+struct BadOption {
+  const char* what;
+  std::function<void(dvo_session_options*)> apply;
+  dvo_status status;
+  const char* field;  // the message names it
+};
+
+TEST(BadOptions, RefusedNamingTheFieldAndTheModelStillWorks) {
+  ModelHandle model;
+  ASSERT_EQ(dvo_model_open_file(golden_case("dvo_dpt_ad-rope").model_path.c_str(), &model.m), DVO_OK);
+  const dvo_model_info info = info_of(model.m);
+  const float W = static_cast<float>(info.width), H = static_cast<float>(info.height);
+  const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  const dvo_session_options good = geometry_options(info);
+  const std::vector<FrameOutput> want = stream_outputs(model.m, good);
+  ASSERT_FALSE(want.empty());
+  dvo_arena_info arena;
+  ASSERT_EQ(dvo_session_arena_size(model.m, &good, &arena), DVO_OK);
+  std::vector<uint8_t> memory(arena.arena_bytes + 2 * DVO_ALIGNMENT);  // the largest: self_check on
+  uint8_t* aligned = memory.data() + (DVO_ALIGNMENT - reinterpret_cast<uintptr_t>(memory.data()) % DVO_ALIGNMENT) % DVO_ALIGNMENT;
+
+  std::vector<BadOption> bad = {
+      {"fx NaN", [&](dvo_session_options* o) { o->fx = nan; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fx"},
+      {"fy +inf", [&](dvo_session_options* o) { o->fy = inf; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fy"},
+      {"cx -inf", [&](dvo_session_options* o) { o->cx = -inf; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic cx"},
+      {"cy NaN", [&](dvo_session_options* o) { o->cy = nan; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic cy"},
+      {"fx zero", [&](dvo_session_options* o) { o->fx = 0; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsics"},
+      {"fy zero", [&](dvo_session_options* o) { o->fy = 0; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsics"},
+      {"fx negative", [&](dvo_session_options* o) { o->fx = -0.8f * W; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fx"},
+      {"fy negative", [&](dvo_session_options* o) { o->fy = -1; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fy"},
+      {"fx below W / 100 (a field of view above 179 degrees)", [&](dvo_session_options* o) { o->fx = 0.009f * W; },
+       DVO_ERROR_INVALID_ARGUMENT, "intrinsic fx"},
+      {"fy above 1000 H", [&](dvo_session_options* o) { o->fy = 1001 * H; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fy"},
+      {"fx 1e30", [&](dvo_session_options* o) { o->fx = 1e30f; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fx"},
+      {"fx subnormal", [&](dvo_session_options* o) { o->fx = 1e-40f; }, DVO_ERROR_INVALID_ARGUMENT, "intrinsic fx"},
+      {"cx left of the image", [&](dvo_session_options* o) { o->cx = -0.6f; }, DVO_ERROR_INVALID_ARGUMENT, "principal point's cx"},
+      {"cx right of the image", [&](dvo_session_options* o) { o->cx = W; }, DVO_ERROR_INVALID_ARGUMENT, "principal point's cx"},
+      {"cy above the image", [&](dvo_session_options* o) { o->cy = -100; }, DVO_ERROR_INVALID_ARGUMENT, "principal point's cy"},
+      {"cy below the image", [&](dvo_session_options* o) { o->cy = H - 0.4f; }, DVO_ERROR_INVALID_ARGUMENT, "principal point's cy"},
+      {"cx in input pixels (2x the model)", [&](dvo_session_options* o) { o->cx = 1.5f * W; },
+       DVO_ERROR_INVALID_ARGUMENT, "principal point's cx"},
+      {"self_check 2", [&](dvo_session_options* o) { o->self_check = 2; }, DVO_ERROR_INVALID_ARGUMENT, "self_check"},
+      {"pose_refine -1", [&](dvo_session_options* o) { o->pose_refine = -1; }, DVO_ERROR_INVALID_ARGUMENT,
+       "pose_refine"},
+      {"input size negative", [&](dvo_session_options* o) { o->input_width = o->input_height = -1; },
+       DVO_ERROR_INVALID_ARGUMENT, "input_width"},
+      {"input height negative", [&](dvo_session_options* o) { o->input_width = 64, o->input_height = INT_MIN; },
+       DVO_ERROR_INVALID_ARGUMENT, "input_height"},
+      {"input size huge", [&](dvo_session_options* o) { o->input_width = o->input_height = 1 << 20; },
+       DVO_ERROR_INVALID_ARGUMENT, "input_width"},
+      {"input height huge", [&](dvo_session_options* o) { o->input_width = 64, o->input_height = INT_MAX; },
+       DVO_ERROR_INVALID_ARGUMENT, "input_height"},
+      {"input width zero only", [&](dvo_session_options* o) { o->input_height = 80; }, DVO_ERROR_INVALID_ARGUMENT,
+       "input_width"},
+      {"input height zero only", [&](dvo_session_options* o) { o->input_width = 112; }, DVO_ERROR_INVALID_ARGUMENT,
+       "input_height"},
+      {"threads 0", [&](dvo_session_options* o) { o->num_threads = 0; }, DVO_ERROR_INVALID_ARGUMENT, "num_threads"},
+      {"threads -1", [&](dvo_session_options* o) { o->num_threads = -1; }, DVO_ERROR_INVALID_ARGUMENT, "num_threads"},
+      {"threads 10^6", [&](dvo_session_options* o) { o->num_threads = 1000000; }, DVO_ERROR_INVALID_ARGUMENT,
+       "num_threads"},
+      {"threads 65", [&](dvo_session_options* o) { o->num_threads = 65; }, DVO_ERROR_INVALID_ARGUMENT, "num_threads"},
+      {"threads INT_MIN", [&](dvo_session_options* o) { o->num_threads = INT_MIN; }, DVO_ERROR_INVALID_ARGUMENT,
+       "num_threads"},
+      {"pixel format 2", [&](dvo_session_options* o) { const int v = 2; std::memcpy(&o->pixel_format, &v, sizeof v); },
+       DVO_ERROR_INVALID_ARGUMENT, "pixel_format"},
+      {"pixel format -1", [&](dvo_session_options* o) { const int v = -1; std::memcpy(&o->pixel_format, &v, sizeof v); },
+       DVO_ERROR_INVALID_ARGUMENT, "pixel_format"},
+      {"arena 1 byte off 64", [&](dvo_session_options* o) { o->arena = aligned + 1, o->arena_size = arena.arena_bytes; },
+       DVO_ERROR_INVALID_ARGUMENT, "arena"},
+      {"arena 32 bytes off 64", [&](dvo_session_options* o) { o->arena = aligned + 32, o->arena_size = arena.arena_bytes; },
+       DVO_ERROR_INVALID_ARGUMENT, "aligned"},
+      {"arena of size 0", [&](dvo_session_options* o) { o->arena = aligned, o->arena_size = 0; },
+       DVO_ERROR_BUFFER_TOO_SMALL, "arena_size"},
+      {"arena one byte short", [&](dvo_session_options* o) { o->arena = aligned, o->arena_size = arena.arena_bytes - 1; },
+       DVO_ERROR_BUFFER_TOO_SMALL, "arena_size"},
+      {"arena_size without an arena", [&](dvo_session_options* o) { o->arena = nullptr, o->arena_size = 4096; },
+       DVO_ERROR_INVALID_ARGUMENT, "arena_size"},
+  };
+  int refused = 0;
+  for (const BadOption& b : bad) {
+    // Each with self_check (as `good`) and with pose_refine alone.
+    for (int variant = 0; variant < 2; ++variant) {
+      SCOPED_TRACE(std::string(b.what) + (variant ? ", pose_refine alone" : ", self_check and pose_refine"));
+      dvo_session_options o = good;
+      if (variant) o.self_check = 0;
+      ASSERT_EQ(dvo_session_arena_size(model.m, &o, &arena), DVO_OK);  // the arena cases size from it
+      b.apply(&o);
+      dvo_session* s = reinterpret_cast<dvo_session*>(0x1);
+      const dvo_status st = dvo_session_create(model.m, &o, &s);
+      const std::string message = dvo_last_error();
+      EXPECT_EQ(st, b.status) << message;
+      EXPECT_EQ(s, nullptr);
+      EXPECT_NE(message.find(b.field), std::string::npos) << "the message names " << b.field << ": " << message;
+      // dvo_session_arena_size reads the same options (and no arena size): it agrees.
+      dvo_arena_info ai;
+      const dvo_status sized = dvo_session_arena_size(model.m, &o, &ai);
+      EXPECT_EQ(sized, b.status == DVO_ERROR_BUFFER_TOO_SMALL ? DVO_OK : b.status) << dvo_last_error();
+      refused += st == b.status;
+    }
+  }
+
+  // The edges of the rules are accepted: a focal length of exactly W / 100 and 1000 H, the
+  // principal point on the image's border; the intrinsics are not read with both flags off.
+  const std::vector<std::pair<const char*, std::function<void(dvo_session_options*)>>> edges = {
+      {"fx = W / 100", [&](dvo_session_options* o) { o->fx = W / 100; }},
+      {"fy = 1000 H", [&](dvo_session_options* o) { o->fy = 1000 * H; }},
+      {"cx = -0.5, cy = H - 0.5", [&](dvo_session_options* o) { o->cx = -0.5f, o->cy = H - 0.5f; }},
+      {"cx = W - 0.5, cy = -0.5", [&](dvo_session_options* o) { o->cx = W - 0.5f, o->cy = -0.5f; }},
+      {"NaN intrinsics with both flags off",
+       [&](dvo_session_options* o) { o->self_check = o->pose_refine = 0, o->fx = o->fy = o->cx = o->cy = nan; }},
+      {"64 threads", [&](dvo_session_options* o) { o->num_threads = 64; }},
+      {"the caller's arena, exact", [&](dvo_session_options* o) { o->arena = aligned, o->arena_size = arena.arena_bytes; }},
+  };
+  ASSERT_EQ(dvo_session_arena_size(model.m, &good, &arena), DVO_OK);
+  for (const auto& e : edges) {
+    dvo_session_options o = good;
+    e.second(&o);
+    SessionHandle s;
+    EXPECT_EQ(dvo_session_create(model.m, &o, &s.s), DVO_OK) << e.first << ": " << dvo_last_error();
+  }
+
+  // Bad model options and null pointers.
+  const std::string path = golden_case("dvo_dpt_ad-rope").model_path;
+  const AlignedBytes bytes = read_file_aligned(path);
+  for (int k : {-1, 6, 42, INT_MAX}) {
+    dvo_model_options mo = dvo_model_default_options();
+    std::memcpy(&mo.kernels, &k, sizeof k);
+    dvo_model* m = reinterpret_cast<dvo_model*>(0x1);
+    EXPECT_EQ(dvo_model_open_file_ex(path.c_str(), &mo, &m), DVO_ERROR_INVALID_ARGUMENT) << k;
+    EXPECT_NE(std::strstr(dvo_last_error(), "kernels"), nullptr) << dvo_last_error();
+    EXPECT_EQ(m, nullptr);
+    EXPECT_EQ(dvo_model_open_memory_ex(bytes.get(), bytes.size, &mo, &m), DVO_ERROR_INVALID_ARGUMENT) << k;
+    EXPECT_NE(std::strstr(dvo_last_error(), "kernels"), nullptr) << dvo_last_error();
+  }
+  struct NullCase {
+    const char* what;
+    std::function<dvo_status()> call;
+    const char* field;
+  };
+  dvo_model* m = nullptr;
+  dvo_session* s = nullptr;
+  dvo_arena_info ai;
+  dvo_frame_result r;
+  dvo_session_stats st;
+  const dvo_image img = image_of(golden().frames[0], golden().width, golden().height);
+  SessionHandle live;
+  ASSERT_EQ(dvo_session_create(model.m, &good, &live.s), DVO_OK);
+  const std::vector<NullCase> nulls = {
+      {"open_file path", [&] { return dvo_model_open_file(nullptr, &m); }, "path"},
+      {"open_file out", [&] { return dvo_model_open_file(path.c_str(), nullptr); }, "out_model"},
+      {"open_memory data", [&] { return dvo_model_open_memory(nullptr, bytes.size, &m); }, "buffer"},
+      {"open_memory misaligned", [&] { return dvo_model_open_memory(bytes.get() + 8, bytes.size - 8, &m); }, "aligned"},
+      {"open_memory out", [&] { return dvo_model_open_memory(bytes.get(), bytes.size, nullptr); }, "out_model"},
+      {"create model", [&] { return dvo_session_create(nullptr, &good, &s); }, "model"},
+      {"create out", [&] { return dvo_session_create(model.m, &good, nullptr); }, "out_session"},
+      {"arena_size model", [&] { return dvo_session_arena_size(nullptr, &good, &ai); }, "model"},
+      {"arena_size out", [&] { return dvo_session_arena_size(model.m, &good, nullptr); }, "out_info"},
+      {"get_info out", [&] { return dvo_model_get_info(model.m, nullptr); }, "out_info"},
+      {"push_frame session", [&] { return dvo_session_push_frame(nullptr, &img, &r); }, "session"},
+      {"push_frame image", [&] { return dvo_session_push_frame(live.s, nullptr, &r); }, "image"},
+      {"push_frame result", [&] { return dvo_session_push_frame(live.s, &img, nullptr); }, "out_result"},
+      {"push_frame pixels", [&] {
+         const dvo_image none{nullptr, img.width, img.height, img.stride_bytes};
+         return dvo_session_push_frame(live.s, &none, &r);
+       }, "data"},
+      {"get_stats out", [&] { return dvo_session_get_stats(live.s, nullptr); }, "out_stats"},
+      {"reset session", [&] { return dvo_session_reset(nullptr); }, "session"},
+  };
+  for (const NullCase& n : nulls) {
+    EXPECT_EQ(n.call(), DVO_ERROR_INVALID_ARGUMENT) << n.what;
+    EXPECT_NE(std::strstr(dvo_last_error(), n.field), nullptr) << n.what << ": " << dvo_last_error();
+  }
+  EXPECT_EQ(m, nullptr);
+  EXPECT_EQ(s, nullptr);
+  ASSERT_EQ(dvo_session_get_stats(live.s, &st), DVO_OK);
+  EXPECT_EQ(st.frames, 0u) << "refused frames leave the session as it was";
+
+  // The model is still usable, with the outputs it gave before.
+  EXPECT_TRUE(same_outputs(stream_outputs(model.m, good), want));
+  std::printf("[faults] bad options: %d of %zu refusals with the status and the field named; %zu edge cases accepted\n",
+              refused, 2 * bad.size(), edges.size());
 }
 
 }  // namespace
