@@ -35,6 +35,8 @@ FORMATS_TEXT = "PNG, JPEG, PPM/PGM, BMP or TIFF"
 _PIL_FORMATS = {"PNG": "PNG", "JPEG": "JPEG", "MPO": "JPEG", "PPM": "PPM", "BMP": "BMP", "DIB": "BMP",
                 "TIFF": "TIFF"}
 _PNM_MAGIC = (b"P5", b"P6")
+_OTHER_SIGNATURES = ((b"GIF87a", "GIF"), (b"GIF89a", "GIF"), (b"\x00\x00\x00\x0cjP  ", "JPEG 2000"),
+                     (b"8BPS", "Photoshop"), (b"\x00\x00\x01\x00", "ICO"), (b"qoif", "QOI"))
 
 
 def _pil():
@@ -57,6 +59,14 @@ def _check_file(path: str) -> None:
 def _unidentified(path: str, detail: str = "") -> ImageError:
     with open(path, "rb") as f:
         head = f.read(16)
+    other = next((name for sig, name in _OTHER_SIGNATURES if head.startswith(sig)), None)
+    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
+        other = "WebP"
+    elif head[4:12] in (b"ftypheic", b"ftypheix", b"ftypmif1", b"ftypavif"):
+        other = "HEIF/AVIF"
+    if other is not None:
+        return ImageError(f"{path}: {other} images are not supported (only {FORMATS_TEXT}); convert the frames, "
+                          "e.g. to PNG", path)
     if head.startswith(b"\x89PNG"):
         what = "a PNG signature but a truncated or corrupt header"
     elif head.startswith(b"\xff\xd8"):
@@ -118,10 +128,15 @@ def write_pnm(path: str, img: np.ndarray) -> None:
 
 
 # ---- Pillow ----------------------------------------------------------------------------------
+def _pil_formats(Image):
+    Image.init()  # registers every plugin, so that the names below are known
+    return [f for f in _PIL_FORMATS if f in Image.OPEN]
+
+
 def _open(path: str):
     Image = _pil()
-    try:
-        im = Image.open(path)
+    try:  # only our formats are tried: garbage is not taken for a header-less format (TGA)
+        im = Image.open(path, formats=_pil_formats(Image))
     except Image.UnidentifiedImageError:
         raise _unidentified(path) from None
     except (OSError, SyntaxError, ValueError, EOFError) as e:

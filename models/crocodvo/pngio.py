@@ -5,9 +5,11 @@ filtered with type 0 (None) by default; `filter_type` may also be 1..4 (Sub, Up,
 Paeth) or "adaptive" (per row, the cheapest of None/Sub/Up by the usual minimum sum of
 absolute values heuristic; these three decode fast).
 
-Reader: non-interlaced PNGs of colour type 0 (grey), 2 (RGB), 4 (grey+alpha) and
-6 (RGBA) at bit depth 8 or 16, any of the five filter types.  Palette images, bit depths
-below 8 and Adam7 interlacing are rejected with ValueError.
+Reader (the dependency-free reference: tools/dvo_outputs.py and the tests; the trainer and the
+Python tools read images through crocodvo.images): non-interlaced PNGs of colour type 0 (grey),
+2 (RGB), 4 (grey+alpha) and 6 (RGBA) at bit depth 8 or 16, any of the five filter types.
+Palette images, bit depths below 8, Adam7 interlacing and truncated files are rejected with
+ValueError.
 
 Arrays: uint8 or uint16, [H, W] for one channel, [H, W, C] otherwise.  16-bit samples are
 big-endian in the file, as the PNG specification requires.
@@ -199,6 +201,8 @@ def decode_png(data: bytes) -> np.ndarray:
     while pos + 8 <= len(data):
         (length,) = struct.unpack(">I", data[pos:pos + 4])
         tag = data[pos + 4:pos + 8]
+        if pos + 12 + length > len(data):
+            raise ValueError(f"truncated PNG: chunk {tag!r} is cut short")
         body = data[pos + 8:pos + 8 + length]
         (crc,) = struct.unpack(">I", data[pos + 8 + length:pos + 12 + length])
         if zlib.crc32(tag + body) & 0xFFFFFFFF != crc:
@@ -224,7 +228,11 @@ def decode_png(data: bytes) -> np.ndarray:
     c = _CHANNELS[color_type]
     bpp = c * bit_depth // 8
     stride = w * bpp
-    raw = _unfilter(zlib.decompress(b"".join(idat)), h, stride, bpp)
+    try:
+        pixels = zlib.decompress(b"".join(idat))
+    except zlib.error as e:
+        raise ValueError(f"truncated or corrupt PNG image data ({e})") from None
+    raw = _unfilter(pixels, h, stride, bpp)
     if bit_depth == 16:
         img = raw.reshape(-1).view(">u2").astype(np.uint16).reshape(h, w, c)
     else:
@@ -233,5 +241,11 @@ def decode_png(data: bytes) -> np.ndarray:
 
 
 def read_png(path: PathLike) -> np.ndarray:
+    """The reference decoder (tools/dvo_outputs.py, the tests); the trainer and the Python
+    tools read images through crocodvo.images (Pillow). A bad file: ValueError naming it."""
     with open(path, "rb") as f:
-        return decode_png(f.read())
+        data = f.read()
+    try:
+        return decode_png(data)
+    except ValueError as e:
+        raise ValueError(f"{os.fspath(path)}: {e}") from None

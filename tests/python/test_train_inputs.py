@@ -86,6 +86,11 @@ def test_jpeg_frames_train_with_the_folder_preset(tmp_path, capsys):
 
 
 # ---- bad input: one line, exit status 2 -----------------------------------------------------------
+def _png_bytes():
+    from crocodvo import pngio
+    return pngio.encode_png(np.random.default_rng(3).integers(0, 256, (32, 40, 3), dtype=np.uint8))
+
+
 def _bad_inputs(tmp_path):
     good = tmp_path / "good"
     _jpeg_folder(good)
@@ -96,6 +101,11 @@ def _bad_inputs(tmp_path):
         # a body cut short: the header reads, the training's decoding of the frame fails
         ("truncated", lambda d: (d / "0002.jpg").write_bytes((d / "0001.jpg").read_bytes()[:-200]),
          "0002.jpg: truncated or corrupt JPEG image"),
+        ("truncated_png", lambda d: (d / "0003.png").write_bytes(_png_bytes()[:-300]),
+         "0003.png: truncated or corrupt PNG image"),
+        ("header_cut_png", lambda d: (d / "0003.png").write_bytes(_png_bytes()[:40]),
+         "0003.png: a PNG signature but a truncated or corrupt header"),
+        ("garbage_png", lambda d: (d / "0003.png").write_bytes(bytes(range(256)) * 2), "0003.png: not an image"),
         ("xml", lambda d: (d / "intrinsics.txt").write_text('<?xml version="1.0"?>\n<opencv_storage/>\n'),
          "intrinsics.txt: line 1: '<?xml' is not a number"),
         ("normalised", lambda d: (d / "intrinsics.txt").write_text("0.86, 0.86, 0.5, 0.5\n"),
@@ -113,7 +123,8 @@ def _bad_inputs(tmp_path):
 def test_train_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     cli = _script("train")
     common = ["--dataset", "folder", "--config", "crocodvo-tiny", "--width", "64", "--height", "48",
-              "--batch-size", "2", "--max-steps", "1", "--quiet", "--set", "ckpt_every=null", "--full-finetune"]
+              "--batch-size", "2", "--max-steps", "3", "--quiet", "--set", "ckpt_every=null", "--full-finetune"]
+    # (3 steps of 2 pairs: every frame of the 4-5-frame folders is decoded in the first epoch)
     for name, (d, needle) in _bad_inputs(tmp_path).items():
         rc = cli.main(common + ["--data-root", str(d), "--out", str(tmp_path / f"run_{name}")])
         err = capsys.readouterr().err.strip()
