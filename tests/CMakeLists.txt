@@ -25,6 +25,9 @@ set(DVO_FAULT_SESSIONS 1000 CACHE STRING "Sessions ManySessions creates and dest
 dvo_add_test(test_faults ALLOC_FAULTS SOURCES test_faults.cc thread_faults.cc test_util.cc
   LABELS faults ENVIRONMENT DVO_FAULT_SESSIONS=${DVO_FAULT_SESSIONS} TIMEOUT 900)
 target_link_libraries(test_faults PRIVATE ${CMAKE_DL_LIBS})
+if(DVO_CORE_NO_EXCEPTIONS)  # nothing catches in that core: the sweeps that need it skip
+  target_compile_definitions(test_faults PRIVATE DVO_CORE_NO_EXCEPTIONS=1)
+endif()
 
 # The soak (label "soak"): a short stream in the default suite; scripts/ci_sanitizers.sh runs the
 # binary for 10,000 frames (DVO_SOAK_FRAMES in the environment of a direct run sets the count).

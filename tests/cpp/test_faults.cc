@@ -19,6 +19,7 @@
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -150,6 +151,17 @@ bool same_outputs(const std::vector<FrameOutput>& a, const std::vector<FrameOutp
       GTEST_SKIP() << "this build cannot make an allocation fail (TSan's operator new is not replaceable; " \
                       "the plain and ASan builds run it)";                                                \
   } while (0)
+
+// A core built with -fno-exceptions (DVO_CORE_NO_EXCEPTIONS, the firmware configuration of the
+// Arm suite) cannot catch std::bad_alloc or std::system_error: a failed allocation or thread start
+// at open or create ends in std::terminate there, as documented (docs/API.md).
+#ifdef DVO_CORE_NO_EXCEPTIONS
+#define SKIP_WITHOUT_CORE_EXCEPTIONS()                                                                   \
+  GTEST_SKIP() << "the core is built with -fno-exceptions (DVO_CORE_NO_EXCEPTIONS): a failed allocation " \
+                  "or thread start at open/create is not caught there (documented)"
+#else
+#define SKIP_WITHOUT_CORE_EXCEPTIONS() (void)0
+#endif
 
 // What a failing call left: its status, message, whether the armed failure fired, the change in
 // live heap blocks, whether a handle came back.
@@ -287,16 +299,19 @@ void sweep_model(const FaultModel& fm) {
 
 TEST(AllocationFaults, DptAdaptersRope) {
   SKIP_WITHOUT_ALLOCATION_FAULTS();
+  SKIP_WITHOUT_CORE_EXCEPTIONS();
   sweep_model(golden_model("dvo_dpt_ad-rope"));
 }
 
 TEST(AllocationFaults, LinearHeadCosine) {
   SKIP_WITHOUT_ALLOCATION_FAULTS();
+  SKIP_WITHOUT_CORE_EXCEPTIONS();
   sweep_model(golden_model("dvo-cosine"));
 }
 
 TEST(AllocationFaults, Int8Model) {
   SKIP_WITHOUT_ALLOCATION_FAULTS();
+  SKIP_WITHOUT_CORE_EXCEPTIONS();
   sweep_model(zoo_int8_model());
 }
 
@@ -354,7 +369,7 @@ std::string temp_copy(const std::string& src, const char* tag) {
 }
 
 // Opens a private copy of `src`, truncates it to nothing under the open model and pushes a frame;
-// exits 0 only if that frame returned (the death test's child).
+// exits 0 only if that frame returned (the forked child of the test below).
 [[noreturn]] void truncate_under_open_model(const std::string& src) {
   // The default action, not a sanitizer's report: the promise is the signal itself. No core file.
   signal(SIGBUS, SIG_DFL);
@@ -379,11 +394,20 @@ std::string temp_copy(const std::string& src, const char* tag) {
 
 // The promise (docs/API.md, dvo_model_open_file): the file is mapped, not copied; truncating it
 // while the model is open makes the next read of a lost page SIGBUS. The test truncates the file
-// under an open model and pushes a frame: the process dies of SIGBUS, as documented.
+// under an open model and pushes a frame: the process dies of SIGBUS, as documented. A plain fork,
+// not a gtest death test: that one re-executes the binary, which qemu-user (the Arm suite) cannot.
 TEST(MappedFile, TruncatedAfterOpenIsSigbus) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
   const std::string src = golden_case("dvo_dpt_ad-rope").model_path;
-  EXPECT_EXIT(truncate_under_open_model(src), ::testing::KilledBySignal(SIGBUS), "");
+  std::fflush(nullptr);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0) << std::strerror(errno);
+  if (child == 0) truncate_under_open_model(src);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child) << std::strerror(errno);
+  EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGBUS)
+      << (WIFSIGNALED(status) ? "killed by signal " + std::to_string(WTERMSIG(status))
+                              : "exited with " + std::to_string(WEXITSTATUS(status)) +
+                                    " (0: the frame ran; 2-4: setting up failed)");
 }
 
 // What to do instead: replace a model file by rename. The open model keeps the inode it mapped;
@@ -444,6 +468,7 @@ int settled_thread_count() {
 }
 
 TEST(ThreadFaults, AWorkerThatCannotStartIsOutOfMemoryWithTheOthersJoined) {
+  SKIP_WITHOUT_CORE_EXCEPTIONS();
   const FaultModel fm = golden_model("dvo_dpt_ad-cosine");
   ModelHandle model;
   ASSERT_EQ(dvo_model_open_file(fm.path.c_str(), &model.m), DVO_OK);
