@@ -157,7 +157,9 @@ for cpu in $cpus; do
   select_tests "$kind"
   n_sel=$(ctest --test-dir "$build" -N "${sel[@]}" | sed -n 's/^Total Tests: //p')
   say "-cpu $cpu: $n_sel tests: ctest ${sel[*]}"
-  if ! QEMU_CPU=$cpu ctest --test-dir "$build" -j "$jobs" "${sel[@]}" --timeout 600 --output-on-failure > "$log" 2>&1; then
+  # DVO_TEST_EMULATOR: VmRSS is qemu's, not the test's (ManySessions checks the heap's counts alone).
+  if ! QEMU_CPU=$cpu DVO_TEST_EMULATOR=qemu-aarch64 ctest --test-dir "$build" -j "$jobs" "${sel[@]}" --timeout 600 \
+      --output-on-failure > "$log" 2>&1; then
     status=1
     grep -a -A40 -E "\*\*\*Failed|\*\*\*Timeout|Exception" "$log" | head -200 || true
   fi

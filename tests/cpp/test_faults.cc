@@ -608,8 +608,11 @@ TEST(ManySessions, CreatedAndDestroyedOnOneModelFromFourThreads) {
 #endif
 #ifndef DVO_FAULTS_UNDER_SANITIZER
   // The sanitizers' quarantine and shadow memory make VmRSS grow without a leak: there the exact
-  // counts above are the check.
-  EXPECT_LE(late - early, 512) << "VmRSS climbed from at most " << early << " KiB to " << late << " KiB";
+  // counts above are the check. So under an emulator (scripts/ci_arm.sh sets DVO_TEST_EMULATOR):
+  // VmRSS is then qemu-user's, which keeps state of every guest thread it ran (13 MB a round).
+  if (std::getenv("DVO_TEST_EMULATOR") == nullptr) {
+    EXPECT_LE(late - early, 512) << "VmRSS climbed from at most " << early << " KiB to " << late << " KiB";
+  }
 #endif
   std::string rounds;
   for (long r : rss) rounds += " " + std::to_string(r);
