@@ -12,6 +12,7 @@ packages=(
   clang libclang-rt-14-dev llvm
   python3-torch python3-numpy python3-flatbuffers python3-pytest libopenblas0-pthread
   python3-onnx python3-pil
+  visp-images-data  # real camera sequences: the real-camera tests and scripts/eval_real.sh (evaluation only)
 )
 
 missing=()

@@ -1,8 +1,8 @@
 """scripts/eval_real.sh and dvo_eval --dataset visp on Debian's visp-images-data (docs/EVALUATION.md,
 "Real cameras (ViSP)").
 
-The tests that read the package skip when it is not installed (scripts/setup.sh does not install
-it; scripts/eval_real.sh does). With it, they run the whole script on the first frames of every
+The tests that read the package fail when it is not installed (scripts/setup.sh installs it).
+They run the whole script on the first frames of every
 sequence and check the report against the runs' JSON, and recompute from dvo_eval's --dump what
 the real-camera evaluation adds, independently in NumPy: Spearman's rank correlation, the
 constant and row-prior baselines on the aligned sensor depth, and Castle-simu's ground-truth
@@ -24,7 +24,13 @@ VISP = "/usr/share/visp-images-data/ViSP-images"
 MODEL = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
 FRAMES = 6
 
-needs_package = pytest.mark.skipif(not os.path.isdir(VISP), reason=f"visp-images-data is not installed ({VISP})")
+@pytest.fixture
+def visp_package():
+    from conftest import require_file
+    require_file(VISP, "visp-images-data (scripts/setup.sh installs it)")
+
+
+needs_package = pytest.mark.usefixtures("visp_package")
 
 
 def script(*args, env=None, **kw):

@@ -4,7 +4,7 @@
 // plane, a distorted deprojection), the edge check of an alignment, Spearman's rank correlation,
 // the depth baselines, the motion statistics and baselines, the SE(3) ATE and the classical
 // rotation on an image warped by a known rotation. The last test reads the visp-images-data
-// package and is skipped when it is not installed (scripts/setup.sh does not install it).
+// package (scripts/setup.sh installs it) and fails without it.
 #include <gtest/gtest.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -421,7 +421,8 @@ TEST(VispLoader, RefusesUnknownSequencesAndAMissingPackage) {
 }
 
 TEST(VispLoader, PackageSequencesWhenInstalled) {
-  if (!fs::is_directory(kVispRoot)) GTEST_SKIP() << "visp-images-data is not installed (" << kVispRoot << ")";
+  ASSERT_TRUE(fs::is_directory(kVispRoot)) << "visp-images-data is not installed (" << kVispRoot
+                                           << "): scripts/setup.sh installs it";
   DatasetOptions o;
   o.dataset = "visp";
   o.input = kVispRoot;
