@@ -317,6 +317,35 @@ TEST(AllocationFaults, Int8Model) {
 
 // The frame path allocates nothing on the calling thread: with every allocation failing, frames
 // still run and give the same outputs.
+#ifdef DVO_CORE_NO_EXCEPTIONS
+// What that build does instead (docs/API.md): nothing in the core catches, so a failed allocation
+// at open reaches the caller's frame; from C (here: a noexcept caller, which has no handler either)
+// that is std::terminate, SIGABRT, never a half-built model. A forked child, as for SIGBUS below.
+[[noreturn]] void open_with_every_allocation_failing(const std::string& path) noexcept {
+  signal(SIGABRT, SIG_DFL);
+  const rlimit no_core = {0, 0};
+  setrlimit(RLIMIT_CORE, &no_core);
+  dvo_model* m = nullptr;
+  fail_nth_allocation(1, /*and_after=*/true);
+  dvo_model_open_file(path.c_str(), &m);
+  _exit(0);
+}
+
+TEST(AllocationFaults, WithoutCoreExceptionsAFailedAllocationAtOpenAborts) {
+  SKIP_WITHOUT_ALLOCATION_FAULTS();
+  const std::string path = golden_case("dvo-cosine").model_path;
+  std::fflush(nullptr);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0) << std::strerror(errno);
+  if (child == 0) open_with_every_allocation_failing(path);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child) << std::strerror(errno);
+  EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGABRT)
+      << (WIFSIGNALED(status) ? "killed by signal " + std::to_string(WTERMSIG(status))
+                              : "exited with " + std::to_string(WEXITSTATUS(status)) + " (0: the open returned)");
+}
+#endif
+
 TEST(AllocationFaults, FramesRunWithEveryAllocationFailing) {
   SKIP_WITHOUT_ALLOCATION_FAULTS();
   const FaultModel fm = golden_model("dvo_dpt_ad-rope");
