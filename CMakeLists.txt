@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(crocodvo VERSION 0.2.0 LANGUAGES C CXX)
+project(crocodvo VERSION 0.3.0 LANGUAGES C CXX)
 
 # The runtime core (runtime/ + kernels/) depends on the flatbuffers headers only. OpenCV is for
 # the tools (dvo_run), GoogleTest for the tests; both are optional so the core builds alone.

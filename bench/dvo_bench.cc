@@ -67,14 +67,16 @@ struct Args {
   std::string model, mode = "stream", images, kernels, json;
   int threads = 2, warmup = 2, frames = 10;
   int input_w = 0, input_h = 0;
-  bool peak = true, pin = true, serve = false, flops_only = false, quiet = false, pose_refine = false;
+  bool peak = true, pin = true, serve = false, flops_only = false, quiet = false, pose_refine = false,
+       paper_pose = false;
   double peak_seconds = 0.2;
 };
 
 constexpr const char* kUsage =
     "usage: dvo_bench --model MODEL.dvo [--mode stream|pair] [--threads N] [--warmup N] [--frames N]\n"
     "                 [--input WxH] [--images DIR] [--kernels NAME] [--json FILE] [--no-peak]\n"
-    "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--pose-refine] [--quiet]\n"
+    "                 [--peak-seconds S] [--no-pin] [--serve] [--flops-only] [--pose-refine] [--paper-pose]\n"
+    "                 [--quiet]\n"
     "  --mode stream   one push_frame per timed frame (encoder once per frame; default)\n"
     "  --mode pair     per timed pair: reset, push prev, push cur (both frames encoded)\n"
     "  --threads N     session threads (default 2); the caller and the workers are pinned one per CPU\n"
@@ -88,7 +90,8 @@ constexpr const char* kUsage =
     "  --serve         harness mode: JSON lines, commands 'run N' / 'quit' on stdin\n"
     "  --flops-only    print the model's FLOP count as JSON and exit\n"
     "  --pose-refine   the session's photometric pose refinement on (intrinsics: fx = fy = 0.714 x\n"
-    "                  width, the principal point at the centre; the sample stream's 70-deg view)\n";
+    "                  width, the principal point at the centre; the sample stream's 70-deg view)\n"
+    "  --paper-pose    the paper's pose head alone (pose_symmetric = 0: one pose-head pass, not two)\n";
 
 bool parse_size(const std::string& s, int* w, int* h) {
   const std::size_t x = s.find_first_of("xX");
@@ -145,6 +148,7 @@ ArgParser bench_arguments(Args* a) {
   });
   p.flag("--no-peak", &a->peak, false).flag("--no-pin", &a->pin, false).flag("--serve", &a->serve);
   p.flag("--flops-only", &a->flops_only).flag("--pose-refine", &a->pose_refine).flag("--quiet", &a->quiet);
+  p.flag("--paper-pose", &a->paper_pose);
   return p;
 }
 
@@ -641,6 +645,7 @@ int main(int argc, char** argv) {
 
   dvo_session_options opt = dvo_session_default_options();
   opt.num_threads = a.threads;
+  opt.pose_symmetric = a.paper_pose ? 0 : 1;
   if (a.pose_refine) {
     opt.pose_refine = 1;
     opt.fx = opt.fy = 0.714f * s.info.width;

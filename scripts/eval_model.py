@@ -17,7 +17,8 @@ refused checkpoint) exits with status 2 and one line on stderr.
 rebuilt with the same seed). The report always has the constant-depth baselines (the
 median-scaled constant and the per-image AbsRel-optimal constant) and the zero-motion ATE.
 --pose-refine adds "trained_pose_refine": the same model with the runtime's photometric pose
-refinement (crocodvo.pose_refine, the sequence's intrinsics scaled to the model's size).
+refinement and pose_symmetric, its defaults (crocodvo.pose_refine, the sequence's intrinsics scaled
+to the model's size).
 """
 from __future__ import annotations
 
@@ -54,7 +55,7 @@ def evaluate(checkpoint, sequence, dataset="synthetic", max_frames=None, stride=
         K = Intrinsics(*scale_intrinsics(seq.intrinsics, (seq.width, seq.height),
                                          (model.cfg.img_width, model.cfg.img_height)))
         report["trained_pose_refine"] = evaluate_sequence(model, frames, depths, poses, max_depth=cap,
-                                                          baselines=False, refine=K)
+                                                          baselines=False, refine=K, symmetric=True)
     if untrained and "train_config" in ck:
         tc = TrainConfig.from_dict(ck["train_config"])
         tc.init_checkpoint = None

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The bundled model on real camera images: dvo_eval on the five sequences of Debian's
 # visp-images-data package (docs/EVALUATION.md, "Real cameras (ViSP)"), the trained model in
-# fp32 and int8, each with and without --pose-refine, the untrained (random-weight) model, the
-# baselines and the classical reference, all on the same frames. Writes out/eval_real/report.md
+# fp32 and int8, each with and without --pose-refine, the fp32 model with the paper's pose head
+# (--paper-pose), the untrained (random-weight) model, the baselines and the classical reference,
+# all on the same frames. Writes out/eval_real/report.md
 # (the tables), out/eval_real/summary.json (their numbers), each run's JSON and markdown
 # (out/eval_real/json/SEQUENCE.VARIANT.{json,md}) and the alignment check images
 # (out/eval_real/plots/); prints the report.
@@ -89,6 +90,7 @@ if [ "$report_only" -eq 0 ]; then
     [ "$seq" = castle-simu ] && extra+=(--self-check-oracle)  # ground-truth depth and poses agree?
     run "$seq" fp32 "$trained" --baselines --classical "${extra[@]}"
     run "$seq" fp32-refine "$trained" --pose-refine
+    run "$seq" fp32-paper "$trained" --paper-pose
     if [ -f "$int8" ]; then
       run "$seq" int8 "$int8"
       run "$seq" int8-refine "$int8" --pose-refine
@@ -121,7 +123,7 @@ for p in sorted(glob.glob(os.path.join(out, "json", "*.json"))):
     seq, variant = os.path.basename(p)[:-len(".json")].split(".", 1)
     runs[seq, variant] = json.load(open(p))
 SEQUENCES = ["mbt-cube", "mire-2", "cube", "castel", "castle-simu"]
-VARIANTS = [("fp32", "trained, fp32"), ("fp32-refine", "trained, fp32, `--pose-refine`"), ("int8", "trained, int8"),
+VARIANTS = [("fp32-paper", "trained, fp32, the paper's pose head (`--paper-pose`)"), ("fp32", "trained, fp32"), ("fp32-refine", "trained, fp32, `--pose-refine`"), ("int8", "trained, int8"),
             ("int8-refine", "trained, int8, `--pose-refine`"), ("untrained", "untrained (random weights)")]
 VARIANTS = [v for v in VARIANTS if any(k[1] == v[0] for k in runs)]
 
@@ -161,7 +163,7 @@ for seq in SEQUENCES:
     if not base or not base["depth"]["images"]:
         continue
     entries = [(label, runs[seq, v]["depth"], runs[seq, v]["depth"].get("spearman"))
-               for v, label in VARIANTS if (seq, v) in runs and not v.endswith("refine")]
+               for v, label in VARIANTS if (seq, v) in runs and not v.endswith(("refine", "paper"))]
     b = base["baselines"]["depth"]
     entries += [("constant, median-scaled", b["median_constant"], None),
                 ("constant, AbsRel-optimal per image (oracle)", b["best_constant"], None),

@@ -51,7 +51,7 @@ struct Args {
   bool median_scaling = true;
   int threads = 2;
   long max_frames = -1;
-  bool self_check = false, pose_refine = false, oracle = false, quiet = false;
+  bool self_check = false, pose_refine = false, oracle = false, quiet = false, paper_pose = false;
   bool baselines = false, classical = false;
   std::string json, plots, plot_prefix, dump;
   int plot_frames = 4;
@@ -67,6 +67,7 @@ constexpr const char* kUsage =
     "           --crop none|garg|eigen|nyu (default garg for kitti, nyu for nyu)  --no-median-scaling\n"
     "  run:     --threads N  --max-frames N  --self-check (needs intrinsics)\n"
     "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
+    "           --paper-pose (the paper's pose head alone, not its antisymmetric two-way form)\n"
     "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
     "  compare: --baselines (constant and row-prior depth, zero motion, constant velocity; needs --model)\n"
     "           --classical (LK tracks + essential matrix rotation per frame pair; needs intrinsics, --model)\n"
@@ -84,6 +85,7 @@ bool parse_args(int argc, char** argv, Args* a) {
   p.flag("--no-median-scaling", &a->median_scaling, false);
   p.number("--threads", &a->threads).number("--max-frames", &a->max_frames);
   p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--self-check-oracle", &a->oracle);
+  p.flag("--paper-pose", &a->paper_pose);
   p.flag("--baselines", &a->baselines).flag("--classical", &a->classical);
   p.text("--json", &a->json).text("--plots", &a->plots).text("--plot-prefix", &a->plot_prefix);
   p.number("--plot-frames", &a->plot_frames).text("--dump", &a->dump).flag("--quiet", &a->quiet);
@@ -567,6 +569,7 @@ bool start_session(const Args& args, const Sequence& seq, const FrameReader& rea
   s.pixel_format = DVO_PIXEL_BGR8;
   s.self_check = args.self_check;
   s.pose_refine = args.pose_refine;
+  s.pose_symmetric = !args.paper_pose;
   s.intrinsics = seq.intrinsics;
   s.intrinsics_hint = " (--intrinsics FILE 'fx fy cx cy width height', or intrinsics.txt in the sequence folder)";
   return session->start_session(s);
@@ -1056,7 +1059,7 @@ void model_info_json(Json& j, const Args& args, const StreamRun& run) {
   const dvo_model_info& info = run.info;
   j.begin_object("model_info", kOneLine).str("name", info.name).str("variant", info.variant);
   j.integer("width", info.width).integer("height", info.height).integer("threads", args.threads);
-  j.boolean("pose_refine", args.pose_refine).integer("arena_bytes", (long long)run.arena.arena_bytes);
+  j.boolean("pose_refine", args.pose_refine).boolean("pose_symmetric", !args.paper_pose).integer("arena_bytes", (long long)run.arena.arena_bytes);
   j.num("mean_ms", run.mean_ms()).end_object();
 }
 

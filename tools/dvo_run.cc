@@ -49,7 +49,7 @@ struct Args {
   int camera = -1;
   int threads = 2;
   long max_frames = -1;
-  bool quiet = false, self_check = false, pose_refine = false, show = false;
+  bool quiet = false, self_check = false, pose_refine = false, show = false, paper_pose = false;
   double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
@@ -58,6 +58,7 @@ constexpr const char* kUsage =
     "usage: dvo_run --model MODEL.dvo (--input DIR|VIDEO | --camera N) --out OUT_DIR [--threads N]\n"
     "               [--max-frames N] [--quiet]\n"
     "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
+    "               [--paper-pose]\n"
     "               [--preview-video OUT.avi] [--show]\n"
     "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
     "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
@@ -68,6 +69,7 @@ constexpr const char* kUsage =
     "      OUT/self_check.txt, confidence maps in OUT/confidence/\n"
     "  --pose-refine: photometric refinement of the pose head's pose on the frame's depth\n"
     "      (needs intrinsics; docs/API.md)\n"
+    "  --paper-pose: the paper's pose head alone (pose_symmetric = 0; docs/API.md)\n"
     "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
     "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
     "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n";
@@ -88,7 +90,7 @@ bool parse_args(int argc, char** argv, Args* a) {
   });
   p.number("--camera", &a->camera).text("--intrinsics", &a->intrinsics);
   p.number("--fx", &a->fx).number("--fy", &a->fy).number("--cx", &a->cx).number("--cy", &a->cy);
-  p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine);
+  p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--paper-pose", &a->paper_pose);
   p.text("--preview-video", &a->preview_video).flag("--show", &a->show).flag("--quiet", &a->quiet);
   bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
   if (ok && (a->camera >= 0) == !a->input.empty()) {
@@ -426,6 +428,7 @@ bool start_session(const Args& args, const cv::Mat& frame, const Intrinsics& k, 
   s.pixel_format = DVO_PIXEL_BGR8;  // OpenCV's order; the session swaps channels itself
   s.self_check = args.self_check;
   s.pose_refine = args.pose_refine;
+  s.pose_symmetric = !args.paper_pose;
   s.intrinsics = k;
   s.intrinsics_hint =
       ": --intrinsics FILE ('fx fy cx cy width height') or --fx --fy [--cx --cy] at the input resolution";

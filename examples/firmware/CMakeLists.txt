@@ -13,7 +13,7 @@ project(dvo_firmware_demo C)
 if(TARGET dvo_static)
   set(_fw_dvo dvo_static)          # inside the runtime's build
 else()
-  find_package(dvo 0.2 REQUIRED)
+  find_package(dvo 0.3 REQUIRED)
   set(_fw_dvo dvo::dvo_static)     # installed: libdvo.a
 endif()
 

@@ -134,6 +134,7 @@ int main(void) {
 
   opt = dvo_session_default_options();
   opt.num_threads = 1;
+  opt.pose_symmetric = 0; /* the paper's head: what the golden file this demo checks against holds */
   s = dvo_session_arena_size(model, &opt, &arena);
   if (s != DVO_OK) return fail("dvo_session_arena_size", s);
   printf("firmware_demo: model %s (%s) %dx%d, kernels %s; arena %lu bytes needed (lower bound %lu), "

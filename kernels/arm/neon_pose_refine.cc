@@ -95,8 +95,6 @@ void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
       const Cell c1 = cell(vgetq_lane_f64(us, 1), vgetq_lane_f64(vs, 1), W, H);
       const float64x2_t ax = pair(c0.ax, c1.ax), ay = pair(c0.ay, c1.ay);
       const float64x2_t s0 = bilinear(a.prev_grey, c0, c1, W, ax, ay);
-      const float64x2_t s1 = bilinear(a.prev_grad_x, c0, c1, W, ax, ay);
-      const float64x2_t s2 = bilinear(a.prev_grad_y, c0, c1, W, ax, ay);
 
       const float64x2_t grey = pair(a.grey[row + x], second ? a.grey[row + x + 1] : 0.0);
       const float64x2_t r = keep(vsubq_f64(s0, grey), valid);
@@ -107,7 +105,10 @@ void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
           vbslq_f64(inlier, vmulq_f64(vmulq_f64(half, r), r), vmulq_f64(huber, vsubq_f64(ar, half_huber)));
       acc[27] = vaddq_f64(acc[27], keep(cost, valid));
       acc[28] = vaddq_f64(acc[28], keep(one, valid));
+      acc[29] = vaddq_f64(acc[29], keep(keep(one, inlier), valid));
       if (a.cost_only) continue;
+      const float64x2_t s1 = bilinear(a.prev_grad_x, c0, c1, W, ax, ay);
+      const float64x2_t s2 = bilinear(a.prev_grad_y, c0, c1, W, ax, ay);
       const float64x2_t ga = vmulq_f64(vmulq_f64(s1, fx), iz), gb = vmulq_f64(vmulq_f64(s2, fy), iz);
       const float64x2_t gc = vmulq_f64(vnegq_f64(vaddq_f64(vmulq_f64(ga, px), vmulq_f64(gb, py))), iz);
       float64x2_t J[6] = {vsubq_f64(vmulq_f64(py, gc), vmulq_f64(pz, gb)),

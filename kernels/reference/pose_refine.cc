@@ -93,6 +93,7 @@ void pose_refine_rows(const PoseRefineArgs& a, int y_begin, int y_end) {
       const double wgt = inlier ? 1.0 : kPoseRefineHuber / ar;
       acc[27] += inlier ? 0.5 * r * r : kPoseRefineHuber * (ar - 0.5 * kPoseRefineHuber);
       acc[28] += 1.0;
+      acc[29] += inlier ? 1.0 : 0.0;
       if (a.cost_only) continue;
       // g = dr/dP; the left update moves P by w x P + v, so dr/dv = g and dr/dw = P x g.
       const double ga = s[1] * a.fx * iz, gb = s[2] * a.fy * iz;
@@ -121,6 +122,7 @@ PoseRefineSums pose_refine_reduce(const double* row_stats, int height) {
   for (int i = 0; i < 6; ++i) s.g[i] = total[21 + i];
   s.cost = total[27];
   s.valid = total[28];
+  s.inliers = total[29];
   return s;
 }
 

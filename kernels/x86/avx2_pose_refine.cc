@@ -4,10 +4,15 @@
 // Four pixels a step in double. Each pixel's terms (projection, bilinear samples, residual, Huber
 // weight, Jacobian) are the reference's operations in the reference's order, so they are the same
 // bits; only the row's sums differ: four lane sums (the products added by FMA) folded at the end
-// of the row instead of one running sum. The bilinear taps are gathers of the float maps; a lane
-// that is invalid (behind the camera, outside the previous frame, past the row's end) samples at
+// of the row instead of one running sum. The bilinear taps are 8-byte loads of the float maps; a
+// lane that is invalid (behind the camera, outside the previous frame, past the row's end) samples at
 // (0, 0) and is cleared by a mask before it reaches a sum. A row's result depends on that row
 // only, so any split of rows over threads gives the same bits.
+//
+// Two passes over blocks of a row: the first computes the pixels' terms into a small buffer, the
+// second adds the 27 products of H and g into accumulators held in registers, 13 and 14 at a
+// time: all 27 at once would not fit the 16 registers, and spilling them costs a store per
+// product per step.
 #include <immintrin.h>
 
 #include "dvo/kernels/reference.h"
@@ -21,16 +26,26 @@ inline double hsum(__m256d v) {
   return _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)));
 }
 
-// The four floats at m[idx[i]], widened to double.
-inline __m256d gather(const float* m, __m128i idx) { return _mm256_cvtps_pd(_mm_i32gather_ps(m, idx, 4)); }
+// The taps m[o] and m[o + 1] of four lanes, widened to double: one 8-byte load per lane and two
+// shuffles, where four-element gathers are slow on the CPUs this family targets.
+inline void tap_pairs(const float* m, const int o[4], __m256d* left, __m256d* right) {
+  const __m128 ab = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(m + o[0]))),
+                                 reinterpret_cast<const __m64*>(m + o[1]));
+  const __m128 cd = _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(m + o[2]))),
+                                 reinterpret_cast<const __m64*>(m + o[3]));
+  *left = _mm256_cvtps_pd(_mm_shuffle_ps(ab, cd, _MM_SHUFFLE(2, 0, 2, 0)));
+  *right = _mm256_cvtps_pd(_mm_shuffle_ps(ab, cd, _MM_SHUFFLE(3, 1, 3, 1)));
+}
 
 // The reference's sample_bilinear arithmetic: (m00 (1 - ax) + m01 ax) (1 - ay) + (...) ay.
-inline __m256d bilinear(const float* m, __m128i o, int width, __m256d ax, __m256d ay) {
+inline __m256d bilinear(const float* m, const int o[4], int width, __m256d ax, __m256d ay) {
   const __m256d one = _mm256_set1_pd(1.0);
   const __m256d bx = _mm256_sub_pd(one, ax), by = _mm256_sub_pd(one, ay);
-  const __m256d top = _mm256_add_pd(_mm256_mul_pd(gather(m, o), bx), _mm256_mul_pd(gather(m + 1, o), ax));
-  const __m256d bottom =
-      _mm256_add_pd(_mm256_mul_pd(gather(m + width, o), bx), _mm256_mul_pd(gather(m + width + 1, o), ax));
+  __m256d m00, m01, m10, m11;
+  tap_pairs(m, o, &m00, &m01);
+  tap_pairs(m + width, o, &m10, &m11);
+  const __m256d top = _mm256_add_pd(_mm256_mul_pd(m00, bx), _mm256_mul_pd(m01, ax));
+  const __m256d bottom = _mm256_add_pd(_mm256_mul_pd(m10, bx), _mm256_mul_pd(m11, ax));
   return _mm256_add_pd(_mm256_mul_pd(top, by), _mm256_mul_pd(bottom, ay));
 }
 
@@ -39,6 +54,51 @@ inline __m256d load4(const float* p, int count) {
   if (count >= 4) return _mm256_cvtps_pd(_mm_loadu_ps(p));
   const __m128i lanes = _mm_cmpgt_epi32(_mm_set1_epi32(count), _mm_setr_epi32(0, 1, 2, 3));
   return _mm256_cvtps_pd(_mm_maskload_ps(p, lanes));
+}
+
+// A step's four pixels as the products need them: J (zero in invalid lanes), w J, r.
+struct PixelTerms {
+  __m256d J[6], wJ[6], r;
+};
+constexpr int kBlockSteps = 16;   // 64 pixels: 6.5 KB of terms, in L1
+constexpr int kProducts = 27;     // H's upper triangle (21, row by row) and g (6)
+static_assert(kProducts + 3 == ref::kPoseRefineRowStats, "the products, then cost, valid and inlier counts");
+
+// acc[k] for H's entry (i, j), i <= j, row by row: the k of (i, i).
+constexpr int diagonal(int i) { return i * 6 - i * (i - 1) / 2; }
+
+// Rows i0 .. i1 - 1 of H and their entries of g, over the block's steps in order: acc[k] gets
+// the same FMAs in the same order as one running sum per product would.
+template <int i0, int i1>
+inline void accumulate_rows(const PixelTerms* block, int n, __m256d* acc) {
+  constexpr int h0 = diagonal(i0), h1 = diagonal(i1), nh = h1 - h0, ng = i1 - i0;
+  // Fully unrolled, or the accumulators live on the stack.
+  __m256d h[nh], g[ng];
+#pragma GCC unroll 16
+  for (int k = 0; k < nh; ++k) h[k] = acc[h0 + k];
+#pragma GCC unroll 16
+  for (int i = 0; i < ng; ++i) g[i] = acc[21 + i0 + i];
+  for (int s = 0; s < n; ++s) {
+    const PixelTerms& t = block[s];
+#pragma GCC unroll 6
+    for (int i = i0; i < i1; ++i) {
+      const __m256d wj = t.wJ[i];
+#pragma GCC unroll 6
+      for (int j = i; j < 6; ++j) h[diagonal(i) - h0 + j - i] = _mm256_fmadd_pd(wj, t.J[j], h[diagonal(i) - h0 + j - i]);
+      g[i - i0] = _mm256_fmadd_pd(wj, t.r, g[i - i0]);
+    }
+  }
+#pragma GCC unroll 16
+  for (int k = 0; k < nh; ++k) acc[h0 + k] = h[k];
+#pragma GCC unroll 16
+  for (int i = 0; i < ng; ++i) acc[21 + i0 + i] = g[i];
+}
+
+// H rows 0-1 (11 entries, 2 of g) then rows 2-5 (10 entries, 4 of g): 13 and 14 accumulators.
+inline void accumulate_products(const PixelTerms* block, int n, __m256d* acc) {
+  if (n == 0) return;
+  accumulate_rows<0, 2>(block, n, acc);
+  accumulate_rows<2, 6>(block, n, acc);
 }
 
 }  // namespace
@@ -64,10 +124,13 @@ void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
   const __m256d lane_offsets = _mm256_setr_pd(0, 1, 2, 3);
 
   for (int y = y_begin; y < y_end; ++y) {
-    __m256d acc[ref::kPoseRefineRowStats];
+    __m256d acc[kProducts];
     for (__m256d& v : acc) v = zero;
+    __m256d cost_sum = zero, valid_sum = zero, inlier_sum = zero;
     const std::ptrdiff_t row = static_cast<std::ptrdiff_t>(y) * W;
     const __m256d Y_ray = _mm256_set1_pd((y - a.cy) * inv_fy);
+    PixelTerms block[kBlockSteps];
+    int in_block = 0;
     for (int x = 0; x < W; x += 4) {
       const int count = W - x;
       const __m256d in_row = _mm256_cmp_pd(lane_offsets, _mm256_set1_pd(count), _CMP_LT_OQ);
@@ -96,10 +159,9 @@ void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
       const __m128i x0 = _mm_min_epi32(_mm256_cvttpd_epi32(us), x_last);
       const __m128i y0 = _mm_min_epi32(_mm256_cvttpd_epi32(vs), y_last);
       const __m256d ax = _mm256_sub_pd(us, _mm256_cvtepi32_pd(x0)), ay = _mm256_sub_pd(vs, _mm256_cvtepi32_pd(y0));
-      const __m128i o = _mm_add_epi32(_mm_mullo_epi32(y0, row_len), x0);
+      alignas(16) int o[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(o), _mm_add_epi32(_mm_mullo_epi32(y0, row_len), x0));
       const __m256d s0 = bilinear(a.prev_grey, o, W, ax, ay);
-      const __m256d s1 = bilinear(a.prev_grad_x, o, W, ax, ay);
-      const __m256d s2 = bilinear(a.prev_grad_y, o, W, ax, ay);
 
       const __m256d r = _mm256_and_pd(_mm256_sub_pd(s0, load4(a.grey + row + x, count)), valid);
       const __m256d ar = _mm256_and_pd(r, abs_mask);
@@ -107,25 +169,36 @@ void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& a, int y_begin, int y_
       const __m256d wgt = _mm256_and_pd(_mm256_blendv_pd(_mm256_div_pd(huber, ar), one, inlier), valid);
       const __m256d cost = _mm256_blendv_pd(_mm256_mul_pd(huber, _mm256_sub_pd(ar, half_huber)),
                                             _mm256_mul_pd(_mm256_mul_pd(half, r), r), inlier);
-      acc[27] = _mm256_add_pd(acc[27], _mm256_and_pd(cost, valid));
-      acc[28] = _mm256_add_pd(acc[28], _mm256_and_pd(one, valid));
+      cost_sum = _mm256_add_pd(cost_sum, _mm256_and_pd(cost, valid));
+      valid_sum = _mm256_add_pd(valid_sum, _mm256_and_pd(one, valid));
+      inlier_sum = _mm256_add_pd(inlier_sum, _mm256_and_pd(_mm256_and_pd(one, inlier), valid));
       if (a.cost_only) continue;
+      const __m256d s1 = bilinear(a.prev_grad_x, o, W, ax, ay);
+      const __m256d s2 = bilinear(a.prev_grad_y, o, W, ax, ay);
       const __m256d ga = _mm256_mul_pd(_mm256_mul_pd(s1, fx), iz), gb = _mm256_mul_pd(_mm256_mul_pd(s2, fy), iz);
       const __m256d gc = _mm256_mul_pd(
           _mm256_xor_pd(_mm256_add_pd(_mm256_mul_pd(ga, px), _mm256_mul_pd(gb, py)), sign_bit), iz);
       __m256d J[6] = {_mm256_sub_pd(_mm256_mul_pd(py, gc), _mm256_mul_pd(pz, gb)),
                       _mm256_sub_pd(_mm256_mul_pd(pz, ga), _mm256_mul_pd(px, gc)),
                       _mm256_sub_pd(_mm256_mul_pd(px, gb), _mm256_mul_pd(py, ga)), ga, gb, gc};
-      for (__m256d& j : J) j = _mm256_and_pd(j, valid);  // an invalid lane's 1 / pz may be inf
-      int k = 0;
+      PixelTerms& t = block[in_block++];
+#pragma GCC unroll 6
       for (int i = 0; i < 6; ++i) {
-        const __m256d wj = _mm256_mul_pd(wgt, J[i]);
-        for (int j = i; j < 6; ++j, ++k) acc[k] = _mm256_fmadd_pd(wj, J[j], acc[k]);
-        acc[21 + i] = _mm256_fmadd_pd(wj, r, acc[21 + i]);
+        t.J[i] = _mm256_and_pd(J[i], valid);  // an invalid lane's 1 / pz may be inf
+        t.wJ[i] = _mm256_mul_pd(wgt, t.J[i]);
+      }
+      t.r = r;
+      if (in_block == kBlockSteps) {
+        accumulate_products(block, in_block, acc);
+        in_block = 0;
       }
     }
+    accumulate_products(block, in_block, acc);
     double* out = a.row_stats + static_cast<std::ptrdiff_t>(y) * ref::kPoseRefineRowStats;
-    for (int k = 0; k < ref::kPoseRefineRowStats; ++k) out[k] = hsum(acc[k]);
+    for (int k = 0; k < kProducts; ++k) out[k] = hsum(acc[k]);
+    out[27] = hsum(cost_sum);
+    out[28] = hsum(valid_sum);
+    out[29] = hsum(inlier_sum);
   }
 }
 

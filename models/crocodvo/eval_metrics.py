@@ -151,7 +151,7 @@ def constant_motion_ate(gt_poses: np.ndarray) -> float:
 # ---- a model on a sequence ----------------------------------------------------------------
 def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Optional[Sequence[np.ndarray]],
                       gt_poses: Optional[np.ndarray], min_depth: float = 1e-3, max_depth: float = 10.0,
-                      baselines: bool = True, refine=None) -> Dict[str, float]:
+                      baselines: bool = True, refine=None, symmetric: bool = False) -> Dict[str, float]:
     """Runs the model as a stream (crocodvo.stream.run_stream: frame 0 against itself, then
     (i, i-1) pairs) and scores its depths (median-scaled) and its chained trajectory.
 
@@ -159,13 +159,14 @@ def evaluate_sequence(model, frames_uint8: Sequence[np.ndarray], gt_depths: Opti
     bilinearly to it); gt_poses: camera-to-world [N, 4, 4]. With baselines, also the
     constant-depth AbsRel and the zero-motion and constant-motion ATE. refine
     (crocodvo.pose_refine.Intrinsics at the model's resolution): the poses are the runtime's
-    pose_refine output instead of the head's."""
+    pose_refine output instead of the head's; symmetric: the runtime's pose_symmetric (off: the
+    paper's head)."""
     from .stream import run_stream
     import torch.nn.functional as F
 
     was_training = model.training
     model.eval()
-    outs = run_stream(model, frames_uint8, model.cfg, refine=refine)
+    outs = run_stream(model, frames_uint8, model.cfg, refine=refine, symmetric=symmetric)
     if was_training:
         model.train()
     res: Dict[str, float] = {"frames": len(outs)}

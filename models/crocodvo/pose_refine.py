@@ -8,10 +8,16 @@ between the current frame and the previous frame warped into it through the curr
 
     r(p) = I_prev(proj(T X(p))) - I_cur(p),   X(p) = D_cur(p) K^-1 (x, y, 1),
 
-Huber-weighted, coarse to fine over a two-level pyramid (2x2 box averages), the update applied
-on the left: T <- [exp(w) R | exp(w) t + v]. Each level evaluates the cost before every step
-and keeps the best pose; a step that raises the mean cost ends the level. The translation is in
-the depth's units, as the head's is. The C++ kernels (kernels/reference/pose_refine.cc) compute
+Huber-weighted, coarse to fine over a three-level pyramid (2x2 box averages), the update applied
+on the left: T <- [exp(w) R | exp(w) t + v]. The start is the candidate of lowest mean cost on
+the coarsest level among the head's pose, the identity (a camera standing still) and the previous
+frame's refined pose (constant velocity). Each level evaluates the cost before every step and
+keeps the best pose; a step that raises the mean cost, or lowers it by less than CONVERGED of it,
+ends the level. A motion that explains fewer than STILL_MARGIN of the pixels more than the
+identity gives way to it (noise and objects moving before a still camera fit small motions
+otherwise). The result's confidence is the share of the frame's pixels the final pose
+explains: valid and with a residual within the Huber threshold. The translation is in the
+depth's units, as the head's is. The C++ kernels (kernels/reference/pose_refine.cc) compute
 the same steps, per pixel in double as here; their sums run in row order and they multiply by
 reciprocals (the AVX2 and NEON rows, kernels/x86/avx2_pose_refine.cc and
 kernels/arm/neon_pose_refine.cc, also sum in vector lanes), so the two agree to rounding
@@ -23,12 +29,15 @@ Runtime option `dvo_session_options.pose_refine` (docs/API.md); `run_stream(refi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
-LEVELS = 2           # full resolution and one 2x2-averaged level
-ITERATIONS = 3       # Gauss-Newton steps per level (each preceded by a cost evaluation)
+LEVELS = 3           # full resolution and two 2x2-averaged levels
+ITERATIONS = 3       # Gauss-Newton steps per level at most (each preceded by a cost evaluation)
+FINEST_ITERATIONS = 3  # on the finest level: the coarser ones do the travel
+CONVERGED = 1e-3     # a step lowering the mean cost by less than this share of it ends the level
+STILL_MARGIN = 0.02  # the share of the pixels a motion must explain beyond the identity's inliers
 HUBER = 0.05         # grey levels in [0, 1]
 DAMPING = 1e-3       # Levenberg: H + DAMPING * diag(H)
 MIN_VALID = 0.25     # a level with fewer valid pixels than this share leaves the pose as it is
@@ -102,8 +111,8 @@ def rodrigues(w: np.ndarray) -> np.ndarray:
 
 
 def normal_equations(grey_cur, grey_prev, gx, gy, depth, K: Intrinsics, T: np.ndarray):
-    """At pose T ([3, 4] or [4, 4] T_prev_cur): (H [6, 6], g [6], cost sum, valid count) over the
-    current frame's pixels, the parameters (w, v) of the left update."""
+    """At pose T ([3, 4] or [4, 4] T_prev_cur): (H [6, 6], g [6], cost sum, valid count, inlier
+    count) over the current frame's pixels, the parameters (w, v) of the left update."""
     h, w = grey_cur.shape
     ys, xs = np.mgrid[0:h, 0:w]
     d = depth.astype(np.float64)
@@ -128,7 +137,7 @@ def normal_equations(grey_cur, grey_prev, gx, gy, depth, K: Intrinsics, T: np.nd
     J = np.concatenate([np.cross(P, g), g], 1)
     H = (J * wgt[:, None]).T @ J
     grad = (J * (wgt * r)[:, None]).sum(0)
-    return H, grad, float(cost.sum()), int(valid.sum())
+    return H, grad, float(cost.sum()), int(valid.sum()), int((ar <= HUBER).sum())
 
 
 def _solve(H: np.ndarray, g: np.ndarray) -> Optional[np.ndarray]:
@@ -140,38 +149,86 @@ def _solve(H: np.ndarray, g: np.ndarray) -> Optional[np.ndarray]:
     return -np.linalg.solve(L.T, np.linalg.solve(L, g))
 
 
+class Refined(NamedTuple):
+    T: np.ndarray       # T_prev_cur [4, 4], float64
+    confidence: float   # the share of the frame's pixels the pose explains; 0 when no level ran
+
+
 def refine_pose(grey_cur: np.ndarray, grey_prev: np.ndarray, depth_cur: np.ndarray, T_init: np.ndarray,
-                K: Intrinsics) -> np.ndarray:
-    """T_prev_cur [4, 4] (float64) refined from T_init; grey [H, W] in [0, 1], depth [H, W] > 0,
-    K at that resolution."""
-    T = np.array(T_init, dtype=np.float64).reshape(4, 4).copy()
+                K: Intrinsics, T_velocity: Optional[np.ndarray] = None, levels: int = LEVELS,
+                converged: float = CONVERGED, other_starts: bool = True,
+                finest_iterations: int = FINEST_ITERATIONS) -> Refined:
+    """T_prev_cur refined from the best of T_init (the head's), the identity and T_velocity (the
+    previous frame's refined pose, when there is one); grey [H, W] in [0, 1], depth [H, W] > 0, K
+    at that resolution. levels, converged, other_starts, finest_iterations: the runtime's by
+    default (the trainer's E-step keeps two levels of three steps from its prior alone)."""
     pyramid = [(np.asarray(grey_cur, np.float32), np.asarray(grey_prev, np.float32),
                 np.asarray(depth_cur, np.float32), K)]
-    for _ in range(LEVELS - 1):
+    for _ in range(levels - 1):
         gc, gp, d, k = pyramid[-1]
+        if gc.shape[0] < 4 or gc.shape[1] < 4:
+            break
         pyramid.append((downsample2(gc), downsample2(gp), downsample2(d), k.halved()))
-    for gc, gp, d, k in reversed(pyramid):
-        gx, gy = gradients(gp)
-        best_T, best_cost = T.copy(), np.inf
-        for it in range(ITERATIONS + 1):
-            H, g, cost, n = normal_equations(gc, gp, gx, gy, d, k, T)
-            if n < MIN_VALID * gc.size:
-                break
-            mean = cost / n
-            if mean > best_cost:
-                break
-            best_T, best_cost = T.copy(), mean
-            if it == ITERATIONS:
-                break
-            step = _solve(H, g)
-            if step is None:
-                break
-            R = rodrigues(step[:3])
-            T = T.copy()
-            T[:3, :3] = R @ T[:3, :3]
-            T[:3, 3] = R @ T[:3, 3] + step[3:]
-        T = best_T
-    return T
+    coarse_to_fine = [(gc, gp, *gradients(gp), d, k) for gc, gp, d, k in reversed(pyramid)]
+    starts = [T_init]
+    if other_starts:
+        starts += [np.eye(4)] + ([T_velocity] if T_velocity is not None else [])
+    T = _best_start(coarse_to_fine[0], starts)
+    confidence, inliers, finest = 0.0, None, None
+    for i, level in enumerate(coarse_to_fine):
+        iterations = finest_iterations if i == len(coarse_to_fine) - 1 else ITERATIONS
+        T, level_inliers = _refine_level(*level, T, converged, iterations)
+        if level_inliers is not None:
+            inliers, finest = level_inliers, level
+            confidence = inliers / level[0].size
+    if other_starts and finest is not None:
+        # A camera standing still: a motion must explain STILL_MARGIN of the pixels more than the
+        # identity (on the finest level that ran), or it is noise and objects moving in front of
+        # the camera.
+        _, _, _, n, still_inliers = normal_equations(*finest, np.eye(4))
+        size = finest[0].size
+        if n >= MIN_VALID * size and still_inliers + STILL_MARGIN * size >= inliers:
+            T, confidence = np.eye(4), still_inliers / size
+    return Refined(T, confidence)
+
+
+def _best_start(level, candidates) -> np.ndarray:
+    """The candidate of lowest mean cost on the level (the first of equals; one seeing too few
+    pixels never wins)."""
+    gc, gp, gx, gy, d, k = level
+    best, best_cost = np.array(candidates[0], dtype=np.float64).reshape(4, 4), np.inf
+    for c in candidates:
+        c = np.array(c, dtype=np.float64).reshape(4, 4)
+        _, _, cost, n, _ = normal_equations(gc, gp, gx, gy, d, k, c)
+        if n >= MIN_VALID * gc.size and cost / n < best_cost:
+            best, best_cost = c, cost / n
+    return best
+
+
+def _refine_level(gc, gp, gx, gy, d, k, T, converged_share: float, iterations: int):
+    """At most `iterations` Gauss-Newton steps on one level from T: (the pose of lowest mean
+    cost, its inlier count or None when the level saw too few pixels)."""
+    T = T.copy()
+    best_T, best_cost, best_inliers = T.copy(), np.inf, None
+    for it in range(iterations + 1):
+        H, g, cost, n, inliers = normal_equations(gc, gp, gx, gy, d, k, T)
+        if n < MIN_VALID * gc.size:
+            break
+        mean = cost / n
+        if mean > best_cost:
+            break
+        converged = best_cost - mean < converged_share * best_cost
+        best_T, best_cost, best_inliers = T.copy(), mean, inliers
+        if converged or it == iterations:
+            break
+        step = _solve(H, g)
+        if step is None:
+            break
+        R = rodrigues(step[:3])
+        T = T.copy()
+        T[:3, :3] = R @ T[:3, :3]
+        T[:3, 3] = R @ T[:3, 3] + step[3:]
+    return best_T, best_inliers
 
 
 def grey_of_tensor(images) -> np.ndarray:
@@ -193,7 +250,8 @@ def refine_prior_poses(cur, prev, depth_cur, K, T_prior):
     for b in range(len(T_prior)):
         k = K[b].detach().cpu().double().numpy()
         T0 = T_prior[b].detach().cpu().double().numpy()
-        T = refine_pose(g_cur[b], g_prev[b], d[b], T0, Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
+        T = refine_pose(g_cur[b], g_prev[b], d[b], T0, Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2]),
+                        levels=2, converged=0.0, other_starts=False, finest_iterations=ITERATIONS).T
         n0, n1 = np.linalg.norm(T0[:3, 3]), np.linalg.norm(T[:3, 3])
         if n1 > 0:
             T[:3, 3] *= n0 / n1

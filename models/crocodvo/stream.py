@@ -5,7 +5,13 @@ Frame 0 has no previous frame: it is decoded against itself and its pose is the 
 (pose6 zeros, pose eye). Frame i > 0 is forward(cur=frame i, prev=frame i-1).
 
 refine (crocodvo.pose_refine.Intrinsics at the model's resolution): the runtime's pose_refine
-option, the pose head's pose corrected by photometric Gauss-Newton on the frame's depth.
+option, the pose head's pose corrected by photometric Gauss-Newton on the frame's depth, from the
+best of the head's pose, the identity and the previous frame's refined pose.
+
+symmetric: the runtime's pose_symmetric option (its default; the paper's head is symmetric=False,
+this function's default, which the golden files hold): the head also runs on the reversed pair
+and the pose is (pose6(prev, cur) - pose6(cur, prev)) / 2, so a frame pushed twice gives the
+identity and (b, a) the inverse of (a, b)'s rotation.
 """
 from __future__ import annotations
 
@@ -19,6 +25,15 @@ from .model import CroCoDVO, DVOOutput
 from .preprocess import images_to_tensor
 
 
+class RefinedOutput(DVOOutput):
+    """A DVOOutput with the refinement's pose confidence."""
+
+    def __new__(cls, out: DVOOutput, pose_confidence: float):
+        self = super().__new__(cls, *out)
+        self.pose_confidence = pose_confidence
+        return self
+
+
 def first_frame_output(model: CroCoDVO, enc: torch.Tensor, hooks: List[torch.Tensor]) -> DVOOutput:
     """Depth of a frame decoded against itself, with the identity pose."""
     out = model.forward_tokens(enc, hooks, enc)
@@ -28,12 +43,21 @@ def first_frame_output(model: CroCoDVO, enc: torch.Tensor, hooks: List[torch.Ten
     return out._replace(pose6=pose6, pose=pose)
 
 
+def symmetric_pose(model: CroCoDVO, out: DVOOutput, enc: torch.Tensor, prev_enc: torch.Tensor) -> DVOOutput:
+    """out with the antisymmetric combination of the two directions' 6-vectors."""
+    from .geometry import pose6_to_matrix
+    pose6 = 0.5 * (out.pose6 - model.pose6(prev_enc, enc))
+    return out._replace(pose6=pose6, pose=pose6_to_matrix(pose6))
+
+
 def run_stream(model: CroCoDVO, frames_uint8: Sequence[np.ndarray], cfg: DVOConfig,
-               bgr: bool = False, refine=None) -> List[DVOOutput]:
-    """One DVOOutput (batch 1) per frame; frames are uint8 [H,W,3], resized if needed."""
+               bgr: bool = False, refine=None, symmetric: bool = False) -> List[DVOOutput]:
+    """One DVOOutput (batch 1) per frame; frames are uint8 [H,W,3], resized if needed. With refine,
+    each output's pose_confidence (a float attribute beside the tuple) is the refinement's."""
     outputs: List[DVOOutput] = []
     prev_enc = None
     prev_grey: Optional[np.ndarray] = None
+    prev_T: Optional[np.ndarray] = None  # the previous frame's refined T_prev_cur
     param = next(model.parameters())
     with torch.no_grad():
         for frame in frames_uint8:
@@ -44,10 +68,12 @@ def run_stream(model: CroCoDVO, frames_uint8: Sequence[np.ndarray], cfg: DVOConf
                 out = first_frame_output(model, enc, hooks)
             else:
                 out = model.forward_tokens(enc, hooks, prev_enc)
+                if symmetric:
+                    out = symmetric_pose(model, out, enc, prev_enc)
             if refine is not None:
                 grey = _model_grey(frame, cfg, bgr)
                 if prev_enc is not None:
-                    out = _refined(out, grey, prev_grey, refine)
+                    out, prev_T = _refined(out, grey, prev_grey, refine, prev_T)
                 prev_grey = grey
             outputs.append(out)
             prev_enc = enc
@@ -66,14 +92,16 @@ def _model_grey(frame: np.ndarray, cfg: DVOConfig, bgr: bool) -> np.ndarray:
     return grey
 
 
-def _refined(out: DVOOutput, grey: np.ndarray, prev_grey: np.ndarray, K) -> DVOOutput:
-    """out with its pose refined from the head's (pose6 -> matrix in double, as the runtime)."""
+def _refined(out: DVOOutput, grey: np.ndarray, prev_grey: np.ndarray, K, prev_T):
+    """(out with its pose refined from the head's (pose6 -> matrix in double, as the runtime),
+    the refined T_prev_cur)."""
     from .geometry import matrix_to_axis_angle
     from .pose_refine import refine_pose, rodrigues
     p6 = out.pose6[0].double().numpy()
     T0 = np.eye(4)
     T0[:3, :3], T0[:3, 3] = rodrigues(p6[:3]), p6[3:]
-    T = refine_pose(grey, prev_grey, out.depth[0, 0].numpy(), T0, K)
-    w = matrix_to_axis_angle(torch.from_numpy(T[None, :3, :3]))[0]
-    pose6 = torch.cat([w, torch.from_numpy(T[:3, 3])]).float()[None]
-    return out._replace(pose6=pose6, pose=torch.from_numpy(T).float()[None])
+    r = refine_pose(grey, prev_grey, out.depth[0, 0].numpy(), T0, K, T_velocity=prev_T)
+    w = matrix_to_axis_angle(torch.from_numpy(r.T[None, :3, :3]))[0]
+    pose6 = torch.cat([w, torch.from_numpy(r.T[:3, 3])]).float()[None]
+    refined = out._replace(pose6=pose6, pose=torch.from_numpy(r.T).float()[None])
+    return RefinedOutput(refined, r.confidence), r.T

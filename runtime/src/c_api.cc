@@ -170,6 +170,7 @@ dvo_session_options dvo_session_default_options(void) {
   o.pixel_format = DVO_PIXEL_RGB8;
   o.self_check = 0;
   o.pose_refine = 0;
+  o.pose_symmetric = 1;
   o.fx = o.fy = o.cx = o.cy = 0.0f;
   return o;
 }

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <initializer_list>
 #include <limits>
+#include <utility>
 
 #include "dvo/kernels/float_ops.h"
 #include "memory_plan.h"
@@ -54,14 +55,19 @@ class ExecContext {
   // Records (planning) or runs (running) one op touching `uses`.
   template <typename F>
   void op(std::initializer_list<Buffer> uses, F&& fn) {
+    op(uses.begin(), uses.size(), std::forward<F>(fn));
+  }
+  // The same for an op whose buffers are counted at run time (`uses` stays valid during the op).
+  template <typename F>
+  void op(const Buffer* uses, std::size_t count, F&& fn) {
     if (plan_) {
-      plan_->record_op(uses.begin(), uses.size());
+      plan_->record_op(uses, count);
       return;
     }
     const Buffer* outer = op_uses_;
     const std::size_t outer_count = op_uses_count_;
-    op_uses_ = uses.begin();
-    op_uses_count_ = uses.size();
+    op_uses_ = uses;
+    op_uses_count_ = count;
     fn();
     op_uses_ = outer;
     op_uses_count_ = outer_count;

@@ -104,6 +104,8 @@ dvo_status Session::check_geometry_options(const Model& model, const dvo_session
     return fail(DVO_ERROR_INVALID_ARGUMENT, "self_check = %d, must be 0 (off) or 1", o.self_check);
   if (o.pose_refine != 0 && o.pose_refine != 1)
     return fail(DVO_ERROR_INVALID_ARGUMENT, "pose_refine = %d, must be 0 (off) or 1", o.pose_refine);
+  if (o.pose_symmetric != 0 && o.pose_symmetric != 1)
+    return fail(DVO_ERROR_INVALID_ARGUMENT, "pose_symmetric = %d, must be 0 (the paper's head) or 1", o.pose_symmetric);
   if (!o.self_check && !o.pose_refine) return DVO_OK;
   const char* who = o.self_check ? "self_check" : "pose_refine";
   const HParams& hp = model.hparams();
@@ -161,6 +163,12 @@ void Session::declare_persistent(MemoryPlan* plan, int num_threads) {
   p_.depth = plan->add_persistent(std::size_t(hp.img_height) * hp.img_width * sizeof(float), "out.depth");
   p_.pose = plan->add_persistent((8 + std::size_t(hp.pose_hidden_dim)) * sizeof(float), "out.pose");
   p_.pose_T = plan->add_persistent(12 * sizeof(double), "out.pose_T");
+  if (options_.pose_symmetric)
+    p_.pose_reverse = plan->add_persistent((8 + std::size_t(hp.pose_hidden_dim)) * sizeof(float), "pose.reverse");
+  if (options_.pose_refine) {
+    p_.refine_velocity = plan->add_persistent(13 * sizeof(double), "refine.velocity");
+    p_.refine_confidence = plan->add_persistent(sizeof(float), "out.pose_confidence");
+  }
   kernel_scratch_bytes_ = align_up(model_->packed().max_scratch_bytes);
   p_.kernel_scratch = kernel_scratch_bytes_ == 0
                           ? Buffer{}
@@ -236,6 +244,8 @@ void Session::run_program(ExecContext& ctx) {
     // its result is replaced by the identity there.
     StageTimer t(running, &stage_ms_[kPoseHead]);
     stages::pose_head(ctx, *model_, p_.enc_tokens[prev], p_.enc_tokens[cur_], p_.pose);
+    if (options_.pose_symmetric)
+      stages::pose_head(ctx, *model_, p_.enc_tokens[cur_], p_.enc_tokens[prev], p_.pose_reverse);
     pose_to_matrix(ctx);
   }
   const float intrinsics[4] = {options_.fx, options_.fy, options_.cx, options_.cy};
@@ -243,7 +253,8 @@ void Session::run_program(ExecContext& ctx) {
   if (running) stage_ms_[kPoseRefine] = 0;
   if (options_.pose_refine) {
     StageTimer t(running && !first_, &stage_ms_[kPoseRefine]);
-    stages::pose_refine(ctx, *model_, intrinsics, !first_, p_.grey[cur_], p_.grey[prev], p_.depth, p_.pose_T);
+    stages::pose_refine(ctx, *model_, intrinsics, !first_, p_.grey[cur_], p_.grey[prev], p_.depth, p_.pose_T,
+                        p_.refine_velocity, p_.refine_confidence);
   }
   if (options_.self_check)
     stages::self_check(ctx, *model_, intrinsics, !first_, p_.depth, p_.pose_T, p_.grey[cur_], p_.grey[prev],
@@ -252,7 +263,9 @@ void Session::run_program(ExecContext& ctx) {
 
 void Session::pose_to_matrix(ExecContext& ctx) {
   const HParams& hp = model_->hparams();
-  ctx.op({p_.pose, p_.pose_T}, [&] {
+  const bool symmetric = options_.pose_symmetric;
+  // Planning needs a buffer id for the reverse's slot even when it is not used.
+  ctx.op({p_.pose, p_.pose_T, symmetric ? p_.pose_reverse : p_.pose}, [&] {
     double* T = ctx.as<double>(p_.pose_T);
     if (first_) {  // no previous frame: the identity
       for (int i = 0; i < 12; ++i) T[i] = (i % 5 == 0) ? 1.0 : 0.0;
@@ -260,6 +273,11 @@ void Session::pose_to_matrix(ExecContext& ctx) {
     }
     float pose6[6];
     scaled_pose6(ctx.f32(p_.pose), hp, pose6);
+    if (symmetric) {  // (forward - reverse) / 2: exactly 0 for a frame and itself, negated by a swap
+      float reverse[6];
+      scaled_pose6(ctx.f32(p_.pose_reverse), hp, reverse);
+      for (int i = 0; i < 6; ++i) pose6[i] = 0.5f * (pose6[i] - reverse[i]);
+    }
     pose_matrix_3x4(pose6, T);
   });
 }
@@ -379,6 +397,7 @@ dvo_status Session::push_frame(const dvo_image& image, dvo_frame_result* result)
     result->quality = ctx.f32(p_.sc_score)[0];
     result->confidence = ctx.f32(p_.sc_confidence);
   }
+  result->pose_confidence = options_.pose_refine ? ctx.f32(p_.refine_confidence)[0] : -1.0f;
   // One path for the pose: the frame's matrix (the head's, refined when pose_refine is on; the
   // identity on a stream's first frame), whatever produced it.
   write_pose(ctx.as<double>(p_.pose_T), result);

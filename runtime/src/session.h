@@ -30,6 +30,8 @@ class Session {
     ops::Mat dec_embed[2];
     Buffer depth, pose;
     Buffer pose_T;  // the frame's T_prev_cur, [R | t] 3x4 double: the head's, then refined
+    Buffer pose_reverse;  // pose_symmetric: the head on the reversed pair (the pose buffer's layout)
+    Buffer refine_velocity, refine_confidence;  // pose_refine: the previous refined T; the frame's confidence
     Buffer kernel_scratch;  // num_threads slices of kernel_scratch_bytes
     ops::RopeTables enc_rope, dec_rope;
     // Grey copies of this and the previous frame, ping-pong with the token cache (self_check or

@@ -4,7 +4,7 @@
 cmake_minimum_required(VERSION 3.16)
 project(dvo_consumer C)
 
-find_package(dvo 0.2 REQUIRED)
+find_package(dvo 0.3 REQUIRED)
 
 add_executable(consumer_shared consumer.c)   # libdvo.so
 target_link_libraries(consumer_shared PRIVATE dvo::dvo m)

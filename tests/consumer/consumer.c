@@ -79,6 +79,7 @@ int main(int argc, char** argv) {
     return 1;
   }
   opt = dvo_session_default_options(); /* 2 threads, session-owned arena */
+  opt.pose_symmetric = 0;              /* the paper's head: what the golden file holds */
   if ((s = dvo_session_create(model, &opt, &session)) != DVO_OK) {
     printf("consumer: FAIL: session: %s: %s\n", dvo_status_name(s), dvo_last_error());
     return 1;

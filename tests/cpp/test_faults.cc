@@ -698,6 +698,8 @@ TEST(BadOptions, RefusedNamingTheFieldAndTheModelStillWorks) {
       {"self_check 2", [&](dvo_session_options* o) { o->self_check = 2; }, DVO_ERROR_INVALID_ARGUMENT, "self_check"},
       {"pose_refine -1", [&](dvo_session_options* o) { o->pose_refine = -1; }, DVO_ERROR_INVALID_ARGUMENT,
        "pose_refine"},
+      {"pose_symmetric 2", [&](dvo_session_options* o) { o->pose_symmetric = 2; }, DVO_ERROR_INVALID_ARGUMENT,
+       "pose_symmetric"},
       {"input size negative", [&](dvo_session_options* o) { o->input_width = o->input_height = -1; },
        DVO_ERROR_INVALID_ARGUMENT, "input_width"},
       {"input height negative", [&](dvo_session_options* o) { o->input_width = 64, o->input_height = INT_MIN; },

@@ -303,7 +303,8 @@ std::vector<double> run_refine_rows(const dk::FloatOps& ops, const RefineCase& c
   return stats;
 }
 
-constexpr int kRefineSizes[][2] = {{2, 2}, {3, 2}, {5, 3}, {4, 4}, {9, 7}, {37, 23}, {81, 64}, {160, 128}};
+// 64 and 128 wide: rows of whole blocks of the AVX2 rows (16 steps); 129: two and a partial.
+constexpr int kRefineSizes[][2] = {{2, 2}, {3, 2}, {5, 3}, {4, 4}, {9, 7}, {37, 23}, {64, 16}, {81, 64}, {128, 16}, {129, 17}, {160, 128}};
 
 TEST_P(FloatOpsTest, PoseRefineRowsMatchReference) {
   // Sums of w J_i J_j, w J_i r and the Huber cost in another order: by Cauchy-Schwarz (w >= 0,
@@ -316,13 +317,15 @@ TEST_P(FloatOpsTest, PoseRefineRowsMatchReference) {
     const RefineCase c = make_refine_case(size[0], size[1], 100 + size[0]);
     const std::vector<double> want = run_refine_rows(ref, c, false, 0);
     const std::vector<double> got = run_refine_rows(ops(), c, false, c.h / 2);
-    double valid = 0;
+    double valid = 0, inliers = 0;
     for (int y = 0; y < c.h; ++y) {
       const double* w = &want[std::size_t(y) * S];
       const double* g = &got[std::size_t(y) * S];
       double diag[6];  // H_ii: the upper triangle's rows start at 0, 6, 11, 15, 18, 20
       for (int i = 0, start = 0; i < 6; start += 6 - i, ++i) diag[i] = w[start];
       ASSERT_EQ(g[28], w[28]) << c.w << "x" << c.h << " row " << y << ": valid count";
+      ASSERT_EQ(g[29], w[29]) << c.w << "x" << c.h << " row " << y << ": inlier count";
+      ASSERT_LE(w[29], w[28]) << c.w << "x" << c.h << " row " << y << ": inliers are valid pixels";
       ASSERT_NEAR(g[27], w[27], 1e-12 * w[27]) << c.w << "x" << c.h << " row " << y << ": cost";
       for (int i = 0, k = 0; i < 6; ++i) {
         for (int j = i; j < 6; ++j, ++k)
@@ -332,10 +335,13 @@ TEST_P(FloatOpsTest, PoseRefineRowsMatchReference) {
             << c.w << "x" << c.h << " row " << y << " g " << i;
       }
       valid += w[28];
+      inliers += w[29];
     }
     if (c.w * c.h >= 100) {  // both sides of every validity test were taken
       EXPECT_GT(valid, 0.3 * c.w * c.h) << c.w << "x" << c.h;
       EXPECT_LT(valid, c.w * c.h) << c.w << "x" << c.h;
+      EXPECT_GT(inliers, 0) << c.w << "x" << c.h;
+      EXPECT_LT(inliers, valid) << c.w << "x" << c.h << ": both sides of the Huber threshold";
     }
   }
 }

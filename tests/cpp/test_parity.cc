@@ -27,6 +27,7 @@ void expect_stream_matches(const GoldenCase& c, int threads, bool from_memory) {
   }
   dvo_session_options o = dvo_session_default_options();
   o.num_threads = threads;
+  o.pose_symmetric = 0;  // the paper's head: what the golden files hold
   SessionHandle session;
   ASSERT_EQ(dvo_session_create(model.m, &o, &session.s), DVO_OK) << dvo_last_error();
 

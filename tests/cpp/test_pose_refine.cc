@@ -447,8 +447,10 @@ TEST(PoseRefineSession, ArenaReportedIsArenaUsed) {
   ASSERT_EQ(dvo_session_arena_size(fx.model.m, &o, &info), DVO_OK);
   ASSERT_EQ(dvo_session_arena_size(fx.model.m, &d, &off), DVO_OK);
   auto al = [](std::size_t n) { return (n + DVO_ALIGNMENT - 1) / DVO_ALIGNMENT * DVO_ALIGNMENT; };
-  // the two grey copies are persistent; pyramid, gradients and row sums are scratch
-  EXPECT_EQ(info.persistent_bytes, off.persistent_bytes + 2 * al(std::size_t(fx.w) * fx.h * sizeof(float)));
+  // the two grey copies, the previous step (13 doubles) and the confidence are persistent;
+  // pyramid, gradients and row sums are scratch
+  EXPECT_EQ(info.persistent_bytes, off.persistent_bytes + 2 * al(std::size_t(fx.w) * fx.h * sizeof(float)) +
+                                       al(13 * sizeof(double)) + al(sizeof(float)));
   constexpr std::size_t kGuard = 4096;
   AlignedBytes mem = aligned_copy(std::vector<uint8_t>(info.arena_bytes + 2 * kGuard, 0xA5).data(),
                                   info.arena_bytes + 2 * kGuard);

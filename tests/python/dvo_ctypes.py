@@ -54,7 +54,7 @@ class SessionOptions(C.Structure):
         ("num_threads", C.c_int), ("input_width", C.c_int), ("input_height", C.c_int),
         ("pixel_format", C.c_int), ("arena", C.c_void_p), ("arena_size", C.c_size_t),
         ("self_check", C.c_int), ("fx", C.c_float), ("fy", C.c_float), ("cx", C.c_float), ("cy", C.c_float),
-        ("pose_refine", C.c_int),
+        ("pose_refine", C.c_int), ("pose_symmetric", C.c_int),
     ]
 
 
@@ -67,7 +67,7 @@ class FrameResultC(C.Structure):
         ("depth", C.POINTER(C.c_float)), ("depth_width", C.c_int), ("depth_height", C.c_int),
         ("depth_stride", C.c_int), ("pose", C.c_float * 16), ("pose6", C.c_float * 6),
         ("is_first_frame", C.c_int), ("frame_index", C.c_uint64),
-        ("quality", C.c_float), ("confidence", C.POINTER(C.c_float)),
+        ("quality", C.c_float), ("confidence", C.POINTER(C.c_float)), ("pose_confidence", C.c_float),
     ]
 
 
@@ -78,6 +78,7 @@ class FrameResult(NamedTuple):
     is_first_frame: bool
     frame_index: int
     quality: float
+    pose_confidence: float  # -1 without pose refinement
 
 
 class DvoError(RuntimeError):
@@ -106,6 +107,8 @@ def load(path: str = LIBRARY) -> C.CDLL:
     lib.dvo_session_create.argtypes = [C.c_void_p, P(SessionOptions), P(C.c_void_p)]
     lib.dvo_session_destroy.restype = None
     lib.dvo_session_destroy.argtypes = [C.c_void_p]
+    lib.dvo_session_reset.restype = C.c_int
+    lib.dvo_session_reset.argtypes = [C.c_void_p]
     lib.dvo_session_push_frame.restype = C.c_int
     lib.dvo_session_push_frame.argtypes = [C.c_void_p, P(Image), P(FrameResultC)]
     return lib
@@ -140,13 +143,15 @@ class Model:
 
 
 class Session:
-    def __init__(self, model: Model, num_threads: int = 2, pose_refine_intrinsics=None):
-        """pose_refine_intrinsics (fx, fy, cx, cy) at the model's resolution turns pose_refine on."""
+    def __init__(self, model: Model, num_threads: int = 2, pose_refine_intrinsics=None, pose_symmetric: bool = True):
+        """pose_refine_intrinsics (fx, fy, cx, cy) at the model's resolution turns pose_refine on;
+        pose_symmetric False runs the paper's head alone (what the PyTorch model computes)."""
         self.model = model
         self.lib = model.lib
         self.handle = C.c_void_p()
         opt = self.lib.dvo_session_default_options()
         opt.num_threads = num_threads
+        opt.pose_symmetric = int(pose_symmetric)
         if pose_refine_intrinsics is not None:
             opt.pose_refine = 1
             opt.fx, opt.fy, opt.cx, opt.cy = (float(v) for v in pose_refine_intrinsics)
@@ -165,7 +170,11 @@ class Session:
         depth = np.array(rows[:, :r.depth_width], dtype=np.float32, copy=True)
         return FrameResult(depth, np.array(r.pose, dtype=np.float64).reshape(4, 4),
                            np.array(r.pose6, dtype=np.float64), bool(r.is_first_frame), int(r.frame_index),
-                           float(r.quality))
+                           float(r.quality), float(r.pose_confidence))
+
+    def reset(self) -> None:
+        """The next push starts a new stream."""
+        _check(self.lib, "dvo_session_reset", self.lib.dvo_session_reset(self.handle))
 
     def close(self) -> None:
         if self.handle:

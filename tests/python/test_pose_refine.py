@@ -51,7 +51,10 @@ def test_reference_finds_the_motion_with_the_true_depth():
     rot_err, rot_motion, t_err = [], [], []
     for i in range(1, len(frames)):
         truth = relative_pose(poses[i - 1], poses[i])
-        T = pr.refine_pose(pr.grey_of(frames[i]), pr.grey_of(frames[i - 1]), depths[i], np.eye(4), K)
+        r = pr.refine_pose(pr.grey_of(frames[i]), pr.grey_of(frames[i - 1]), depths[i], np.eye(4), K)
+        T = r.T
+        # the true depth explains nearly every pixel once the motion is found
+        assert r.confidence > 0.8, (i, r.confidence)
         rot_err.append(rotation_error_deg(T, truth))
         rot_motion.append(rotation_error_deg(np.eye(4), truth))
         t_err.append(np.linalg.norm(T[:3, 3] - truth[:3, 3]) / np.linalg.norm(truth[:3, 3]))
@@ -96,8 +99,8 @@ def reference_outputs():
         seq = sample_sequence()[0]
         K = Intrinsics(*seq.intrinsics)
         frames = sample_frames()
-        _REFERENCE.update(K=K, frames=frames, refined=run_stream(model, frames, model.cfg, refine=K),
-                          head=run_stream(model, frames, model.cfg))
+        # the runtime's defaults: pose_symmetric on
+        _REFERENCE.update(K=K, frames=frames, refined=run_stream(model, frames, model.cfg, refine=K, symmetric=True))
     return _REFERENCE
 
 
@@ -120,13 +123,18 @@ def test_runtime_matches_the_reference(family):
     plain = runtime_poses(family, refine=False)
     for i, (r, g, p) in enumerate(zip(ref["refined"], got, plain)):
         assert np.array_equal(g.depth, p.depth), f"frame {i}: pose_refine changed the depth"
+        assert p.pose_confidence == -1.0, f"frame {i}: a confidence without refinement"
         if i == 0:
             assert np.array_equal(g.pose, np.eye(4)) and not g.pose6.any()
+            assert g.pose_confidence == -1.0, "a confidence on the stream's first frame"
             continue
         r6 = r.pose6[0].double().numpy()
         assert rel_l2(g.pose6[:3], r6[:3]) <= PARITY, f"frame {i}: rotation {g.pose6[:3]} vs {r6[:3]}"
         assert rel_l2(g.pose6[3:], r6[3:]) <= PARITY, f"frame {i}: translation {g.pose6[3:]} vs {r6[3:]}"
         assert rel_l2(g.pose, r.pose[0].double().numpy()) <= PARITY
+        # the inlier share: a pixel or two may fall either side of the Huber threshold
+        assert 0.0 < g.pose_confidence <= 1.0 and abs(g.pose_confidence - r.pose_confidence) <= 1e-3, \
+            (i, g.pose_confidence, r.pose_confidence)
         # and the refinement did move it away from the head's pose
         assert rel_l2(p.pose6[3:], r6[3:]) > 100 * PARITY, f"frame {i}: the refinement did not move the pose"
 

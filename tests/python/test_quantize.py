@@ -189,6 +189,11 @@ class ModelCase(NamedTuple):
     int8_options: Optional[Dict[str, object]] = None
     fp16_options: Optional[Dict[str, object]] = None
     static_args: Tuple[str, ...] = ()
+    # The session's pose_symmetric. Off for the random-weight model: its head gives nearly the same
+    # 6-vector both ways, so the two-way form (their half difference) is a cancellation whose
+    # relative error measures the subtraction, not the precision; off, the budgets read the
+    # network's own pose, as for the paper.
+    pose_symmetric: bool = True
 
 
 # The trained model's pose reads the difference of the two frames' encoder tokens, which magnifies
@@ -199,7 +204,7 @@ TRAINED_INT8 = {"precision": "int8", "auto_precision": True, "calibrate": os.pat
 TRAINED_FP16 = {"precision": "fp16", "stage_precision": "patch_embed=fp32,encoder=fp32"}
 
 MODELS: List[ModelCase] = [
-    ModelCase("crocodvo-small-dpt-ad", random_zoo_checkpoint, BUNDLED_RANDOM),
+    ModelCase("crocodvo-small-dpt-ad", random_zoo_checkpoint, BUNDLED_RANDOM, pose_symmetric=False),
     ModelCase("crocodvo-small-trained", TRAINED_CHECKPOINT, TRAINED_DVO, TRAINED_INT8, TRAINED_FP16,
               ("--auto-precision",)),
 ]
@@ -218,8 +223,10 @@ def sample_frames() -> List[np.ndarray]:
     return frames
 
 
-def run_stream(lib, path: str, family: str, frames) -> Dict[str, object]:
-    with dvo_ctypes.Model(lib, path, None if family == "auto" else family) as m, dvo_ctypes.Session(m, 2) as s:
+def run_stream(lib, path: str, family: str, frames, symmetric: bool = True) -> Dict[str, object]:
+    """symmetric: the session's pose_symmetric (default on; off: the paper's head alone)."""
+    with dvo_ctypes.Model(lib, path, None if family == "auto" else family) as m, \
+            dvo_ctypes.Session(m, 2, pose_symmetric=symmetric) as s:
         results = [s.push(f) for f in frames]
         info = {"kernels": m.info.kernels.decode(), "width": m.info.width, "height": m.info.height,
                 "min_depth": m.info.min_depth, "max_depth": m.info.max_depth,
@@ -274,9 +281,10 @@ def describe(tag: str, d: Dict[str, np.ndarray]) -> str:
 
 def measure(checkpoint: str, folder: str, families=RUN_FAMILIES, frames=None,
             int8_options: Optional[Dict[str, object]] = None,
-            fp16_options: Optional[Dict[str, object]] = None) -> Dict[str, object]:
+            fp16_options: Optional[Dict[str, object]] = None, symmetric: bool = True) -> Dict[str, object]:
     """Converts the checkpoint to fp32 / fp16 / int8 in `folder` and runs each on every family.
-    int8_options / fp16_options replace those files' convert() options (default: the precision)."""
+    int8_options / fp16_options replace those files' convert() options (default: the precision);
+    symmetric: the sessions' pose_symmetric."""
     from dvo_convert import convert
     frames = sample_frames() if frames is None else frames
     lib = dvo_ctypes.load()
@@ -285,8 +293,9 @@ def measure(checkpoint: str, folder: str, families=RUN_FAMILIES, frames=None,
     for prec in ("fp32", "fp16", "int8"):
         paths[prec] = os.path.join(folder, f"{prec}.dvo")
         convert(checkpoint, paths[prec], **dict(chosen[prec] or {"precision": prec}))
-    runs = {(prec, fam): run_stream(lib, paths[prec], fam, frames) for prec in paths for fam in families}
-    return {"checkpoint": checkpoint, "paths": paths, "runs": runs, "frames": frames, "lib": lib}
+    runs = {(prec, fam): run_stream(lib, paths[prec], fam, frames, symmetric) for prec in paths for fam in families}
+    return {"checkpoint": checkpoint, "paths": paths, "runs": runs, "frames": frames, "lib": lib,
+            "symmetric": symmetric}
 
 
 @pytest.fixture(scope="module", params=MODELS, ids=[m.name for m in MODELS])
@@ -300,7 +309,8 @@ def model(request, tmp_path_factory):
     else:
         require_file(case.checkpoint, f"the checkpoint of {case.name}")
         ckpt = case.checkpoint
-    m = measure(ckpt, folder, int8_options=case.int8_options, fp16_options=case.fp16_options)
+    m = measure(ckpt, folder, int8_options=case.int8_options, fp16_options=case.fp16_options,
+                symmetric=case.pose_symmetric)
     m["case"] = case
     m["folder"] = folder
     return m
@@ -435,7 +445,7 @@ def test_prepacked_model_equals_packed_at_load(model):
     fam = _runtime_family(model)
     path = os.path.join(model["folder"], f"int8-{fam}.dvo")
     convert(model["checkpoint"], path, **dict(model["case"].int8_options or {"precision": "int8"}, pack=fam))
-    run = run_stream(model["lib"], path, fam, model["frames"])
+    run = run_stream(model["lib"], path, fam, model["frames"], model["symmetric"])
     assert run["info"]["packed_at_load"] < auto["info"]["packed_at_load"]
     for a, b in zip(run["results"], auto["results"]):
         np.testing.assert_array_equal(a.depth, b.depth)
@@ -501,7 +511,7 @@ def test_calibrate_report_and_static_activations(model):
 
     # The static file in the runtime, against the same fp32 runs as b.
     for family in RUN_FAMILIES:
-        run = run_stream(model["lib"], out, family, model["frames"])
+        run = run_stream(model["lib"], out, family, model["frames"], model["symmetric"])
         d = differences(run["results"], model["runs"][("fp32", family)]["results"])
         tag = f"int8 static vs fp32, {model['case'].name}, {run['info']['kernels']}"
         print("\n" + describe(tag, d))

@@ -45,9 +45,11 @@ def lib():
 _REFERENCE = {}
 
 
-def pytorch_outputs(zoo: ZooModel, folder: str):
-    """PyTorch's stream outputs on the sample frames (computed once per model)."""
-    if zoo.name not in _REFERENCE:
+def pytorch_outputs(zoo: ZooModel, folder: str, symmetric: bool = False):
+    """PyTorch's stream outputs on the sample frames (computed once per model and head), with the
+    paper's head or the runtime's antisymmetric pose (pose_symmetric)."""
+    key = (zoo.name, symmetric)
+    if key not in _REFERENCE:
         import torch
 
         from conftest import require_file
@@ -58,18 +60,19 @@ def pytorch_outputs(zoo: ZooModel, folder: str):
         torch.set_num_threads(2)
         model = model_from_training_checkpoint(ckpt)
         frames = sample_frames()
-        _REFERENCE[zoo.name] = (frames, run_stream(model, frames, model.cfg))
-    return _REFERENCE[zoo.name]
+        _REFERENCE[key] = (frames, run_stream(model, frames, model.cfg, symmetric=symmetric))
+    return _REFERENCE[key]
 
 
+@pytest.mark.parametrize("symmetric", [False, True], ids=["paper-head", "symmetric"])
 @pytest.mark.parametrize("family", ["auto", "reference"])
 @pytest.mark.parametrize("zoo", ZOO, ids=[z.name for z in ZOO])
-def test_runtime_matches_pytorch(zoo, family, lib, tmp_path):
+def test_runtime_matches_pytorch(zoo, family, symmetric, lib, tmp_path):
     from conftest import require_file
     require_file(zoo.dvo, zoo.name + " .dvo")
-    frames, ref = pytorch_outputs(zoo, str(tmp_path))
+    frames, ref = pytorch_outputs(zoo, str(tmp_path), symmetric)
     with dvo_ctypes.Model(lib, zoo.dvo, None if family == "auto" else family) as m, \
-            dvo_ctypes.Session(m, 2) as s:
+            dvo_ctypes.Session(m, 2, pose_symmetric=symmetric) as s:
         got = [s.push(f) for f in frames]
     worst_depth = worst_pose = 0.0
     for i, (r, g) in enumerate(zip(ref, got)):
@@ -80,5 +83,6 @@ def test_runtime_matches_pytorch(zoo, family, lib, tmp_path):
         assert p <= PARITY, f"frame {i}: pose relative L2 {p:.2e}"
         if i > 0:
             assert rel_l2(g.pose6, r.pose6[0].numpy()) <= PARITY, f"frame {i}: pose6"
-    print(f"\n[zoo parity] {zoo.name} ({family}): {len(frames)} frames, worst depth rel L2 {worst_depth:.2e}, "
+    print(f"\n[zoo parity] {zoo.name} ({family}, {'symmetric' if symmetric else 'paper head'}): {len(frames)} frames, "
+          f"worst depth rel L2 {worst_depth:.2e}, "
           f"pose {worst_pose:.2e}")

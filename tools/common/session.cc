@@ -51,6 +51,7 @@ bool ModelSession::start_session(const SessionSettings& s) {
   options_.input_width = s.input_width;
   options_.input_height = s.input_height;
   options_.pixel_format = s.pixel_format;
+  options_.pose_symmetric = s.pose_symmetric ? 1 : 0;
   if (!set_intrinsics(s)) return false;
   if (!check_status(program_, dvo_session_arena_size(model_, &options_, &arena_), "sizing the arena")) return false;
   return check_status(program_, dvo_session_create(model_, &options_, &session_), "creating the session");

@@ -19,6 +19,8 @@ struct SessionSettings {
   int input_width = 0, input_height = 0;  // the frames' size; 0: the model's
   dvo_pixel_format pixel_format = DVO_PIXEL_RGB8;
   bool self_check = false, pose_refine = false;
+  // false: the paper's pose head alone (dvo_session_options.pose_symmetric = 0)
+  bool pose_symmetric = true;
   // Of the input frames; both options above need them. Given without a resolution, they are
   // taken to be at the frames' size.
   Intrinsics intrinsics;

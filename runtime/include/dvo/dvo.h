@@ -40,7 +40,7 @@ extern "C" {
 #endif
 
 #define DVO_VERSION_MAJOR 0
-#define DVO_VERSION_MINOR 2
+#define DVO_VERSION_MINOR 3
 #define DVO_VERSION_PATCH 0
 
 /* The .dvo format version this runtime writes and reads (newer minors read, newer majors refused). */
@@ -156,9 +156,16 @@ typedef struct dvo_session_options {
                                       pose_refine = 1 are then refused */
   /* Photometric pose refinement (docs/API.md): 1 corrects the pose head's T_prev_cur by
    * Gauss-Newton on the grey-level difference between the frame and the previous frame warped
-   * through the frame's depth (direct visual odometry on the network's depth, two pyramid levels,
-   * 3 steps each). Not in the paper; default 0 (the model's own pose). Needs the intrinsics. */
+   * through the frame's depth (direct visual odometry on the network's depth, three pyramid
+   * levels, from the best of the head's pose, the identity and the previous step) and reports
+   * result.pose_confidence. Not in the paper; default 0 (the model's own pose). Needs the
+   * intrinsics. */
   int pose_refine;
+  /* Pose sanity (docs/API.md): 1 (default) also runs the pose head on the reversed pair and
+   * reports (head(prev, cur) - head(cur, prev)) / 2 of the two 6-vectors, so the same frame pushed
+   * twice gives the identity and the pair (b, a) the inverse rotation of (a, b); about 1 % of a
+   * frame. 0: the paper's head alone (what the PyTorch model computes). */
+  int pose_symmetric;
 } dvo_session_options;
 
 DVO_API dvo_session_options dvo_session_default_options(void);
@@ -202,6 +209,10 @@ typedef struct dvo_frame_result {
    * size and stride, owned by the session like depth; null when the self-check is off. */
   float quality;
   const float* confidence;
+  /* Pose refinement (options.pose_refine = 1; docs/API.md): the share in [0, 1] of the frame's
+   * pixels the refined pose explains (seen in the previous frame, grey-level residual within the
+   * refinement's Huber threshold); -1 when not computed (refinement off, a stream's first frame). */
+  float pose_confidence;
 } dvo_frame_result;
 
 /* Runs the encoder once on the new frame, decodes it against the previous frame's cached tokens,

@@ -50,10 +50,13 @@ void pose_head(ExecContext& ctx, const Model& m, const ops::Mat& enc_prev, const
 void grey_frame(ExecContext& ctx, const Model& m, const ImageInput& image, Buffer grey);
 
 // Photometric pose refinement (options.pose_refine): pose_T (T_prev_cur, [R | t] 3x4 row-major,
-// double) corrected in place by Gauss-Newton on grey_cur against grey_prev warped through depth;
-// untouched on the first frame of a stream.
+// double) corrected in place by Gauss-Newton on grey_cur against grey_prev warped through depth,
+// from the lowest-cost of its head pose, the identity and `velocity` (double [13]: the previous
+// frame's refined T, then 1 when there is one; updated here); `confidence` (float [1]) gets the
+// share of the frame's pixels the pose explains, -1 on the first frame of a stream, where pose_T
+// stays the identity.
 void pose_refine(ExecContext& ctx, const Model& m, const float intrinsics[4], bool have_prev, Buffer grey_cur,
-                 Buffer grey_prev, Buffer depth, Buffer pose_T);
+                 Buffer grey_prev, Buffer depth, Buffer pose_T, Buffer velocity, Buffer confidence);
 
 // The self-check (docs/EVALUATION.md): the previous frame (grey_prev, prev_depth) warped by the
 // current depth and pose_T into confidence [H][W] and score [quality, valid, photometric, D_diff,

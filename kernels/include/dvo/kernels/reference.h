@@ -232,14 +232,17 @@ SelfCheckScore self_check_reduce(const double* row_stats, int width, int height)
 // reference these compute in the same order, per-pixel work in double).
 namespace dvo::kernels::ref {
 
-constexpr int kPoseRefineLevels = 2;         // full resolution and one 2x2-averaged level
-constexpr int kPoseRefineIterations = 3;     // Gauss-Newton steps per level
+constexpr int kPoseRefineLevels = 3;         // full resolution and two 2x2-averaged levels
+constexpr int kPoseRefineIterations = 3;     // Gauss-Newton steps per level at most
+constexpr int kPoseRefineFinestIterations = 3; // on the finest level: the coarser ones do the travel
+constexpr double kPoseRefineConverged = 1e-3; // a step lowering the mean cost by less than this share ends a level
 constexpr double kPoseRefineHuber = 0.05;    // grey levels in [0, 1]
 constexpr double kPoseRefineDamping = 1e-3;  // Levenberg: H + damping * diag(H)
 constexpr double kPoseRefineMinValid = 0.25; // a level seeing fewer pixels than this share is skipped
-// Per row: the 21 entries of H's upper triangle (row-major), the 6 of the gradient, the Huber cost
-// and the valid pixel count.
-constexpr int kPoseRefineRowStats = 29;
+constexpr double kPoseRefineStillMargin = 0.02; // share of the pixels a motion must explain beyond the identity
+// Per row: the 21 entries of H's upper triangle (row-major), the 6 of the gradient, the Huber cost,
+// the valid pixel count and the inlier count (valid, |r| <= kPoseRefineHuber).
+constexpr int kPoseRefineRowStats = 30;
 
 // dst[(h/2)][(w/2)] = 2x2 box average of src[h][w] (odd last row / column dropped), rows
 // [y_begin, y_end) of dst; float, summed as ((a + b) + (c + d)) * 0.25.
@@ -265,15 +268,15 @@ struct PoseRefineArgs {
   double fx = 0, fy = 0, cx = 0, cy = 0;  // at this level's resolution
   double pose[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
   double* row_stats = nullptr;  // [height][kPoseRefineRowStats]
-  bool cost_only = false;       // only the cost and the valid count (H and g left zero): a level's last pass
+  bool cost_only = false;       // only the cost and the counts (H and g left zero): a level's last pass
 };
 void pose_refine_rows(const PoseRefineArgs& args, int y_begin, int y_end);
 
-// The rows' sums in row order: H [6][6] (symmetric), gradient [6], cost, valid pixels.
+// The rows' sums in row order: H [6][6] (symmetric), gradient [6], cost, valid and inlier pixels.
 struct PoseRefineSums {
   double H[36] = {0};
   double g[6] = {0};
-  double cost = 0, valid = 0;
+  double cost = 0, valid = 0, inliers = 0;
 };
 PoseRefineSums pose_refine_reduce(const double* row_stats, int height);
 
