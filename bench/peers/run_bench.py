@@ -151,7 +151,9 @@ def workers_for(entry, args, cpus, fl):
                 skipped.append({"label": label, "precision": prec, "status": "not run (--dvo-precisions)",
                                 "message": ""})
                 continue
-            cmd = [args.dvo_bench, "--model", d["path"], "--serve", "--mode", mode, "--no-peak"] + common
+            # --paper-pose: one pose-head pass, as the peers' graphs compute (the runtime's default
+            # two-way head adds one more; docs/PERFORMANCE.md).
+            cmd = [args.dvo_bench, "--model", d["path"], "--serve", "--mode", mode, "--no-peak", "--paper-pose"] + common
             if args.kernels:
                 cmd += ["--kernels", args.kernels]
             timed = "1 frame (push_frame)" if mode == "stream" else "1 pair (reset + 2 frames)"
