@@ -20,7 +20,10 @@ namespace {
 bool is_image(const fs::path& p) {
   std::string ext = p.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp";
+  // The trainer's set (models/crocodvo/images.py, IMAGE_EXTENSIONS), all read by OpenCV.
+  for (const char* known : {".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff"})
+    if (ext == known) return true;
+  return false;
 }
 
 // A TUM list (rgb.txt, depth.txt) that names at least one file.

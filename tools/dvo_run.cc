@@ -6,7 +6,11 @@
 //
 //   dvo_run --model M.dvo (--input DIR|rgb.txt-folder|VIDEO | --camera N) --out OUT [--threads 2]
 //           [--max-frames N] [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check]
-//           [--preview-video OUT.avi] [--show] [--quiet]
+//           [--preview-video OUT.avi] [--show] [--quiet] [--skip-bad-frames]
+//
+// Exit status: 0 every frame of the input ran; 1 an error (model, session, files); 2 bad
+// arguments; 3 stopped before the end of the input at a frame that cannot be read or has another
+// size than the first (the outputs of the frames before it are written; --skip-bad-frames goes on).
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -50,6 +54,7 @@ struct Args {
   int threads = 2;
   long max_frames = -1;
   bool quiet = false, self_check = false, pose_refine = false, show = false, paper_pose = false;
+  bool skip_bad_frames = false;
   double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
@@ -59,8 +64,9 @@ constexpr const char* kUsage =
     "               [--max-frames N] [--quiet]\n"
     "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
     "               [--paper-pose]\n"
-    "               [--preview-video OUT.avi] [--show]\n"
-    "  DIR: a folder of images (sorted by name), or a TUM-style folder with rgb.txt\n"
+    "               [--preview-video OUT.avi] [--show] [--skip-bad-frames]\n"
+    "  DIR: a folder of images (sorted by name: .png .jpg .jpeg .ppm .pgm .pnm .bmp .tif .tiff,\n"
+    "      grey replicated to colour), or a TUM-style folder with rgb.txt\n"
     "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
     "  --intrinsics FILE: one line 'fx fy cx cy width height' (pixels at width x height); the\n"
     "      flags give them at the input frames' resolution. Both are scaled to the model's.\n"
@@ -72,7 +78,10 @@ constexpr const char* kUsage =
     "  --paper-pose: the paper's pose head alone (pose_symmetric = 0; docs/API.md)\n"
     "  --preview-video: input | depth | self-check confidence side by side; MJPG for .avi\n"
     "      (what OpenCV's Debian build writes), mp4v for .mp4 where the build has it\n"
-    "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n";
+    "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n"
+    "  --skip-bad-frames: a frame that cannot be read or has another size than the first is\n"
+    "      skipped and reported; without it dvo_run stops there and exits 3\n"
+    "  exit status: 0 done, 1 error, 2 bad arguments, 3 stopped at a bad frame\n";
 
 // False (the caller prints nothing more and exits 2) for bad arguments and --help.
 bool parse_args(int argc, char** argv, Args* a) {
@@ -92,6 +101,7 @@ bool parse_args(int argc, char** argv, Args* a) {
   p.number("--fx", &a->fx).number("--fy", &a->fy).number("--cx", &a->cx).number("--cy", &a->cy);
   p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--paper-pose", &a->paper_pose);
   p.text("--preview-video", &a->preview_video).flag("--show", &a->show).flag("--quiet", &a->quiet);
+  p.flag("--skip-bad-frames", &a->skip_bad_frames);
   bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
   if (ok && (a->camera >= 0) == !a->input.empty()) {
     p.error("give exactly one of --input and --camera");
@@ -153,13 +163,23 @@ class FrameSource {
     }
     if (index_ >= files_.size()) return false;
     *bgr = cv::imread(files_[index_], cv::IMREAD_COLOR);
-    if (bgr->empty()) {
-      std::fprintf(stderr, "dvo_run: cannot read image '%s'\n", files_[index_].c_str());
-      return false;
-    }
     *stamp = stamps_[index_];
     ++index_;
+    if (bgr->empty()) {
+      bad_ = "'" + files_[index_ - 1] + "' cannot be read (missing, truncated or not an image)";
+      return false;
+    }
     return true;
+  }
+
+  // Why the last next() returned false when it was not the end of the input ("" at the end);
+  // the source can go on past it (the next call reads the frame after).
+  const std::string& bad_frame() const { return bad_; }
+  void clear_bad_frame() { bad_.clear(); }
+  // The frame the last next() read, for messages: its file, or its index in a video.
+  std::string last_name() const {
+    if (!files_.empty() && index_ > 0) return "'" + files_[index_ - 1] + "'";
+    return "frame " + std::to_string(long(index_) - 1);
   }
 
   // -1: unknown (a camera, or a video whose container does not say)
@@ -206,6 +226,7 @@ class FrameSource {
   std::vector<std::string> files_;
   std::vector<double> stamps_;
   std::size_t index_ = 0;
+  std::string bad_;
 };
 
 // Inverse depth stretched between its 2nd and 98th percentiles, MAGMA.
@@ -540,10 +561,49 @@ class FrameSinks {
 struct StreamTotals {
   long frames = 0;
   double total_ms = 0;
+  long read = 0;                     // frames taken from the source, bad ones included
+  std::vector<std::string> skipped;  // with --skip-bad-frames: each skipped frame and why
+  std::string stopped_at;            // without it: the bad frame the run stopped at, and why
 };
 
+// A frame the stream cannot take (unreadable, or another size than the first): skipped and
+// recorded with --skip-bad-frames, else the run stops there. True when the run goes on.
+bool on_bad_frame(const Args& args, const std::string& what, StreamTotals* totals) {
+  if (!args.skip_bad_frames) {
+    totals->stopped_at = what;
+    return false;
+  }
+  if (!args.quiet) std::fprintf(stderr, "dvo_run: skipping %s\n", what.c_str());
+  totals->skipped.push_back(what);
+  return true;
+}
+
+// The next frame the stream can take into `frame`; false at the end of the input, at Ctrl-C, or
+// at a bad frame without --skip-bad-frames. width x height: the stream's frame size, 0 x 0 for
+// the first frame (any size).
+bool next_good_frame(const Args& args, FrameSource& source, int width, int height, cv::Mat* frame, double* stamp,
+                     StreamTotals* totals) {
+  while (!g_stop) {
+    if (!source.next(frame, stamp)) {
+      if (source.bad_frame().empty()) return false;  // the end
+      ++totals->read;
+      const std::string what = source.bad_frame();
+      source.clear_bad_frame();
+      if (!on_bad_frame(args, what, totals)) return false;
+      continue;
+    }
+    ++totals->read;
+    if (width == 0 || (frame->cols == width && frame->rows == height)) return true;
+    const std::string what = source.last_name() + " is " + std::to_string(frame->cols) + "x" +
+                             std::to_string(frame->rows) + ", the stream started at " + std::to_string(width) + "x" +
+                             std::to_string(height);
+    if (!on_bad_frame(args, what, totals)) return false;
+  }
+  return false;
+}
+
 // From the first frame on, every frame through the session until the input ends, --max-frames,
-// a frame of another size, Ctrl-C or q / Esc. False when the runtime fails.
+// a bad frame (without --skip-bad-frames), Ctrl-C or q / Esc. False when the runtime fails.
 bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double stamp, const ModelSession& session,
                 FrameSinks& sinks, Trajectory* trajectory, StreamTotals* totals) {
   const long size = source.size();
@@ -554,11 +614,6 @@ bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double sta
     if (args.max_frames >= 0 && totals->frames >= args.max_frames) break;
     if (g_stop) break;
     if (!frame.isContinuous()) frame = frame.clone();
-    if (frame.cols != o.input_width || frame.rows != o.input_height) {
-      std::fprintf(stderr, "dvo_run: frame %ld is %dx%d, the stream started at %dx%d; stopping\n", totals->frames,
-                   frame.cols, frame.rows, o.input_width, o.input_height);
-      break;
-    }
     const dvo_image image{frame.data, frame.cols, frame.rows, static_cast<int>(frame.step[0])};
     dvo_frame_result result;
     const auto t0 = std::chrono::steady_clock::now();
@@ -571,7 +626,8 @@ bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double sta
     sinks.write(totals->frames, stamp, frame, result, colour);
     ++totals->frames;
     progress.update(totals->frames, ms_taken, totals->total_ms / totals->frames, result.quality);
-  } while (!g_stop && source.next(&frame, &stamp));
+  } while (!g_stop && !(args.max_frames >= 0 && totals->frames >= args.max_frames) &&
+           next_good_frame(args, source, o.input_width, o.input_height, &frame, &stamp, totals));
   progress.finish();
   return true;
 }
@@ -591,6 +647,17 @@ int finish(const Args& args, const Trajectory& trajectory, const StreamTotals& t
     std::printf("dvo_run: self-check mean quality %.4f over %ld frames (%s/self_check.txt, %s/confidence)\n",
                 sinks.mean_quality(), sinks.quality_frames(), args.out.c_str(), args.out.c_str());
   if (!args.preview_video.empty()) std::printf("dvo_run: preview video %s\n", args.preview_video.c_str());
+  if (!t.skipped.empty()) {
+    std::printf("dvo_run: skipped %zu bad frame(s) (--skip-bad-frames):\n", t.skipped.size());
+    for (const std::string& s : t.skipped) std::printf("  %s\n", s.c_str());
+  }
+  if (!t.stopped_at.empty()) {
+    std::fprintf(stderr,
+                 "dvo_run: stopped at input frame %ld: %s; wrote the %ld frames before it "
+                 "(--skip-bad-frames goes on past such frames)\n",
+                 t.read - 1, t.stopped_at.c_str(), t.frames);
+    return 3;
+  }
   return 0;
 }
 
@@ -608,9 +675,14 @@ int main(int argc, char** argv) {
   if (!session.open_model(args.model)) return 1;
   cv::Mat frame;
   double stamp = 0;
-  if (!source.next(&frame, &stamp)) {
-    std::fprintf(stderr, "dvo_run: the input has no frames\n");
-    return 1;
+  StreamTotals totals;
+  if (!next_good_frame(args, source, 0, 0, &frame, &stamp, &totals)) {
+    if (!totals.stopped_at.empty())
+      std::fprintf(stderr, "dvo_run: the first frame: %s (--skip-bad-frames goes on past it)\n",
+                   totals.stopped_at.c_str());
+    else
+      std::fprintf(stderr, "dvo_run: the input has no %sframes\n", totals.skipped.empty() ? "" : "readable ");
+    return totals.stopped_at.empty() ? 1 : 3;
   }
   Intrinsics k;
   std::string k_from;
@@ -622,7 +694,6 @@ int main(int argc, char** argv) {
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   Trajectory trajectory;
-  StreamTotals totals;
   if (!run_stream(args, source, frame, stamp, session, sinks, &trajectory, &totals)) return 1;
   if (g_stop && !args.quiet) std::fprintf(stderr, "dvo_run: stopped after %ld frames\n", totals.frames);
   sinks.close();

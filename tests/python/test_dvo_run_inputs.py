@@ -1,0 +1,134 @@
+"""dvo_run on the inputs a user gives (docs/EVALUATION.md, "dvo_run"): every image format of the
+trainer's set, frames that cannot be read, frames of another size, and the exit status that says
+whether the run reached the end of its input.
+
+The frames are data/sample_stream's first four, written by Pillow in each format; the lossless
+formats must give the PNG run's depth bit for bit, grey ones the run of the grey image replicated
+to colour.
+"""
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+BUILD = os.environ.get("DVO_BUILD_DIR", os.path.join(ROOT, "build"))
+DVO_RUN = os.path.join(BUILD, "tools", "dvo_run")
+MODEL = os.path.join(ROOT, "models", "zoo", "crocodvo-small-trained.dvo")
+SAMPLE_RGB = os.path.join(ROOT, "data", "sample_stream", "rgb")
+FRAMES = 4
+
+
+@pytest.fixture(scope="module")
+def frames():
+    from conftest import require_file
+    from PIL import Image
+    require_file(DVO_RUN, "dvo_run")
+    names = sorted(os.listdir(SAMPLE_RGB))[:FRAMES]
+    return [np.asarray(Image.open(os.path.join(SAMPLE_RGB, n)).convert("RGB")) for n in names]
+
+
+def write_folder(folder, images, ext, mode="RGB"):
+    from PIL import Image
+    os.makedirs(folder, exist_ok=True)
+    for i, a in enumerate(images):
+        Image.fromarray(a).convert(mode).save(os.path.join(folder, f"frame{i:03d}{ext}"))
+    return folder
+
+
+def run(folder, out, *extra):
+    return subprocess.run([DVO_RUN, "--model", MODEL, "--input", str(folder), "--out", str(out), "--threads", "2",
+                           "--quiet", *extra], capture_output=True, text=True, timeout=300)
+
+
+def depths(out):
+    from PIL import Image
+    d = os.path.join(out, "depth")
+    return [np.asarray(Image.open(os.path.join(d, n))) for n in sorted(os.listdir(d))]
+
+
+def poses(out):
+    return [l for l in open(os.path.join(out, "trajectory.txt")) if not l.startswith("#")]
+
+
+@pytest.mark.parametrize("ext", [".ppm", ".bmp", ".tif", ".tiff", ".pnm"])
+def test_lossless_formats_give_the_png_run(tmp_path, frames, ext):
+    png = run(write_folder(tmp_path / "png", frames, ".png"), tmp_path / "out_png")
+    assert png.returncode == 0, png.stderr
+    other = run(write_folder(tmp_path / "other", frames, ext), tmp_path / "out_other")
+    assert other.returncode == 0, other.stderr
+    a, b = depths(tmp_path / "out_png"), depths(tmp_path / "out_other")
+    assert len(a) == len(b) == FRAMES
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("ext", [".pgm", ".png", ".tif"])
+def test_grey_frames_run_as_grey_replicated_to_colour(tmp_path, frames, ext):
+    from PIL import Image
+    grey = [np.asarray(Image.fromarray(f).convert("L")) for f in frames]
+    replicated = [np.repeat(g[:, :, None], 3, axis=2) for g in grey]
+    a = run(write_folder(tmp_path / "grey", grey, ext, mode="L"), tmp_path / "out_grey")
+    b = run(write_folder(tmp_path / "rgb", replicated, ".png"), tmp_path / "out_rgb")
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    for x, y in zip(depths(tmp_path / "out_grey"), depths(tmp_path / "out_rgb")):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_jpeg_frames_run(tmp_path, frames):
+    r = run(write_folder(tmp_path / "jpg", frames, ".jpg"), tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert len(depths(tmp_path / "out")) == FRAMES and len(poses(tmp_path / "out")) == FRAMES
+
+
+def test_an_unreadable_frame_stops_the_run_with_status_3_naming_it(tmp_path, frames):
+    folder = write_folder(tmp_path / "in", frames, ".png")
+    bad = os.path.join(folder, "frame002.png")
+    with open(bad, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n truncated")
+    r = run(folder, tmp_path / "out")
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    assert bad in r.stderr and "wrote the 2 frames before it" in r.stderr, r.stderr
+    assert len(depths(tmp_path / "out")) == 2 and len(poses(tmp_path / "out")) == 2
+
+
+def test_skip_bad_frames_goes_on_and_reports_them(tmp_path, frames):
+    folder = write_folder(tmp_path / "in", frames, ".png")
+    bad = os.path.join(folder, "frame001.png")
+    open(bad, "wb").close()  # zero bytes
+    r = run(folder, tmp_path / "out", "--skip-bad-frames")
+    assert r.returncode == 0, r.stderr
+    assert "skipped 1 bad frame" in r.stdout and bad in r.stdout, r.stdout
+    assert len(depths(tmp_path / "out")) == FRAMES - 1
+    # The skipped frame leaves no pose: the trajectory's stamps skip its time (30 Hz by name).
+    stamps = [float(l.split()[0]) for l in poses(tmp_path / "out")]
+    assert stamps == pytest.approx([0.0, 2 / 30, 3 / 30], abs=1e-6)
+
+
+def test_a_frame_of_another_size_stops_or_is_skipped(tmp_path, frames):
+    from PIL import Image
+    folder = write_folder(tmp_path / "in", frames, ".png")
+    path = os.path.join(folder, "frame002.png")
+    Image.fromarray(frames[2]).resize((200, 150)).save(path)
+    r = run(folder, tmp_path / "out")
+    assert r.returncode == 3 and "200x150" in r.stderr and "160x128" in r.stderr, r.stderr
+    assert len(depths(tmp_path / "out")) == 2
+    r = run(folder, tmp_path / "out_skip", "--skip-bad-frames")
+    assert r.returncode == 0 and "200x150" in r.stdout, (r.stderr, r.stdout)
+    assert len(depths(tmp_path / "out_skip")) == FRAMES - 1
+
+
+def test_a_bad_first_frame_names_itself(tmp_path, frames):
+    folder = write_folder(tmp_path / "in", frames, ".png")
+    bad = os.path.join(folder, "frame000.png")
+    with open(bad, "wb") as f:
+        f.write(b"not an image")
+    r = run(folder, tmp_path / "out")
+    assert r.returncode == 3 and bad in r.stderr, (r.returncode, r.stderr)
+    shutil.rmtree(tmp_path / "out", ignore_errors=True)
+    r = run(folder, tmp_path / "out", "--skip-bad-frames")
+    assert r.returncode == 0, r.stderr
+    assert len(depths(tmp_path / "out")) == FRAMES - 1
