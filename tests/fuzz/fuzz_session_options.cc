@@ -4,7 +4,8 @@
 // frames with resets between them, on the micro models (docs/RELIABILITY.md).
 //
 // Input (little endian): u8 model, i8 threads, i16 width, i16 height, u8 pixel format, u8 self_check,
-// u8 pose_refine, 4 x f32 fx fy cx cy (raw bits), u8 arena mode, u8 frames, u8 reset mask, then
+// u8 pose_refine, 4 x f32 fx fy cx cy (raw bits), u8 arena mode, u8 frames, u8 reset mask (its
+// high nibble x 1 is pose_symmetric: 0 the default 1, 1 the paper's head, others refused), then
 // pixel bytes (repeated to fill the frames).
 //   arena mode: 0 none; 1 the caller's, exact and aligned; 2 one byte short; 3 misaligned by
 //   (mode >> 2) % 63 + 1 bytes; 4 a zero size with a pointer.
@@ -13,10 +14,11 @@
 //     one a caller must give);
 //   - a refusal is INVALID_ARGUMENT (BUFFER_TOO_SMALL for a short caller arena) with a message;
 //   - options that are plainly right (1-2 threads, the model's size or a multiple, a known pixel
-//     format, flags 0 or 1, intrinsics positive and finite with the principal point inside the
+//     format, flags 0 or 1 (pose_symmetric too), intrinsics positive and finite with the principal point inside the
 //     image, an aligned arena of the reported size) are accepted;
 //   - an accepted session gives finite depth within [min_depth, max_depth], a finite pose, quality
-//     -1 or within [0, 1], confidence within [0, 1] when the self-check is on, for every frame,
+//     -1 or within [0, 1], confidence within [0, 1] when the self-check is on, pose_confidence -1
+//     or within [0, 1] (-1 whenever the refinement is off), for every frame,
 //     and every reset restarts the stream (is_first_frame, frame_index 0).
 // Plus ASan and UBSan on everything.
 #include <cmath>
@@ -85,7 +87,7 @@ bool plainly_right(const dvo_session_options& o, int pixel_format, const dvo_mod
                     o.cx >= 0 && o.cx <= info.width - 1 && o.cy >= 0 && o.cy <= info.height - 1);
   return o.num_threads >= 1 && o.num_threads <= 2 && size_ok &&
          (pixel_format == DVO_PIXEL_RGB8 || pixel_format == DVO_PIXEL_BGR8) && (o.self_check == 0 || o.self_check == 1) &&
-         (o.pose_refine == 0 || o.pose_refine == 1) && intrinsics_ok && (arena_mode == 0 || arena_mode == 1);
+         (o.pose_refine == 0 || o.pose_refine == 1) && (o.pose_symmetric == 0 || o.pose_symmetric == 1) && intrinsics_ok && (arena_mode == 0 || arena_mode == 1);
 }
 
 void check_frame(const dvo_frame_result& r, const dvo_model_info& info, const dvo_session_options& o) {
@@ -95,6 +97,9 @@ void check_frame(const dvo_frame_result& r, const dvo_model_info& info, const dv
   for (float v : r.pose) if (!std::isfinite(v)) oracle_failure("pose not finite");
   for (float v : r.pose6) if (!std::isfinite(v)) oracle_failure("pose6 not finite");
   if (!(r.quality == -1.0f || (r.quality >= 0.0f && r.quality <= 1.0f))) oracle_failure("quality out of range");
+  if (!(r.pose_confidence == -1.0f || (r.pose_confidence >= 0.0f && r.pose_confidence <= 1.0f)))
+    oracle_failure("pose_confidence out of range");
+  if (!o.pose_refine && r.pose_confidence != -1.0f) oracle_failure("a pose_confidence with the refinement off");
   if (o.self_check) {
     if (!r.confidence) oracle_failure("self-check on but no confidence map");
     for (std::size_t i = 0; i < n; ++i)
@@ -130,6 +135,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const int arena_mode = arena_byte & 3 ? arena_byte & 3 : (arena_byte & 4 ? 4 : 0);
   const int frames = 1 + in.take<uint8_t>() % 4;
   const int resets = in.take<uint8_t>();
+  // The corpus before this field had the nibble 0: those inputs keep the default.
+  o.pose_symmetric = (resets >> 4) ^ 1;
 
   dvo_arena_info arena;
   const dvo_status sized = dvo_session_arena_size(m, &o, &arena);
