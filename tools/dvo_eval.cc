@@ -571,6 +571,7 @@ bool start_session(const Args& args, const Sequence& seq, const FrameReader& rea
   s.pose_refine = args.pose_refine;
   s.pose_symmetric = !args.paper_pose;
   s.intrinsics = seq.intrinsics;
+  if (!seq.intrinsics_source.empty()) s.intrinsics_source = seq.intrinsics_source;
   s.intrinsics_hint = " (--intrinsics FILE 'fx fy cx cy width height', or intrinsics.txt in the sequence folder)";
   return session->start_session(s);
 }

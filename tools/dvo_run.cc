@@ -427,21 +427,21 @@ bool find_intrinsics(const Args& args, const FrameSource& source, const cv::Mat&
     }
     *k = {args.fx, args.fy, args.cx >= 0 ? args.cx : 0.5 * frame.cols - 0.5,
           args.cy >= 0 ? args.cy : 0.5 * frame.rows - 0.5, frame.cols, frame.rows};
-    *from = "flags";
+    *from = "--fx/--fy/--cx/--cy";
     return true;
   } else if (!local.empty() && fs::exists(local)) {
     file = local.string();
   }
   if (file.empty()) return true;
-  if (!read_intrinsics_file(file, k, &error)) {
+  if (!read_intrinsics_file(file, k, &error, from)) {
     std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
     return false;
   }
-  *from = file;
   return true;
 }
 
-bool start_session(const Args& args, const cv::Mat& frame, const Intrinsics& k, ModelSession* session) {
+bool start_session(const Args& args, const cv::Mat& frame, const Intrinsics& k, const std::string& k_from,
+                   ModelSession* session) {
   SessionSettings s;
   s.threads = args.threads;
   s.input_width = frame.cols;
@@ -451,6 +451,7 @@ bool start_session(const Args& args, const cv::Mat& frame, const Intrinsics& k, 
   s.pose_refine = args.pose_refine;
   s.pose_symmetric = !args.paper_pose;
   s.intrinsics = k;
+  s.intrinsics_source = k_from;
   s.intrinsics_hint =
       ": --intrinsics FILE ('fx fy cx cy width height') or --fx --fy [--cx --cy] at the input resolution";
   return session->start_session(s);
@@ -686,7 +687,7 @@ int main(int argc, char** argv) {
   }
   Intrinsics k;
   std::string k_from;
-  if (!find_intrinsics(args, source, frame, &k, &k_from) || !start_session(args, frame, k, &session)) return 1;
+  if (!find_intrinsics(args, source, frame, &k, &k_from) || !start_session(args, frame, k, k_from, &session)) return 1;
   if (!args.quiet) print_session(args, session, frame, k_from);
 
   FrameSinks sinks;

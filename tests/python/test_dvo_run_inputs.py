@@ -132,3 +132,64 @@ def test_a_bad_first_frame_names_itself(tmp_path, frames):
     r = run(folder, tmp_path / "out", "--skip-bad-frames")
     assert r.returncode == 0, r.stderr
     assert len(depths(tmp_path / "out")) == FRAMES - 1
+
+
+# Intrinsics files: the C++ tools read the forms models/crocodvo/data/intrinsics.py reads, with its
+# plausibility rules (docs/EVALUATION.md, "dvo_run"). Frames here are 160x128.
+GOOD_INTRINSICS = [
+    "114.25 114.25 79.5 63.5\n",                                   # at the frames' size
+    "228.5 228.5 159.5 127.5 320 256\n",                           # at twice it
+    "# a comment\n114.25, 114.25, 79.5, 63.5  # commas\n",
+    "[[114.25 0 79.5]\n [0 114.25 63.5]\n [0 0 1]]\n",             # a printed 3x3 matrix
+    "114.25 0 79.5 0 114.25 63.5 0 0 1\n",                         # its nine numbers on one line
+]
+BAD_INTRINSICS = [
+    ("500 500 320 240 640\n", "line 1: 5 numbers"),
+    ("0.86 0.86 0.5 0.5\n", "normalised intrinsics"),
+    ("20000 20000 79.5 63.5\n", "above 100x the width"),
+    ("114 114 300 63.5\n", "principal point (300, 63.5) lies outside the 160x128"),
+    ("114 114 79.5 nan\n", "cy not finite"),
+    ("<?xml version=\"1.0\"?>\n<opencv_storage>\n", "an XML calibration"),
+    ("%YAML:1.0\ncamera_matrix: !!opencv-matrix\n", "a YAML calibration"),
+    ("1 0 0 0\n0 1 0 0\n0 0 1 0\n", "a 3x4 projection matrix"),
+    ("114 1 79.5\n0 114 63.5\n0 0 1\n", "skew"),
+    ("228 228 159.5 127.5 320 180\n", "another aspect ratio"),
+    ("228 228 159.5 127.5 320.5 256\n", "positive whole pixel counts"),
+    ("", "empty"),
+]
+
+
+def model_intrinsics(stderr):
+    """fx fy cx cy at the model's resolution, from dvo_run's start-up line."""
+    import re
+    m = re.search(r"fx ([-\d.]+) fy ([-\d.]+) cx ([-\d.]+) cy ([-\d.]+) at 160x128", stderr)
+    assert m, stderr
+    return [float(x) for x in m.groups()]
+
+
+@pytest.mark.parametrize("text", GOOD_INTRINSICS)
+def test_intrinsics_files_read_as_the_trainer_reads_them(tmp_path, frames, text):
+    from crocodvo.data.intrinsics import read_intrinsics_file
+    folder = write_folder(tmp_path / "in", frames[:2], ".png")
+    k = tmp_path / "k.txt"
+    k.write_text(text)
+    r = subprocess.run([DVO_RUN, "--model", MODEL, "--input", folder, "--out", str(tmp_path / "out"),
+                        "--pose-refine", "--intrinsics", str(k)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    (fx, fy, cx, cy), wh = read_intrinsics_file(str(k))
+    w, h = wh or (160, 128)
+    sx, sy = 160 / w, 128 / h
+    want = [fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5]
+    assert model_intrinsics(r.stderr) == pytest.approx(want, abs=0.006)
+    assert str(k) in r.stderr  # where they came from
+
+
+@pytest.mark.parametrize("text,message", BAD_INTRINSICS, ids=[m for _, m in BAD_INTRINSICS])
+def test_bad_intrinsics_files_are_refused_naming_the_file(tmp_path, frames, text, message):
+    folder = write_folder(tmp_path / "in", frames[:2], ".png")
+    k = tmp_path / "k.txt"
+    k.write_text(text)
+    r = subprocess.run([DVO_RUN, "--model", MODEL, "--input", folder, "--out", str(tmp_path / "out"),
+                        "--pose-refine", "--intrinsics", str(k)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert str(k) in r.stderr and message in r.stderr, r.stderr

@@ -27,6 +27,8 @@ struct SessionSettings {
   // How this tool is given intrinsics, appended to the error when they are missing, e.g.
   // " (--intrinsics FILE)".
   std::string intrinsics_hint;
+  // Where the intrinsics came from, for check_intrinsics' messages ("FILE: line 1", "--fx ...").
+  std::string intrinsics_source = "the intrinsics";
 };
 
 class ModelSession {
