@@ -55,10 +55,15 @@ struct Args {
   bool baselines = false, classical = false;
   std::string json, plots, plot_prefix, dump;
   int plot_frames = 4;
+  // Another system's outputs instead of a model's: a TUM trajectory, a folder of depth PNGs.
+  std::string estimate, depth_dir;
+  double depth_dir_scale = 256.0;  // PNG value / scale = depth (dvo_run's convention)
+  bool from_files() const { return !estimate.empty() || !depth_dir.empty(); }
 };
 
 constexpr const char* kUsage =
-    "usage: dvo_eval --model M.dvo --input DIR [--dataset tum|bonn|kitti|nyu|ddad|folder|visp] [options]\n"
+    "usage: dvo_eval (--model M.dvo | --estimate TRAJ.txt | --depth-dir DIR) --input DIR\n"
+    "                [--dataset tum|bonn|kitti|nyu|ddad|folder|visp] [options]\n"
     "  data:    --split FILE (kitti)  --gt-depth DIR  --groundtruth TRAJ (TUM or KITTI format)\n"
     "           --sequence NAME (visp: mbt-cube, mire-2, cube, castel, castle-simu; DIR = ViSP-images)\n"
     "           --intrinsics FILE ('fx fy cx cy width height')  --depth-scale S (PNG value / S = m)\n"
@@ -69,10 +74,24 @@ constexpr const char* kUsage =
     "           --pose-refine (photometric refinement of the pose head's pose; needs intrinsics)\n"
     "           --paper-pose (the paper's pose head alone, not its antisymmetric two-way form)\n"
     "           --self-check-oracle (the self-check on ground-truth depth and poses; --model optional)\n"
-    "  compare: --baselines (constant and row-prior depth, zero motion, constant velocity; needs --model)\n"
-    "           --classical (LK tracks + essential matrix rotation per frame pair; needs intrinsics, --model)\n"
+    "  compare: --baselines (constant and row-prior depth, zero motion, constant velocity)\n"
+    "           --classical (LK tracks + essential matrix rotation per frame pair; needs intrinsics)\n"
+    "  files:   --estimate TRAJ.txt (another system's camera-to-world poses, TUM format, associated by\n"
+    "           timestamp) and / or --depth-dir DIR (its depth PNGs: the image's name or NNNNNN.png by\n"
+    "           frame index, value / --depth-dir-scale S = depth, default 256 as dvo_run writes; 0\n"
+    "           invalid), scored as the model would be; not with --model\n"
     "  output:  --json FILE  --plots DIR [--plot-prefix P] [--plot-frames N]  --dump DIR  --quiet\n"
     "docs/EVALUATION.md describes the layouts and every metric.\n";
+
+// What is scored, for the tables: the model file's stem, or the files given.
+std::string model_label(const Args& args) {
+  if (!args.model.empty()) return fs::path(args.model).stem().string();
+  std::string label;
+  if (!args.estimate.empty()) label = fs::path(args.estimate).filename().string();
+  if (!args.depth_dir.empty())
+    label += (label.empty() ? "" : " + ") + fs::path(args.depth_dir).filename().string() + "/";
+  return label;
+}
 
 // False (the usage printed: exit 2) for bad arguments and --help.
 bool parse_args(int argc, char** argv, Args* a) {
@@ -89,15 +108,25 @@ bool parse_args(int argc, char** argv, Args* a) {
   p.flag("--baselines", &a->baselines).flag("--classical", &a->classical);
   p.text("--json", &a->json).text("--plots", &a->plots).text("--plot-prefix", &a->plot_prefix);
   p.number("--plot-frames", &a->plot_frames).text("--dump", &a->dump).flag("--quiet", &a->quiet);
+  p.text("--estimate", &a->estimate).text("--depth-dir", &a->depth_dir).number("--depth-dir-scale", &a->depth_dir_scale);
   bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
   if (ok && a->data.input.empty()) {
     p.error("--input is required");
     ok = false;
-  } else if (ok && a->model.empty() && !a->oracle) {
-    p.error("--model is required (unless only --self-check-oracle runs)");
+  } else if (ok && !a->model.empty() && a->from_files()) {
+    p.error("--estimate and --depth-dir score another system's outputs: give them without --model");
     ok = false;
-  } else if (ok && a->model.empty() && (a->baselines || a->classical)) {
-    p.error("--baselines and --classical need --model (they are scored on the model's frames)");
+  } else if (ok && a->model.empty() && !a->oracle && !a->from_files()) {
+    p.error("--model, --estimate or --depth-dir is required (unless only --self-check-oracle runs)");
+    ok = false;
+  } else if (ok && a->model.empty() && !a->from_files() && (a->baselines || a->classical)) {
+    p.error("--baselines and --classical need --model, --estimate or --depth-dir (they are scored beside them)");
+    ok = false;
+  } else if (ok && a->from_files() && (a->self_check || a->pose_refine || a->paper_pose || !a->dump.empty())) {
+    p.error("--self-check, --pose-refine, --paper-pose and --dump are options of a model run, not of --estimate / --depth-dir");
+    ok = false;
+  } else if (ok && !(a->depth_dir_scale > 0)) {
+    p.error("--depth-dir-scale must be positive");
     ok = false;
   }
   if (!ok) p.print_usage();
@@ -516,6 +545,10 @@ struct StreamRun {
   std::vector<PlotFrame> plot_frames;
   std::vector<std::array<float, 16>> relative;  // T_prev_cur per frame, for --dump
   Trajectory trajectory;
+  // --estimate: each record's camera-to-world pose, where the trajectory has one for its stamp.
+  bool from_files = false;
+  std::vector<Mat4> estimate;
+  std::vector<char> has_estimate;
   dvo_model_info info{};
   dvo_arena_info arena{};
   bool self_check_on = false;
@@ -610,7 +643,7 @@ bool dump_depth(const std::string& dir, long i, const cv::Mat& pred, const cv::M
 }
 
 PlotFrame plot_frame(long i, const cv::Mat& img, const cv::Mat& gt, const cv::Mat& pred, const FrameRecord& rec,
-                     const DepthParams& dp, const dvo_frame_result& r) {
+                     const DepthParams& dp, const cv::Mat& confidence) {
   PlotFrame pf;
   pf.index = i;
   cv::resize(img, pf.image, gt.size(), 0, 0, cv::INTER_AREA);
@@ -618,37 +651,38 @@ PlotFrame plot_frame(long i, const cv::Mat& img, const cv::Mat& gt, const cv::Ma
   pf.pred_scaled = pred * rec.scale;
   pf.pred_scaled = cv::min(cv::max(pf.pred_scaled, dp.min_depth), dp.max_depth);
   pf.abs_rel = rec.depth.abs_rel;
-  if (r.confidence)
-    cv::Mat(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.confidence),
-            std::size_t(r.depth_stride) * sizeof(float))
-        .copyTo(pf.confidence);
+  if (!confidence.empty()) confidence.copyTo(pf.confidence);
   return pf;
 }
 
-// The median of the frame's predicted depth (finite, positive pixels), at the model's resolution.
-double median_depth(const dvo_frame_result& r) {
+// The median of a predicted depth map (finite, positive pixels), float [h][w].
+double median_depth(const cv::Mat& depth) {
   std::vector<double> v;
-  v.reserve(std::size_t(r.depth_width) * r.depth_height);
-  for (int y = 0; y < r.depth_height; ++y)
-    for (int x = 0; x < r.depth_width; ++x) {
-      const float d = r.depth[std::size_t(y) * r.depth_stride + x];
+  v.reserve(depth.total());
+  for (int y = 0; y < depth.rows; ++y)
+    for (int x = 0; x < depth.cols; ++x) {
+      const float d = depth.at<float>(y, x);
       if (std::isfinite(d) && d > 0) v.push_back(d);
     }
   return median_value(std::move(v));
 }
 
+cv::Mat result_map(const dvo_frame_result& r, const float* map) {
+  if (!map) return cv::Mat();
+  return cv::Mat(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(map),
+                 std::size_t(r.depth_stride) * sizeof(float));
+}
+
 // Frame i's depth against its ground truth: the metrics into *rec, the arrays for --dump, the
 // plot when i is one of Evaluation::plot_at. False when a file fails.
-bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv::Mat& img, const dvo_frame_result& r,
-                       FrameRecord* rec, StreamRun* run) {
+bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv::Mat& img, const cv::Mat& pred_model,
+                       const cv::Mat& confidence, FrameRecord* rec, StreamRun* run) {
   cv::Mat gt;
   std::string error;
   if (!read_ground_truth_depth(ev.seq, ev.seq.frames[i].gt_depth, &gt, &error)) {
     std::fprintf(stderr, "dvo_eval: %s\n", error.c_str());
     return false;
   }
-  const cv::Mat pred_model(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
-                           std::size_t(r.depth_stride) * sizeof(float));
   const cv::Mat pred = resize_depth(pred_model, gt.cols, gt.rows);
   rec->has_depth =
       depth_metrics(pred.ptr<float>(), gt.ptr<float>(), gt.cols, gt.rows, ev.dp, &rec->depth, &rec->scale, &rec->valid);
@@ -666,7 +700,7 @@ bool score_frame_depth(const Args& args, const Evaluation& ev, long i, const cv:
   const std::vector<long>& at = ev.plot_at;
   if (run->next_plot < at.size() && at[run->next_plot] == i) {
     while (run->next_plot < at.size() && at[run->next_plot] == i) ++run->next_plot;
-    if (rec->has_depth) run->plot_frames.push_back(plot_frame(i, img, gt, pred, *rec, ev.dp, r));
+    if (rec->has_depth) run->plot_frames.push_back(plot_frame(i, img, gt, pred, *rec, ev.dp, confidence));
   }
   return true;
 }
@@ -683,12 +717,14 @@ bool run_frame(const Args& args, const Evaluation& ev, const ModelSession& sessi
   rec.index = i;
   rec.stamp = f.stamp;
   rec.quality = r.quality;
-  rec.median_depth = median_depth(r);
+  const cv::Mat depth = result_map(r, r.depth);
+  rec.median_depth = median_depth(depth);
   std::array<float, 16> rel;
   std::copy(r.pose, r.pose + 16, rel.begin());
   run->relative.push_back(rel);
   run->trajectory.push(f.stamp, r.pose);
-  if (!f.gt_depth.empty() && !score_frame_depth(args, ev, i, img, r, &rec, run)) return false;
+  if (!f.gt_depth.empty() && !score_frame_depth(args, ev, i, img, depth, result_map(r, r.confidence), &rec, run))
+    return false;
   run->records.push_back(rec);
   return true;
 }
@@ -717,6 +753,85 @@ bool run_model(const Args& args, const Evaluation& ev, StreamRun* run) {
       std::fprintf(stderr, "\rdvo_eval: frame %ld/%ld  %.1f ms   ", i + 1, ev.n_frames, run->records.back().ms);
   }
   if (progress) std::fprintf(stderr, "\n");
+  return true;
+}
+
+// --depth-dir: frame i's depth file, by the image's name or by index (dvo_run's NNNNNN.png).
+std::string depth_file_for(const Args& args, const Frame& f, long i) {
+  const fs::path dir(args.depth_dir);
+  const fs::path by_name = dir / (fs::path(f.image).stem().string() + ".png");
+  if (fs::exists(by_name)) return by_name.string();
+  char name[32];
+  std::snprintf(name, sizeof(name), "%06ld.png", i);
+  return fs::exists(dir / name) ? (dir / name).string() : std::string();
+}
+
+bool read_depth_file(const std::string& path, double scale, cv::Mat* depth) {
+  const cv::Mat raw = cv::imread(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_GRAYSCALE);
+  if (raw.empty()) {
+    std::fprintf(stderr, "dvo_eval: cannot read the depth image %s (a 16- or 8-bit PNG)\n", path.c_str());
+    return false;
+  }
+  raw.convertTo(*depth, CV_32F, 1.0 / scale);
+  return true;
+}
+
+// --estimate / --depth-dir: another system's outputs scored on the sequence's frames as a model
+// run's would be. Frames the trajectory has no pose for (by timestamp, --max-dt) and frames without
+// a depth file are left out of their scores and counted.
+bool run_files(const Args& args, const Evaluation& ev, StreamRun* run) {
+  run->from_files = true;
+  std::vector<int> match;
+  std::vector<Mat4> poses;
+  if (!args.estimate.empty()) {
+    std::vector<double> stamps, frame_stamps;
+    std::string format, error;
+    if (!read_trajectory(args.estimate, &stamps, &poses, &format, &error)) {
+      std::fprintf(stderr, "dvo_eval: --estimate: %s\n", error.c_str());
+      return false;
+    }
+    for (long i = 0; i < ev.n_frames; ++i) frame_stamps.push_back(ev.seq.frames[i].stamp);
+    match = associate(frame_stamps, stamps, args.data.max_dt);
+  }
+  FrameReader reader;
+  if (!args.depth_dir.empty() && !reader.start(ev.seq.frames[0].image)) return false;
+  long no_pose = 0, no_depth = 0;
+  for (long i = 0; i < ev.n_frames; ++i) {
+    const Frame& f = ev.seq.frames[i];
+    FrameRecord rec;
+    rec.index = i;
+    rec.stamp = f.stamp;
+    const bool pose = !match.empty() && match[i] >= 0;
+    run->estimate.push_back(pose ? poses[match[i]] : identity4());
+    run->has_estimate.push_back(pose);
+    no_pose += !args.estimate.empty() && !pose;
+    // The step from the previous frame, as a model run's T_prev_cur: NaN where either pose is
+    // missing, so that no statistic counts it as standing still.
+    std::array<float, 16> step;
+    step.fill(i == 0 ? 0.0f : NAN);
+    if (i == 0) step[0] = step[5] = step[10] = step[15] = 1.0f;
+    if (i > 0 && pose && run->has_estimate[i - 1]) {
+      const Mat4 m = multiply4(inverse_rigid(run->estimate[i - 1]), run->estimate[i]);
+      std::copy(m.begin(), m.end(), step.begin());
+    }
+    run->relative.push_back(step);
+    if (!args.depth_dir.empty() && !f.gt_depth.empty()) {
+      const std::string file = depth_file_for(args, f, i);
+      cv::Mat depth, img;
+      if (file.empty()) {
+        ++no_depth;
+      } else {
+        if (!read_depth_file(file, args.depth_dir_scale, &depth) || !reader.read(f.image, &img)) return false;
+        rec.median_depth = median_depth(depth);
+        if (!score_frame_depth(args, ev, i, img, depth, cv::Mat(), &rec, run)) return false;
+      }
+    }
+    run->records.push_back(rec);
+  }
+  if (!args.quiet && (no_pose || no_depth))
+    std::fprintf(stderr, "dvo_eval: scored without %ld frames' poses (no estimate within --max-dt %g s) and %ld "
+                 "frames' depth (no file in %s)\n", no_pose, args.data.max_dt, no_depth,
+                 args.depth_dir.empty() ? "--depth-dir" : args.depth_dir.c_str());
   return true;
 }
 
@@ -795,11 +910,12 @@ void score_depth(const StreamRun& run, Scores* s) {
 void score_odometry(const Args& args, const Sequence& seq, const StreamRun& run, Scores* s) {
   if (run.records.empty() || seq.mode != Mode::Stream) return;
   std::vector<Mat4> est, gt;
-  for (std::size_t i = 0; i < run.records.size(); ++i)
-    if (seq.frames[i].gt_pose >= 0) {
-      est.push_back(run.trajectory.poses()[i]);
-      gt.push_back(seq.gt_poses[seq.frames[i].gt_pose]);
-    }
+  for (std::size_t i = 0; i < run.records.size(); ++i) {
+    if (seq.frames[i].gt_pose < 0) continue;
+    if (run.from_files && !run.has_estimate[i]) continue;
+    est.push_back(run.from_files ? run.estimate[i] : run.trajectory.poses()[i]);
+    gt.push_back(seq.gt_poses[seq.frames[i].gt_pose]);
+  }
   s->have_odo = odometry_metrics(est, gt, &s->odo);
   if (s->have_odo && args.baselines) {
     s->have_base_odo = odometry_metrics(std::vector<Mat4>(gt.size(), identity4()), gt, &s->zero_odo) &&
@@ -927,7 +1043,7 @@ void print_depth_table(const Args& args, const DepthParams& dp, const Scores& s)
               s.per_image.size(), dp.median_scaling ? "median-scaled" : "unscaled", dp.min_depth, dp.max_depth,
               crop_name(dp.crop));
   std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f |\n\n",
-              args.model.empty() ? "" : fs::path(args.model).stem().c_str(), d.abs_rel, d.sq_rel, d.rmse, d.rmse_log,
+              model_label(args).c_str(), d.abs_rel, d.sq_rel, d.rmse, d.rmse_log,
               d.a1, d.a2, d.a3);
 }
 
@@ -936,7 +1052,7 @@ void print_odometry_table(const Args& args, const OdometryMetrics& odo) {
               "ground-plane trans (m) | ground-plane rot (deg) | scale |\n|---|---|---|---|---|---|---|\n",
               odo.poses);
   std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4g |\n\n",
-              args.model.empty() ? "" : fs::path(args.model).stem().c_str(), odo.ate_rmse, odo.rpe_trans_rmse,
+              model_label(args).c_str(), odo.ate_rmse, odo.rpe_trans_rmse,
               odo.rpe_rot_rmse_deg, odo.ground_trans_mean, odo.ground_rot_mean_deg, odo.scale);
 }
 
@@ -961,7 +1077,7 @@ std::string cell(double v, const char* format = "%.4f") {
   return b;
 }
 
-std::string model_label(const Args& args) { return args.model.empty() ? "" : fs::path(args.model).stem().string(); }
+
 
 void print_depth_row(const std::string& label, const DepthMetrics& d, double rho) {
   std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %s |\n", label.c_str(), d.abs_rel, d.sq_rel, d.rmse,
@@ -1027,8 +1143,10 @@ void print_segment_tables(const Args& args, const Scores& s) {
 
 void print_markdown(const Args& args, const Evaluation& ev, const StreamRun& run, const Scores& s) {
   const dvo_model_info& info = run.info;
-  std::printf("## dvo_eval: %s on %s\n\n", args.model.empty() ? "(no model)" : fs::path(args.model).filename().c_str(),
-              args.data.input.c_str());
+  const std::string subject = !args.model.empty()  ? fs::path(args.model).filename().string()
+                              : args.from_files() ? model_label(args)
+                                                  : std::string("(no model)");
+  std::printf("## dvo_eval: %s on %s\n\n", subject.c_str(), args.data.input.c_str());
   std::printf("dataset %s, %ld frames, %s mode", ev.seq.dataset.c_str(), ev.n_frames, mode_name(ev.seq.mode));
   if (!args.model.empty())
     std::printf(", model %s (%s) at %dx%d, %d threads, %.1f ms/frame", info.name, info.variant, info.width, info.height,
@@ -1209,6 +1327,8 @@ bool write_json_report(const Args& args, const Evaluation& ev, const StreamRun& 
     j.null("intrinsics");
   }
   if (!args.model.empty()) model_info_json(j, args, run);
+  if (!args.estimate.empty()) j.str("estimate", args.estimate);
+  if (!args.depth_dir.empty()) j.str("depth_dir", args.depth_dir).num("depth_dir_scale", args.depth_dir_scale);
   depth_json(j, ev.dp, s);
   odometry_json(j, s);
   self_check_json(j, run, s);
@@ -1319,6 +1439,7 @@ int main(int argc, char** argv) {
   if (const int rc = prepare(args, &ev)) return rc;
   StreamRun run;
   if (!args.model.empty() && !run_model(args, ev, &run)) return kFailed;
+  if (args.from_files() && !run_files(args, ev, &run)) return kFailed;
   Scores scores;
   if (!score(args, ev, run, &scores)) return kFailed;
   print_markdown(args, ev, run, scores);
