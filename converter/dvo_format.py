@@ -5,7 +5,7 @@
     zero padding
     [data_offset, file_size)     tensor bytes; data_offset and every tensor offset are multiples of 64
 
-This module depends on numpy and the generated bindings under converter/dvo/fb only (no torch),
+This module depends on numpy and the generated bindings under python/dvo/fb only (no torch),
 so tools and tests can read a file without the PyTorch reference.  `python3 dvo_format.py FILE`
 prints the preamble, the hyper-parameters and the tensor table.
 
@@ -26,8 +26,10 @@ from typing import Any, Dict, Iterable, List, Mapping, Sequence, Tuple
 import numpy as np
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
-if _HERE not in sys.path:
-    sys.path.insert(0, _HERE)
+_PYTHON = os.path.join(os.path.dirname(_HERE), "python")  # the dvo package: its fb/ holds the bindings
+for _p in (_HERE, _PYTHON):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
 
 import flatbuffers  # noqa: E402
 from dvo.fb import DType as _DType  # noqa: E402

@@ -102,4 +102,19 @@ if(DVO_INSTALL)
     configure_file(${DVO_ROOT}/cmake/${_pc}.pc.in ${CMAKE_CURRENT_BINARY_DIR}/${_pc}.pc @ONLY)
     install(FILES ${CMAKE_CURRENT_BINARY_DIR}/${_pc}.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig COMPONENT dvo)
   endforeach()
+
+  # The dvo Python package (python/dvo, docs/API.md "Python"): Debian's dist-packages layout under
+  # the prefix. _install.py names the installed library relative to the package, so the tree stays
+  # relocatable like the .pc files.
+  set(DVO_PYTHON_INSTALL_DIR "lib/python3/dist-packages" CACHE STRING "where the dvo Python package installs, under the prefix")
+  file(RELATIVE_PATH _dvo_py_to_lib "/dvo-prefix/${DVO_PYTHON_INSTALL_DIR}/dvo" "/dvo-prefix/${CMAKE_INSTALL_LIBDIR}")
+  file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/dvo_python_install.py
+       "# Written by the CMake install: the library this installed package loads.\n"
+       "import os\n\n"
+       "LIBRARY = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), \"${_dvo_py_to_lib}\",\n"
+       "                                        \"libdvo.so.${DVO_SOVERSION}\"))\n")
+  install(DIRECTORY ${DVO_ROOT}/python/dvo DESTINATION ${DVO_PYTHON_INSTALL_DIR} COMPONENT dvo
+          PATTERN "__pycache__" EXCLUDE)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/dvo_python_install.py DESTINATION ${DVO_PYTHON_INSTALL_DIR}/dvo
+          RENAME _install.py COMPONENT dvo)
 endif()

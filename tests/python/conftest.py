@@ -1,10 +1,13 @@
-"""pytest setup for the Python tests: the models/ package on sys.path, 2 torch threads."""
+"""pytest setup for the Python tests: the models/ (crocodvo) and python/ (dvo) packages on sys.path,
+2 torch threads."""
 import os
 import sys
 
 import torch
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "models"))
+_ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
+sys.path.insert(0, os.path.join(_ROOT, "models"))
+sys.path.insert(0, os.path.join(_ROOT, "python"))
 
 # Debian's torch starts with one thread; the target machine has two cores.
 torch.set_num_threads(2)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes as C
 import os
+import sys
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -23,52 +24,13 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 BUILD = os.environ.get("DVO_BUILD_DIR", os.path.join(ROOT, "build"))
 LIBRARY = os.path.join(BUILD, "runtime", "dist", "libdvo.so")
 
-# dvo_kernels, by family name (docs/KERNELS.md); None = DVO_KERNELS_AUTO.
-KERNELS = {None: 0, "reference": 1, "x86_avx2": 2, "x86_vnni": 3, "arm_neon": 4, "arm_dotprod": 5}
+# The structures and prototypes are the dvo package's (python/dvo/_capi.py), so the tests and the
+# package read the same mirror of dvo.h.
+sys.path.insert(0, os.path.join(ROOT, "python"))
+from dvo import _capi  # noqa: E402
 
-
-class ModelOptions(C.Structure):
-    _fields_ = [("kernels", C.c_int)]
-
-
-class ModelInfo(C.Structure):
-    _fields_ = [
-        ("format_version_major", C.c_int), ("format_version_minor", C.c_int),
-        ("width", C.c_int), ("height", C.c_int), ("patch_size", C.c_int),
-        ("enc_dim", C.c_int), ("enc_depth", C.c_int), ("enc_heads", C.c_int),
-        ("dec_dim", C.c_int), ("dec_depth", C.c_int), ("dec_heads", C.c_int),
-        ("rope", C.c_int), ("dpt", C.c_int), ("adapter_dim", C.c_int),
-        ("min_depth", C.c_float), ("max_depth", C.c_float),
-        ("weight_bytes", C.c_size_t), ("num_tensors", C.c_int),
-        ("name", C.c_char * 64), ("variant", C.c_char * 32),
-        ("enc_mlp_dim", C.c_int), ("dec_mlp_dim", C.c_int), ("pose_hidden_dim", C.c_int),
-        ("dpt_hooks", C.c_int * 4), ("dpt_layer_dims", C.c_int * 4),
-        ("dpt_feature_dim", C.c_int), ("dpt_last_dim", C.c_int),
-        ("kernels", C.c_char * 16), ("layers_packed_at_load", C.c_int), ("packed_bytes", C.c_size_t),
-        ("load_ms", C.c_double),
-    ]
-
-
-class SessionOptions(C.Structure):
-    _fields_ = [
-        ("num_threads", C.c_int), ("input_width", C.c_int), ("input_height", C.c_int),
-        ("pixel_format", C.c_int), ("arena", C.c_void_p), ("arena_size", C.c_size_t),
-        ("self_check", C.c_int), ("fx", C.c_float), ("fy", C.c_float), ("cx", C.c_float), ("cy", C.c_float),
-        ("pose_refine", C.c_int), ("pose_symmetric", C.c_int),
-    ]
-
-
-class Image(C.Structure):
-    _fields_ = [("data", C.POINTER(C.c_uint8)), ("width", C.c_int), ("height", C.c_int), ("stride_bytes", C.c_int)]
-
-
-class FrameResultC(C.Structure):
-    _fields_ = [
-        ("depth", C.POINTER(C.c_float)), ("depth_width", C.c_int), ("depth_height", C.c_int),
-        ("depth_stride", C.c_int), ("pose", C.c_float * 16), ("pose6", C.c_float * 6),
-        ("is_first_frame", C.c_int), ("frame_index", C.c_uint64),
-        ("quality", C.c_float), ("confidence", C.POINTER(C.c_float)), ("pose_confidence", C.c_float),
-    ]
+KERNELS = _capi.KERNELS
+ModelInfo, SessionOptions, FrameResultC = _capi.ModelInfo, _capi.SessionOptions, _capi.FrameResult
 
 
 class FrameResult(NamedTuple):
@@ -88,30 +50,8 @@ class DvoError(RuntimeError):
 
 
 def load(path: str = LIBRARY) -> C.CDLL:
-    """The shared runtime with the prototypes set (without them ctypes would pass struct pointers and
-    returned structs wrongly)."""
-    lib = C.CDLL(path)
-    P = C.POINTER
-    lib.dvo_last_error.restype = C.c_char_p
-    lib.dvo_last_error.argtypes = []
-    lib.dvo_model_default_options.restype = ModelOptions
-    lib.dvo_model_open_file_ex.restype = C.c_int
-    lib.dvo_model_open_file_ex.argtypes = [C.c_char_p, P(ModelOptions), P(C.c_void_p)]
-    lib.dvo_model_close.restype = None
-    lib.dvo_model_close.argtypes = [C.c_void_p]
-    lib.dvo_model_get_info.restype = C.c_int
-    lib.dvo_model_get_info.argtypes = [C.c_void_p, P(ModelInfo)]
-    lib.dvo_session_default_options.restype = SessionOptions
-    lib.dvo_session_default_options.argtypes = []
-    lib.dvo_session_create.restype = C.c_int
-    lib.dvo_session_create.argtypes = [C.c_void_p, P(SessionOptions), P(C.c_void_p)]
-    lib.dvo_session_destroy.restype = None
-    lib.dvo_session_destroy.argtypes = [C.c_void_p]
-    lib.dvo_session_reset.restype = C.c_int
-    lib.dvo_session_reset.argtypes = [C.c_void_p]
-    lib.dvo_session_push_frame.restype = C.c_int
-    lib.dvo_session_push_frame.argtypes = [C.c_void_p, P(Image), P(FrameResultC)]
-    return lib
+    """The shared runtime at `path` with the prototypes set (_capi.load: the ABI version checked)."""
+    return _capi.load(path)
 
 
 def _check(lib, call: str, status: int) -> None:
@@ -163,7 +103,7 @@ class Session:
         if img.ndim != 3 or img.shape[2] != 3:
             raise ValueError(f"push: expected uint8 [H][W][3], got {img.shape}")
         h, w = img.shape[:2]
-        im = Image(img.ctypes.data_as(C.POINTER(C.c_uint8)), w, h, 3 * w)
+        im = _capi.Image(img.ctypes.data, w, h, 3 * w)
         r = FrameResultC()
         _check(self.lib, "dvo_session_push_frame", self.lib.dvo_session_push_frame(self.handle, C.byref(im), C.byref(r)))
         rows = np.ctypeslib.as_array(r.depth, shape=(r.depth_height, r.depth_stride))
