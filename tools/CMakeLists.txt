@@ -12,7 +12,7 @@ find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
 
 # What dvo_run and dvo_eval read: sequences, trajectories, depth PNGs (OpenCV). The parts without
 # OpenCV are in dvo_tool_common (tools/common, added by the top-level CMakeLists.txt).
-add_library(dvo_tool_data STATIC dataset.cc trajectory.cc visp.cc)
+add_library(dvo_tool_data STATIC dataset.cc trajectory.cc visp.cc point_cloud.cc)
 target_include_directories(dvo_tool_data PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(dvo_tool_data PUBLIC dvo_tool_common ${OpenCV_LIBS})
 target_compile_options(dvo_tool_data PRIVATE -Wall -Wextra)

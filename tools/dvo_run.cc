@@ -7,6 +7,7 @@
 //   dvo_run --model M.dvo (--input DIR|rgb.txt-folder|VIDEO | --camera N) --out OUT [--threads 2]
 //           [--max-frames N] [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check]
 //           [--preview-video OUT.avi] [--show] [--quiet] [--skip-bad-frames]
+//           [--cloud OUT.ply [--cloud-every N] [--cloud-voxel S] [--cloud-frames DIR]]
 //
 // Exit status: 0 every frame of the input ran; 1 an error (model, session, files); 2 bad
 // arguments; 3 stopped before the end of the input at a frame that cannot be read or has another
@@ -38,6 +39,7 @@
 #include "common/tum.h"
 #include "dataset.h"
 #include "dvo/dvo.h"
+#include "point_cloud.h"
 #include "trajectory.h"
 
 namespace fs = std::filesystem;
@@ -55,6 +57,9 @@ struct Args {
   long max_frames = -1;
   bool quiet = false, self_check = false, pose_refine = false, show = false, paper_pose = false;
   bool skip_bad_frames = false;
+  std::string cloud, cloud_frames;  // --cloud OUT.ply, --cloud-frames DIR
+  long cloud_every = 10;
+  double cloud_voxel = 0;
   double fx = 0, fy = 0, cx = -1, cy = -1;
 };
 
@@ -65,6 +70,7 @@ constexpr const char* kUsage =
     "               [--intrinsics FILE | --fx F --fy F --cx C --cy C] [--self-check] [--pose-refine]\n"
     "               [--paper-pose]\n"
     "               [--preview-video OUT.avi] [--show] [--skip-bad-frames]\n"
+    "               [--cloud OUT.ply [--cloud-every N] [--cloud-voxel S] [--cloud-frames DIR]]\n"
     "  DIR: a folder of images (sorted by name: .png .jpg .jpeg .ppm .pgm .pnm .bmp .tif .tiff,\n"
     "      grey replicated to colour), or a TUM-style folder with rgb.txt\n"
     "  --camera N: OpenCV VideoCapture device N (Ctrl-C stops and writes the outputs)\n"
@@ -81,6 +87,10 @@ constexpr const char* kUsage =
     "  --show: a live window (OpenCV highgui and a display needed; q or Esc stops)\n"
     "  --skip-bad-frames: a frame that cannot be read or has another size than the first is\n"
     "      skipped and reported; without it dvo_run stops there and exits 3\n"
+    "  --cloud OUT.ply: the depth of every Nth frame (--cloud-every, default 10) back-projected\n"
+    "      with the intrinsics (needed), moved into the world by the trajectory, coloured by the\n"
+    "      image: one binary PLY; --cloud-voxel S keeps one point per S-sized voxel (depth units);\n"
+    "      --cloud-frames DIR also writes each of those frames' points as DIR/NNNNNN.ply\n"
     "  exit status: 0 done, 1 error, 2 bad arguments, 3 stopped at a bad frame\n";
 
 // False (the caller prints nothing more and exits 2) for bad arguments and --help.
@@ -102,7 +112,19 @@ bool parse_args(int argc, char** argv, Args* a) {
   p.flag("--self-check", &a->self_check).flag("--pose-refine", &a->pose_refine).flag("--paper-pose", &a->paper_pose);
   p.text("--preview-video", &a->preview_video).flag("--show", &a->show).flag("--quiet", &a->quiet);
   p.flag("--skip-bad-frames", &a->skip_bad_frames);
+  p.text("--cloud", &a->cloud).number("--cloud-every", &a->cloud_every).number("--cloud-voxel", &a->cloud_voxel);
+  p.text("--cloud-frames", &a->cloud_frames);
   bool ok = p.parse(argc, argv) == ArgParser::Result::Ok;
+  if (ok && !(a->cloud_every >= 1)) {
+    p.error("--cloud-every must be at least 1");
+    ok = false;
+  } else if (ok && !(a->cloud_voxel >= 0)) {
+    p.error("--cloud-voxel must be 0 (off) or positive");
+    ok = false;
+  } else if (ok && a->cloud.empty() && !a->cloud_frames.empty()) {
+    p.error("--cloud-frames goes with --cloud");
+    ok = false;
+  }
   if (ok && (a->camera >= 0) == !a->input.empty()) {
     p.error("give exactly one of --input and --camera");
     ok = false;
@@ -559,6 +581,87 @@ class FrameSinks {
   long quality_frames_ = 0;
 };
 
+// The intrinsics at the model's resolution for --cloud (needed even without the self-check and
+// the refinement), checked as the session checks them.
+bool cloud_intrinsics(const Intrinsics& given, const std::string& from, const cv::Mat& frame, const dvo_model_info& info,
+                      Intrinsics* out) {
+  if (!given.valid()) {
+    std::fprintf(stderr, "dvo_run: --cloud needs the camera intrinsics: --intrinsics FILE or --fx --fy [--cx --cy], "
+                 "or intrinsics.txt in the input folder\n");
+    return false;
+  }
+  Intrinsics k = given;
+  if (k.width <= 0) {
+    k.width = frame.cols;
+    k.height = frame.rows;
+  }
+  std::string error;
+  if (!check_intrinsics(k, k.width, k.height, from, &error)) {
+    std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+    return false;
+  }
+  *out = scale_intrinsics(k, info.width, info.height);
+  return true;
+}
+
+// --cloud: every Nth frame's points into one cloud (and --cloud-frames' per-frame files), written
+// at the end. The colours are the frame resized to the model's resolution as the session resizes it.
+class CloudSink {
+ public:
+  bool open(const Args& args, const Intrinsics& model_k) {
+    if (args.cloud.empty()) return true;
+    every_ = args.cloud_every;
+    k_ = model_k;
+    cloud_ = PointCloud(args.cloud_voxel);
+    frames_dir_ = args.cloud_frames;
+    std::error_code ec;
+    if (!frames_dir_.empty() && !fs::create_directories(frames_dir_, ec) && ec) {
+      std::fprintf(stderr, "dvo_run: cannot create %s: %s\n", frames_dir_.c_str(), ec.message().c_str());
+      return false;
+    }
+    on_ = true;
+    return true;
+  }
+
+  bool add(long index, const cv::Mat& frame, const dvo_frame_result& r, const Mat4& world_from_camera) {
+    if (!on_ || index % every_ != 0) return true;
+    const cv::Mat depth(r.depth_height, r.depth_width, CV_32F, const_cast<float*>(r.depth),
+                        std::size_t(r.depth_stride) * sizeof(float));
+    cv::Mat colour;
+    cv::resize(frame, colour, depth.size(), 0, 0, cv::INTER_LINEAR);
+    const std::vector<CloudPoint> points = back_project(depth, colour, k_, world_from_camera);
+    cloud_.add(points);
+    ++frames_;
+    if (frames_dir_.empty()) return true;
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06ld.ply", index);
+    std::string error;
+    if (write_ply((fs::path(frames_dir_) / name).string(), points, "dvo_run frame " + std::to_string(index), &error))
+      return true;
+    std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+    return false;
+  }
+
+  bool finish(const Args& args) const {
+    if (!on_) return true;
+    std::string error;
+    if (!write_ply(args.cloud, cloud_.points(), "dvo_run " + std::to_string(frames_) + " frames", &error)) {
+      std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+      return false;
+    }
+    std::printf("dvo_run: point cloud %s: %zu points from %ld frames (every %ld%s)\n", args.cloud.c_str(),
+                cloud_.size(), frames_, every_, args.cloud_voxel > 0 ? ", voxel-merged" : "");
+    return true;
+  }
+
+ private:
+  bool on_ = false;
+  long every_ = 10, frames_ = 0;
+  Intrinsics k_;
+  PointCloud cloud_;
+  std::string frames_dir_;
+};
+
 struct StreamTotals {
   long frames = 0;
   double total_ms = 0;
@@ -606,7 +709,7 @@ bool next_good_frame(const Args& args, FrameSource& source, int width, int heigh
 // From the first frame on, every frame through the session until the input ends, --max-frames,
 // a bad frame (without --skip-bad-frames), Ctrl-C or q / Esc. False when the runtime fails.
 bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double stamp, const ModelSession& session,
-                FrameSinks& sinks, Trajectory* trajectory, StreamTotals* totals) {
+                FrameSinks& sinks, CloudSink& cloud, Trajectory* trajectory, StreamTotals* totals) {
   const long size = source.size();
   const long total = args.max_frames >= 0 ? (size >= 0 ? std::min(args.max_frames, size) : args.max_frames) : size;
   const dvo_session_options& o = session.options();
@@ -625,6 +728,7 @@ bool run_stream(const Args& args, FrameSource& source, cv::Mat frame, double sta
     const cv::Mat colour = depth_colour(result);
     write_outputs(args.out, totals->frames, result, colour);
     sinks.write(totals->frames, stamp, frame, result, colour);
+    if (!cloud.add(totals->frames, frame, result, trajectory->poses().back())) return false;
     ++totals->frames;
     progress.update(totals->frames, ms_taken, totals->total_ms / totals->frames, result.quality);
   } while (!g_stop && !(args.max_frames >= 0 && totals->frames >= args.max_frames) &&
@@ -691,12 +795,18 @@ int main(int argc, char** argv) {
   if (!args.quiet) print_session(args, session, frame, k_from);
 
   FrameSinks sinks;
-  if (!sinks.open(args, session.info(), source.fps())) return 1;
+  CloudSink cloud;
+  Intrinsics cloud_k;
+  if (!sinks.open(args, session.info(), source.fps()) ||
+      (!args.cloud.empty() && !cloud_intrinsics(k, k_from, frame, session.info(), &cloud_k)) ||
+      !cloud.open(args, cloud_k))
+    return 1;
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   Trajectory trajectory;
-  if (!run_stream(args, source, frame, stamp, session, sinks, &trajectory, &totals)) return 1;
+  if (!run_stream(args, source, frame, stamp, session, sinks, cloud, &trajectory, &totals)) return 1;
   if (g_stop && !args.quiet) std::fprintf(stderr, "dvo_run: stopped after %ld frames\n", totals.frames);
   sinks.close();
+  if (!cloud.finish(args)) return 1;
   return finish(args, trajectory, totals, sinks);
 }
