@@ -358,7 +358,7 @@ struct Setup {
   bool synthetic = true;
   PeakResult peak;
   bool have_peak = false;
-  ResidentMemory mem_after_load, mem_after_create;
+  ResidentMemory mem_before_load, mem_after_load, mem_after_create;
 };
 
 double stage_flops(const FrameFlops& f, int stage) {
@@ -432,7 +432,10 @@ void memory_json(Json& j, const Setup& s) {
   const ResidentMemory now = read_resident_memory();
   j.begin_object("memory");
   j.integer("vm_rss_kib", now.vm_rss_kib).integer("vm_hwm_kib", now.vm_hwm_kib);
+  j.integer("vm_rss_before_load_kib", s.mem_before_load.vm_rss_kib);
   j.integer("vm_rss_after_load_kib", s.mem_after_load.vm_rss_kib);
+  // The runtime's own footprint: the peak less what the process held before the model opened.
+  j.integer("footprint_kib", now.vm_hwm_kib - s.mem_before_load.vm_rss_kib);
   j.integer("vm_rss_after_create_kib", s.mem_after_create.vm_rss_kib);
   j.end_object();
 }
@@ -523,6 +526,8 @@ void print_table(const Setup& s, const Samples& smp, const Args& a) {
               s.load_ms, s.create_ms, mib(m.weight_bytes).c_str(), mib(s.arena.arena_bytes).c_str(),
               mib(s.arena.lower_bound_bytes).c_str(), mib(s.arena.persistent_bytes).c_str(), s.arena.num_buffers,
               mem.vm_rss_kib / 1024.0, mem.vm_hwm_kib / 1024.0);
+  std::printf("  footprint %.1f MiB (VmHWM less the %.1f MiB resident before the model opened)\n",
+              (mem.vm_hwm_kib - s.mem_before_load.vm_rss_kib) / 1024.0, s.mem_before_load.vm_rss_kib / 1024.0);
   std::printf("  %d timed %s after %d warm-up; encoder runs %llu, frames pushed %llu\n\n", int(smp.total.size()),
               pair ? "pairs" : "frames", a.warmup, (unsigned long long)smp.encoder_runs,
               (unsigned long long)smp.pushes);
@@ -593,6 +598,7 @@ int main(int argc, char** argv) {
   if (pin_ok) pin_ok = restrict_thread(main_tid, cpus);
 
   dvo_model* model = nullptr;
+  s.mem_before_load = read_resident_memory();
   auto t0 = Clock::now();
   dvo_status st = dvo_model_open_file(a.model.c_str(), &model);
   s.load_ms = ms_since(t0);

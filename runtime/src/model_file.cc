@@ -175,6 +175,15 @@ dvo_status ModelFile::open_memory(const void* data, std::size_t size) {
   return parse();
 }
 
+void ModelFile::release_pages(const void* data, std::size_t bytes) const {
+  if (!mapping_ || bytes == 0) return;
+  static const uintptr_t page = static_cast<uintptr_t>(sysconf(_SC_PAGESIZE));
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(data) + page - 1) / page * page;
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(data) + bytes) / page * page;
+  // Advice only: a failure leaves the pages resident, which is where they were.
+  if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_DONTNEED);
+}
+
 const TensorRecord* ModelFile::find(std::string_view name) const {
   const auto it = by_name_.find(name);
   return it == by_name_.end() ? nullptr : &tensors_[it->second];
@@ -319,8 +328,10 @@ dvo_status ModelFile::read_tensor(const fb::Tensor* t, TensorRecord* out) const 
   r.bytes = static_cast<std::size_t>(t->data_size());
   if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
   if (is_float(t->dtype())) {
-    // Packed float data holds values only (weights and zero padding): scan all of them.
+    // Packed float data holds values only (weights and zero padding): scan all of them, then let
+    // the pages go (the binder reads them again where it packs or uses the tensor).
     const int64_t bad = first_bad_weight(r.data, packed ? t->data_size() / esize : elements, esize);
+    release_pages(r.data, r.bytes);
     if (bad >= 0) {
       if (esize == 2)
         return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",

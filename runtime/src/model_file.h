@@ -52,6 +52,11 @@ class ModelFile {
   // Null when absent.
   const TensorRecord* find(std::string_view name) const;
   std::size_t weight_bytes() const { return preamble_.data_size; }
+  // Drops this process's resident pages of [data, data + bytes) when they come from the mapped
+  // file (madvise MADV_DONTNEED on the pages wholly inside the range): bytes read once, to verify
+  // or to repack, need not stay resident. A later read faults them back from the page cache with
+  // the same contents. Nothing for a model in the caller's memory, whose pages are not ours.
+  void release_pages(const void* data, std::size_t bytes) const;
 
  private:
   dvo_status parse();

@@ -76,6 +76,7 @@ class Binder {
       void* dst = allocate(prefix, kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
       if (!dst) return c;
       kernels::pack_conv(family_, type, t->data, scales, b, out_c, kernel, in_c, dst, &c.packed);
+      file_.release_pages(t->data, t->bytes);  // the packed copy is what runs
       ++storage_->layers;
     }
     note_scratch(kernels::conv_scratch_bytes(c.packed, hp_.img_width));
@@ -224,6 +225,7 @@ class Binder {
       void* dst = allocate(prefix, kernels::packed_linear_bytes(family_, type, out, in));
       if (!dst) return l;
       kernels::pack_linear(family_, type, t->data, scales, b, out, in, dst, &l.packed);
+      file_.release_pages(t->data, t->bytes);  // the packed copy is what runs
       ++storage_->layers;
     } else {
       fail_once(fail(DVO_ERROR_UNSUPPORTED,

@@ -5,8 +5,14 @@
 #include <cstdlib>
 #include <cstring>
 #include <random>
+#include <string>
+
+#include <algorithm>
+#include <climits>
+#include <unistd.h>
 
 #include "dvo_model_generated.h"
+#include "model_file.h"
 #include "test_util.h"
 
 namespace dvo_test {
@@ -353,6 +359,88 @@ TEST(ModelFile, MisalignedMemoryIsRefused) {
   dvo_model* m = nullptr;
   EXPECT_EQ(dvo_model_open_memory(b.get() + 4, f.size(), &m), DVO_ERROR_INVALID_ARGUMENT);
   EXPECT_NE(std::strstr(dvo_last_error(), "aligned"), nullptr);
+}
+
+// Resident pages of the model file's mapping (/proc/self/smaps: the Rss of every mapping of
+// `path`), in bytes; -1 without /proc.
+long long mapped_file_rss(const std::string& path) {
+  FILE* f = std::fopen("/proc/self/smaps", "r");
+  if (!f) return -1;
+  char real[PATH_MAX];
+  const std::string want = realpath(path.c_str(), real) ? real : path;
+  char line[4096];
+  bool inside = false;
+  long long kib = 0;
+  while (std::fgets(line, sizeof(line), f)) {
+    unsigned long lo, hi;
+    char perms[8];
+    int name_at = 0;
+    if (std::sscanf(line, "%lx-%lx %7s %*s %*s %*s %n", &lo, &hi, perms, &name_at) == 3 && name_at > 0) {
+      std::string name(line + name_at);
+      while (!name.empty() && (name.back() == '\n' || name.back() == ' ')) name.pop_back();
+      inside = name == want;
+    } else if (inside && std::strncmp(line, "Rss:", 4) == 0) {
+      kib += std::atoll(line + 4);
+    }
+  }
+  std::fclose(f);
+  return kib * 1024;
+}
+
+// What the open reads only to verify or to repack does not stay resident (model_file.cc
+// release_pages): right after the open, the mapping of the bundled fp32 file (every weight scanned,
+// the Linear ones repacked on every family but the reference) holds the pages that are not wholly
+// inside one tensor (the preamble, the metadata, pages tensors share) and at most a tenth of the
+// file more (what the binder reads of the weights it uses in place); without the release it would
+// hold the whole file. The frames then run as from a copy in memory, which releases nothing.
+TEST(ModelFile, PagesReadOnlyToVerifyOrRepackAreReleased) {
+  const long long page = sysconf(_SC_PAGESIZE);
+  const std::string zoo = std::string(DVO_GOLDEN_DIR) + "/../../models/zoo/";
+  for (const std::string& path : {zoo + "crocodvo-small-trained.dvo"}) {
+    SCOPED_TRACE(path);
+    const AlignedBytes bytes = read_file_aligned(path);
+    const long long file_pages = (static_cast<long long>(bytes.size) + page - 1) / page;
+    // The pages wholly inside a tensor, from the file's own layout (file offset = mapping offset).
+    long long inside = 0;
+    {
+      dvo::ModelFile layout;
+      ASSERT_EQ(layout.open_memory(bytes.data.get(), bytes.size), DVO_OK) << dvo_last_error();
+      for (const dvo::TensorRecord& t : layout.tensors()) {
+        const long long begin = t.data - bytes.data.get(), end = begin + static_cast<long long>(t.bytes);
+        inside += std::max(0LL, end / page - (begin + page - 1) / page);
+      }
+    }
+    ModelHandle file;
+    ASSERT_EQ(dvo_model_open_file(path.c_str(), &file.m), DVO_OK) << dvo_last_error();
+    dvo_model_info info;
+    ASSERT_EQ(dvo_model_get_info(file.m, &info), DVO_OK);
+    const long long rss = mapped_file_rss(path);
+    if (rss < 0) GTEST_SKIP() << "no /proc/self/smaps";
+    ASSERT_LT(file_pages - inside + file_pages / 10, file_pages / 2) << "the bound would say nothing";
+    EXPECT_LE(rss, (file_pages - inside + file_pages / 10) * page)
+        << "resident " << rss << " of " << bytes.size << " bytes right after the open (" << inside << " of "
+        << file_pages << " pages inside tensors; kernels " << info.kernels << ")";
+
+    ModelHandle memory;
+    ASSERT_EQ(dvo_model_open_memory(bytes.data.get(), bytes.size, &memory.m), DVO_OK) << dvo_last_error();
+    dvo_session_options o = dvo_session_default_options();
+    SessionHandle a, b;
+    ASSERT_EQ(dvo_session_create(file.m, &o, &a.s), DVO_OK) << dvo_last_error();
+    ASSERT_EQ(dvo_session_create(memory.m, &o, &b.s), DVO_OK) << dvo_last_error();
+    std::mt19937 rng(11);
+    std::vector<uint8_t> rgb(std::size_t(info.width) * info.height * 3);
+    for (int frame = 0; frame < 3; ++frame) {
+      for (uint8_t& v : rgb) v = static_cast<uint8_t>(rng());
+      const dvo_image img = image_of(rgb, info.width, info.height);
+      dvo_frame_result ra, rb;
+      ASSERT_EQ(dvo_session_push_frame(a.s, &img, &ra), DVO_OK) << dvo_last_error();
+      ASSERT_EQ(dvo_session_push_frame(b.s, &img, &rb), DVO_OK) << dvo_last_error();
+      for (int y = 0; y < ra.depth_height; ++y)
+        ASSERT_EQ(0, std::memcmp(ra.depth + std::size_t(y) * ra.depth_stride, rb.depth + std::size_t(y) * rb.depth_stride,
+                                 sizeof(float) * ra.depth_width));
+      ASSERT_EQ(0, std::memcmp(ra.pose, rb.pose, sizeof(ra.pose)));
+    }
+  }
 }
 
 }  // namespace
