@@ -72,14 +72,46 @@ class Frame:
     pose_confidence: float       # the refinement's inlier share, -1 when not computed
 
 
-class Model:
+class _Handle:
+    """An opaque C handle closed by `_destroy` (a dvo_* function name): `with`, close() and garbage
+    collection all close it once; a closed one is refused by name."""
+    _what = "handle"
+    _destroy = ""
+
+    def __init__(self):
+        self._handle = C.c_void_p()
+
+    @property
+    def handle(self) -> C.c_void_p:
+        if not self._handle:
+            raise ValueError(f"the {self._what} is closed")
+        return self._handle
+
+    def close(self) -> None:
+        if getattr(self, "_handle", None):
+            getattr(self._lib, self._destroy)(self._handle)
+            self._handle = C.c_void_p()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        self.close()
+
+
+class Model(_Handle):
     """A .dvo model, opened from a path or from bytes (copied into 64-byte aligned memory the model
-    keeps). kernels: None (the best family this CPU runs) or a family name (KERNELS)."""
+    keeps). kernels: None (the best family this CPU runs) or a family name (KERNELS). Close its
+    sessions before it (as in C)."""
+    _what, _destroy = "model", "dvo_model_close"
 
     def __init__(self, source: Union[str, os.PathLike, bytes, bytearray, memoryview], kernels: Optional[str] = None,
                  library: Optional[str] = None):
+        super().__init__()
         self._lib = _capi.load(library)
-        self._handle = C.c_void_p()
         self._buffer = None
         if kernels not in KERNELS:
             raise ValueError(f"kernels must be one of {sorted(k for k in KERNELS if k)} or None, got {kernels!r}")
@@ -105,26 +137,6 @@ class Model:
         self.info = ModelInfo(i.name.decode(), i.variant.decode(), i.width, i.height, i.min_depth, i.max_depth,
                               i.kernels.decode(), int(i.weight_bytes), (i.format_version_major, i.format_version_minor))
 
-    @property
-    def handle(self) -> C.c_void_p:
-        if not self._handle:
-            raise ValueError("the model is closed")
-        return self._handle
-
-    def close(self) -> None:
-        """Closes the model; its sessions must be closed first (as in C)."""
-        if self._handle:
-            self._lib.dvo_model_close(self._handle)
-            self._handle = C.c_void_p()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        self.close()
 
 
 def _scaled_intrinsics(k: Sequence[float], given_at: Tuple[int, int], model_wh: Tuple[int, int]) -> Tuple[float, ...]:
@@ -137,7 +149,7 @@ def _scaled_intrinsics(k: Sequence[float], given_at: Tuple[int, int], model_wh: 
     return fx * sx, fy * sy, (cx + 0.5) * sx - 0.5, (cy + 0.5) * sy - 0.5
 
 
-class Session:
+class Session(_Handle):
     """One video stream on a model (dvo_session): the arena is allocated once here; push() runs a
     frame. One thread at a time per session; sessions of one model run concurrently.
 
@@ -145,14 +157,15 @@ class Session:
     "rgb" or "bgr" (OpenCV's order). intrinsics (fx, fy, cx, cy) in pixels at `intrinsics_size`
     (default: the frames' size), needed by self_check and pose_refine. pose_symmetric False: the
     paper's pose head alone."""
+    _what, _destroy = "session", "dvo_session_destroy"
 
     def __init__(self, model: Model, threads: int = 2, input_size: Optional[Tuple[int, int]] = None,
                  pixel_format: str = "rgb", intrinsics: Optional[Sequence[float]] = None,
                  intrinsics_size: Optional[Tuple[int, int]] = None, self_check: bool = False,
                  pose_refine: bool = False, pose_symmetric: bool = True):
+        super().__init__()
         self.model = model
         self._lib = model._lib
-        self._handle = C.c_void_p()
         if pixel_format not in _capi.PIXEL_FORMATS:
             raise ValueError(f"pixel_format must be 'rgb' or 'bgr', got {pixel_format!r}")
         opt = self._lib.dvo_session_default_options()
@@ -216,23 +229,3 @@ class Session:
         s = _capi.SessionStats()
         _check(self._lib, "dvo_session_get_stats", self._lib.dvo_session_get_stats(self.handle, C.byref(s)))
         return {name: getattr(s, name) for name, _ in _capi.SessionStats._fields_}
-
-    @property
-    def handle(self) -> C.c_void_p:
-        if not self._handle:
-            raise ValueError("the session is closed")
-        return self._handle
-
-    def close(self) -> None:
-        if self._handle:
-            self._lib.dvo_session_destroy(self._handle)
-            self._handle = C.c_void_p()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        self.close()

@@ -167,14 +167,19 @@ def model_intrinsics(stderr):
     return [float(x) for x in m.groups()]
 
 
-@pytest.mark.parametrize("text", GOOD_INTRINSICS)
-def test_intrinsics_files_read_as_the_trainer_reads_them(tmp_path, frames, text):
-    from crocodvo.data.intrinsics import read_intrinsics_file
+def run_with_intrinsics(tmp_path, frames, text):
+    """dvo_run --pose-refine on two frames with `text` as its --intrinsics file: (the file, the run)."""
     folder = write_folder(tmp_path / "in", frames[:2], ".png")
     k = tmp_path / "k.txt"
     k.write_text(text)
-    r = subprocess.run([DVO_RUN, "--model", MODEL, "--input", folder, "--out", str(tmp_path / "out"),
-                        "--pose-refine", "--intrinsics", str(k)], capture_output=True, text=True, timeout=300)
+    return k, subprocess.run([DVO_RUN, "--model", MODEL, "--input", folder, "--out", str(tmp_path / "out"),
+                              "--pose-refine", "--intrinsics", str(k)], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("text", GOOD_INTRINSICS)
+def test_intrinsics_files_read_as_the_trainer_reads_them(tmp_path, frames, text):
+    from crocodvo.data.intrinsics import read_intrinsics_file
+    k, r = run_with_intrinsics(tmp_path, frames, text)
     assert r.returncode == 0, r.stderr
     (fx, fy, cx, cy), wh = read_intrinsics_file(str(k))
     w, h = wh or (160, 128)
@@ -186,10 +191,6 @@ def test_intrinsics_files_read_as_the_trainer_reads_them(tmp_path, frames, text)
 
 @pytest.mark.parametrize("text,message", BAD_INTRINSICS, ids=[m for _, m in BAD_INTRINSICS])
 def test_bad_intrinsics_files_are_refused_naming_the_file(tmp_path, frames, text, message):
-    folder = write_folder(tmp_path / "in", frames[:2], ".png")
-    k = tmp_path / "k.txt"
-    k.write_text(text)
-    r = subprocess.run([DVO_RUN, "--model", MODEL, "--input", folder, "--out", str(tmp_path / "out"),
-                        "--pose-refine", "--intrinsics", str(k)], capture_output=True, text=True, timeout=300)
+    k, r = run_with_intrinsics(tmp_path, frames, text)
     assert r.returncode == 1, (r.returncode, r.stderr)
     assert str(k) in r.stderr and message in r.stderr, r.stderr
