@@ -6,11 +6,14 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
+#include <climits>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <numeric>
+#include <sstream>
 
 namespace dvo_bench {
 
@@ -48,6 +51,34 @@ ResidentMemory read_resident_memory() {
     if (line.rfind("VmHWM:", 0) == 0) m.vm_hwm_kib = std::atol(line.c_str() + 6);
   }
   return m;
+}
+
+MemoryAccount read_memory_account(const std::string& model_path) {
+  MemoryAccount a;
+  char real[PATH_MAX];
+  const std::string model = realpath(model_path.c_str(), real) ? real : model_path;
+  std::ifstream f("/proc/self/smaps");
+  std::string line;
+  long* into = nullptr;  // the current mapping's bucket
+  while (std::getline(f, line)) {
+    const std::size_t dash = line.find('-');
+    const bool header = dash != std::string::npos && dash > 0 && std::isxdigit(static_cast<unsigned char>(line[0])) &&
+                        line.find(' ') > dash;
+    if (header) {
+      // "lo-hi perms offset dev inode [path]": the path is whatever follows the fifth field.
+      std::istringstream fields(line);
+      std::string range, perms, offset, dev, inode, path;
+      fields >> range >> perms >> offset >> dev >> inode;
+      std::getline(fields >> std::ws, path);
+      if (path == model) into = &a.model_file_kib;
+      else if (path == "[stack]") into = &a.main_stack_kib;
+      else if (path.empty() || path == "[heap]" || path[0] == '[') into = &a.anonymous_kib;
+      else into = &a.other_files_kib;
+    } else if (into && line.rfind("Rss:", 0) == 0) {
+      *into += std::atol(line.c_str() + 4);
+    }
+  }
+  return a;
 }
 
 std::string cpu_model_name() {

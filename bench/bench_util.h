@@ -24,6 +24,13 @@ struct ResidentMemory {
   long vm_rss_kib = 0, vm_hwm_kib = 0;
 };
 ResidentMemory read_resident_memory();
+// Where the resident pages are now (/proc/self/smaps, KiB): the model file's mapping, anonymous
+// memory (the heap and anonymous mappings: packed weights, the arena, thread stacks, the rest of
+// the process), [stack], and other files (libraries, and any other mapped file). All 0 without /proc.
+struct MemoryAccount {
+  long model_file_kib = 0, anonymous_kib = 0, main_stack_kib = 0, other_files_kib = 0;
+};
+MemoryAccount read_memory_account(const std::string& model_path);
 std::string cpu_model_name();   // /proc/cpuinfo "model name", or "unknown"
 std::string read_loadavg();     // the first three fields of /proc/loadavg, or "unknown"
 std::vector<int> allowed_cpus();  // this thread's affinity mask, in order

@@ -428,7 +428,7 @@ void setup_json(Json& j, const Setup& s, const Args& a) {
   j.end_object();
 }
 
-void memory_json(Json& j, const Setup& s) {
+void memory_json(Json& j, const Setup& s, const std::string& model_path) {
   const ResidentMemory now = read_resident_memory();
   j.begin_object("memory");
   j.integer("vm_rss_kib", now.vm_rss_kib).integer("vm_hwm_kib", now.vm_hwm_kib);
@@ -436,6 +436,9 @@ void memory_json(Json& j, const Setup& s) {
   j.integer("vm_rss_after_load_kib", s.mem_after_load.vm_rss_kib);
   // The runtime's own footprint: the peak less what the process held before the model opened.
   j.integer("footprint_kib", now.vm_hwm_kib - s.mem_before_load.vm_rss_kib);
+  const MemoryAccount acc = read_memory_account(model_path);
+  j.begin_object("resident_kib", Json::Layout::OneLine).integer("model_file", acc.model_file_kib).integer("anonymous", acc.anonymous_kib);
+  j.integer("main_stack", acc.main_stack_kib).integer("other_files", acc.other_files_kib).end_object();
   j.integer("vm_rss_after_create_kib", s.mem_after_create.vm_rss_kib);
   j.end_object();
 }
@@ -528,6 +531,11 @@ void print_table(const Setup& s, const Samples& smp, const Args& a) {
               mem.vm_rss_kib / 1024.0, mem.vm_hwm_kib / 1024.0);
   std::printf("  footprint %.1f MiB (VmHWM less the %.1f MiB resident before the model opened)\n",
               (mem.vm_hwm_kib - s.mem_before_load.vm_rss_kib) / 1024.0, s.mem_before_load.vm_rss_kib / 1024.0);
+  const MemoryAccount acc = read_memory_account(a.model);
+  std::printf("  resident now: model file %.1f MiB, anonymous %.1f MiB (packed weights %s and arena %s of it), "
+              "main stack %.1f MiB, other files %.1f MiB\n",
+              acc.model_file_kib / 1024.0, acc.anonymous_kib / 1024.0, mib(m.packed_bytes).c_str(),
+              mib(s.arena.arena_bytes).c_str(), acc.main_stack_kib / 1024.0, acc.other_files_kib / 1024.0);
   std::printf("  %d timed %s after %d warm-up; encoder runs %llu, frames pushed %llu\n\n", int(smp.total.size()),
               pair ? "pairs" : "frames", a.warmup, (unsigned long long)smp.encoder_runs,
               (unsigned long long)smp.pushes);
@@ -720,7 +728,7 @@ int main(int argc, char** argv) {
     j.begin_object();
     j.str("event", "ready");
     setup_json(j, s, a);
-    memory_json(j, s);
+    memory_json(j, s, a.model);
     j.end_object();
     std::printf("%s\n", j.text().c_str());
     std::fflush(stdout);
@@ -756,7 +764,7 @@ int main(int argc, char** argv) {
       r.str("event", "samples");
       r.integer("encoder_runs", (long long)smp.encoder_runs).integer("pushes", (long long)smp.pushes);
       samples_json(r, smp);
-      memory_json(r, s);
+      memory_json(r, s, a.model);
       r.end_object();
       std::printf("%s\n", r.text().c_str());
       std::fflush(stdout);
@@ -774,7 +782,7 @@ int main(int argc, char** argv) {
       setup_json(j, s, a);
       j.integer("warmup", a.warmup);
       results_json(j, s, smp, run.pair);
-      memory_json(j, s);
+      memory_json(j, s, a.model);
       samples_json(j, smp);
       j.end_object();
       std::ofstream out(a.json);
