@@ -133,3 +133,54 @@ def test_a_cloud_needs_intrinsics(tmp_path):
     r = subprocess.run([DVO_RUN, "--model", MODEL, "--input", str(folder), "--out", str(tmp_path / "out"),
                         "--cloud", str(tmp_path / "c.ply")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "--cloud needs the camera intrinsics" in r.stderr, r.stderr
+
+
+def distance_to_scene(points, scene):
+    """Each point's distance to the nearest surface of the generated room: its six faces and its
+    boxes (axis-aligned; a point inside a box is at the distance to its nearest face)."""
+    def to_box_surface(p, lo, hi):
+        outside = np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0), axis=1)
+        inside = np.minimum((p - lo).min(1), (hi - p).min(1))
+        return np.where(outside > 0, outside, np.maximum(inside, 0))
+
+    lo, hi = scene.room_min, scene.room_max
+    # Inside the room the nearest face is the nearest of the six planes; outside, the box distance.
+    d = np.where(((points >= lo) & (points <= hi)).all(1),
+                 np.minimum((points - lo).min(1), (hi - points).min(1)), to_box_surface(points, lo, hi))
+    for b in scene.boxes:
+        d = np.minimum(d, to_box_surface(points, b.bmin, b.bmax))
+    return d
+
+
+def test_points_lie_on_the_generated_rooms_surfaces_within_the_depth_error(run):
+    """data/sample_stream is synthetic.make_scene(7): its room and boxes are known planes. Frame 0's
+    cloud, scaled to metres by the depth's median ratio to the ground truth and put in the room's
+    world by the ground-truth pose of frame 0, lies on them: a point's distance to the nearest
+    surface is at most its distance to the true surface point on its ray, so the median of that
+    distance over the range is at most the median relative depth error (from the depth PNGs,
+    independently). The same cloud without the pose, or at another scale, is far off."""
+    from PIL import Image
+    from crocodvo import synthetic
+    scene = synthetic.make_scene(7)
+    gt_rows = [l.split() for l in open(os.path.join(SAMPLE, "groundtruth.txt")) if l.strip() and not l.startswith("#")]
+    T0 = quaternion_matrix(*map(float, gt_rows[0][1:]))
+    depth_names = [l.split()[1] for l in open(os.path.join(SAMPLE, "depth.txt")) if l.strip() and not l.startswith("#")]
+    gt = np.asarray(Image.open(os.path.join(SAMPLE, depth_names[0]))).astype(np.float64) / 5000.0
+    pred = np.asarray(Image.open(run / "depth" / "000000.png")).astype(np.float64) / 256.0
+    valid = (gt > 0) & (pred > 0)
+    s = np.median(gt[valid]) / np.median(pred[valid])
+    rel_err = np.median(np.abs(s * pred[valid] - gt[valid]) / gt[valid])
+    p = read_ply(run / "frames" / "000000.ply")
+    cam = np.stack([p["x"], p["y"], p["z"]], 1).astype(np.float64) * s
+    world = (T0[:3, :3] @ cam.T).T + T0[:3, 3]
+    rng = np.linalg.norm(cam, axis=1)
+    on_surface = np.median(distance_to_scene(world, scene) / rng)
+    assert on_surface <= rel_err, (on_surface, rel_err)
+    # What the check can tell: at 1.5x the scale, or with the camera pitched by 15 degrees, the
+    # points leave the surfaces (a shift of the camera alone does not tell: in a box room most
+    # points stay near some face).
+    wrong_scale = (T0[:3, :3] @ (1.5 * cam).T).T + T0[:3, 3]
+    assert np.median(distance_to_scene(wrong_scale, scene) / (1.5 * rng)) > 2 * on_surface
+    pitch = synthetic.rot_x(np.radians(15.0))
+    wrong_pitch = (T0[:3, :3] @ pitch @ cam.T).T + T0[:3, 3]
+    assert np.median(distance_to_scene(wrong_pitch, scene) / rng) > 2 * on_surface
