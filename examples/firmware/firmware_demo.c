@@ -21,6 +21,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "dvo/dvo.h"
@@ -97,6 +98,21 @@ static int fail(const char* what, dvo_status s) {
   printf("firmware_demo: FAIL: %s: %s: %s\n", what, dvo_status_name(s), dvo_last_error());
   return 1;
 }
+
+#ifdef __linux__
+/* The process's peak resident memory in KiB (VmHWM of /proc/self/status), -1 when unknown: on a
+ * board without a kernel the same figure is the linker map's sections plus the heap's peak. */
+static long peak_resident_kib(void) {
+  char line[256];
+  long kib = -1;
+  FILE* f = fopen("/proc/self/status", "r");
+  if (!f) return -1;
+  while (fgets(line, sizeof(line), f))
+    if (strncmp(line, "VmHWM:", 6) == 0) kib = strtol(line + 6, NULL, 10);
+  fclose(f);
+  return kib;
+}
+#endif
 
 int main(void) {
   dvo_model* model = NULL;
@@ -178,6 +194,14 @@ int main(void) {
 
   dvo_session_destroy(session);
   dvo_model_close(model);
+#ifdef __linux__
+  /* What a firmware budget needs beside the arena: the whole process at its peak, the model in
+   * the image and the packed weights made at open included (kernels other than the reference). */
+  printf("firmware_demo: peak resident %ld KiB; model in the image %lu KiB, weights packed at open %lu KiB, "
+         "arena %lu KiB\n",
+         peak_resident_kib(), (unsigned long)(DVO_EMBED_SIZE(dvo_fw_model) / 1024),
+         (unsigned long)(info.packed_bytes / 1024), (unsigned long)(sizeof(g_arena) / 1024));
+#endif
 
   if (matched != PASSES * NUM_FRAMES) {
     printf("firmware_demo: FAIL: %d of %d frames outside the parity budget\n", PASSES * NUM_FRAMES - matched,
