@@ -35,7 +35,8 @@ tables="$out/tables.md"
   echo "0.001 < gt < 10 m, no crop). Plots from \`$(basename "$plots_from")\`."
   echo
 } > "$tables"
-rm -f docs/img/eval_*.png
+# Its own plots only: docs/img/eval_real_* are scripts/eval_real.sh's.
+rm -f docs/img/eval_depth_*.png docs/img/eval_self_check.png docs/img/eval_trajectory.png
 for m in "${models[@]}"; do
   name=$(basename "$m" .dvo)
   plot_args=()
@@ -74,4 +75,4 @@ _, tail = rest.split(end, 1)
 open(doc, "w").write(head + begin + "\n" + tables + end + tail)
 PY
 echo "eval_example: tables in docs/EVALUATION.md, plots:"
-ls docs/img/eval_*.png
+ls docs/img/eval_depth_*.png docs/img/eval_self_check.png docs/img/eval_trajectory.png

@@ -1048,11 +1048,11 @@ void print_depth_table(const Args& args, const DepthParams& dp, const Scores& s)
 }
 
 void print_odometry_table(const Args& args, const OdometryMetrics& odo) {
-  std::printf("| odometry: %d poses, Sim(3)-aligned | ATE RMSE (m) | RPE trans RMSE (m) | RPE rot RMSE (deg) | "
-              "ground-plane trans (m) | ground-plane rot (deg) | scale |\n|---|---|---|---|---|---|---|\n",
+  std::printf("| odometry: %d poses, Sim(3)-aligned | ATE RMSE (m) | ATE SE(3) (m) | RPE trans RMSE (m) | RPE rot "
+              "RMSE (deg) | ground-plane trans (m) | ground-plane rot (deg) | scale |\n|---|---|---|---|---|---|---|---|\n",
               odo.poses);
-  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4g |\n\n",
-              model_label(args).c_str(), odo.ate_rmse, odo.rpe_trans_rmse,
+  std::printf("| %s | %.4f | %.4f | %.4f | %.4f | %.4f | %.4f | %.4g |\n\n",
+              model_label(args).c_str(), odo.ate_rmse, odo.ate_se3_rmse, odo.rpe_trans_rmse,
               odo.rpe_rot_rmse_deg, odo.ground_trans_mean, odo.ground_rot_mean_deg, odo.scale);
 }
 
