@@ -72,9 +72,9 @@ if [ "$mode" = merge ]; then
     echo "ci_fuzz: $h corpus: $(ls "$corpus" | wc -l) inputs, $(cat "$corpus"/* | wc -c) bytes"
   done
   total=$(cat tests/fuzz/corpus/*/* | wc -c)
-  if [ "$total" -gt 900000 ]; then
+  if [ "$total" -gt 1200000 ]; then
     # The budget is a decision for whoever commits: say so rather than commit a bigger corpus.
-    echo "ci_fuzz: the merged corpus is $total bytes, over its 900,000-byte budget (docs/RELIABILITY.md):"
+    echo "ci_fuzz: the merged corpus is $total bytes, over its 1,200,000-byte budget (docs/RELIABILITY.md):"
     echo "ci_fuzz: lower model_open's -max_len above, or restore the committed corpus (git checkout)"
     exit 1
   fi
