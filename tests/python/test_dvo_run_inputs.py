@@ -84,11 +84,17 @@ def test_jpeg_frames_run(tmp_path, frames):
     assert len(depths(tmp_path / "out")) == FRAMES and len(poses(tmp_path / "out")) == FRAMES
 
 
-def test_an_unreadable_frame_stops_the_run_with_status_3_naming_it(tmp_path, frames):
+def with_bad_frame(tmp_path, frames, index, content):
+    """The frames as PNGs with frame `index` replaced by `content`: (the folder, that file)."""
     folder = write_folder(tmp_path / "in", frames, ".png")
-    bad = os.path.join(folder, "frame002.png")
+    bad = os.path.join(folder, f"frame{index:03d}.png")
     with open(bad, "wb") as f:
-        f.write(b"\x89PNG\r\n\x1a\n truncated")
+        f.write(content)
+    return folder, bad
+
+
+def test_an_unreadable_frame_stops_the_run_with_status_3_naming_it(tmp_path, frames):
+    folder, bad = with_bad_frame(tmp_path, frames, 2, b"\x89PNG\r\n\x1a\n truncated")
     r = run(folder, tmp_path / "out")
     assert r.returncode == 3, (r.returncode, r.stderr)
     assert bad in r.stderr and "wrote the 2 frames before it" in r.stderr, r.stderr
@@ -96,9 +102,7 @@ def test_an_unreadable_frame_stops_the_run_with_status_3_naming_it(tmp_path, fra
 
 
 def test_skip_bad_frames_goes_on_and_reports_them(tmp_path, frames):
-    folder = write_folder(tmp_path / "in", frames, ".png")
-    bad = os.path.join(folder, "frame001.png")
-    open(bad, "wb").close()  # zero bytes
+    folder, bad = with_bad_frame(tmp_path, frames, 1, b"")  # zero bytes
     r = run(folder, tmp_path / "out", "--skip-bad-frames")
     assert r.returncode == 0, r.stderr
     assert "skipped 1 bad frame" in r.stdout and bad in r.stdout, r.stdout
@@ -122,10 +126,7 @@ def test_a_frame_of_another_size_stops_or_is_skipped(tmp_path, frames):
 
 
 def test_a_bad_first_frame_names_itself(tmp_path, frames):
-    folder = write_folder(tmp_path / "in", frames, ".png")
-    bad = os.path.join(folder, "frame000.png")
-    with open(bad, "wb") as f:
-        f.write(b"not an image")
+    folder, bad = with_bad_frame(tmp_path, frames, 0, b"not an image")
     r = run(folder, tmp_path / "out")
     assert r.returncode == 3 and bad in r.stderr, (r.returncode, r.stderr)
     shutil.rmtree(tmp_path / "out", ignore_errors=True)
