@@ -582,7 +582,7 @@ class FrameSinks {
 };
 
 // The intrinsics at the model's resolution for --cloud (needed even without the self-check and
-// the refinement), checked as the session checks them.
+// the refinement), checked as the session's are.
 bool cloud_intrinsics(const Intrinsics& given, const std::string& from, const cv::Mat& frame, const dvo_model_info& info,
                       Intrinsics* out) {
   if (!given.valid()) {
@@ -590,18 +590,10 @@ bool cloud_intrinsics(const Intrinsics& given, const std::string& from, const cv
                  "or intrinsics.txt in the input folder\n");
     return false;
   }
-  Intrinsics k = given;
-  if (k.width <= 0) {
-    k.width = frame.cols;
-    k.height = frame.rows;
-  }
   std::string error;
-  if (!check_intrinsics(k, k.width, k.height, from, &error)) {
-    std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
-    return false;
-  }
-  *out = scale_intrinsics(k, info.width, info.height);
-  return true;
+  if (intrinsics_for_model(given, frame.cols, frame.rows, info.width, info.height, from, out, &error)) return true;
+  std::fprintf(stderr, "dvo_run: %s\n", error.c_str());
+  return false;
 }
 
 // --cloud: every Nth frame's points into one cloud (and --cloud-frames' per-frame files), written

@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.join(ROOT, "python"))
 from dvo import _capi  # noqa: E402
 
 KERNELS = _capi.KERNELS
-ModelInfo, SessionOptions, FrameResultC = _capi.ModelInfo, _capi.SessionOptions, _capi.FrameResult
+ModelInfo, FrameResultC = _capi.ModelInfo, _capi.FrameResult
 
 
 class FrameResult(NamedTuple):

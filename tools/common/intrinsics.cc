@@ -183,6 +183,25 @@ bool check_intrinsics(const Intrinsics& k, int width, int height, const std::str
   return true;
 }
 
+bool intrinsics_for_model(const Intrinsics& given, int frame_w, int frame_h, int model_w, int model_h,
+                          const std::string& where, Intrinsics* out, std::string* error) {
+  Intrinsics k = given;
+  if (k.width <= 0) {
+    k.width = frame_w;
+    k.height = frame_h;
+  }
+  if (!check_intrinsics(k, k.width, k.height, where, error)) return false;
+  const double aspect = (double(k.width) / k.height) / (double(frame_w) / frame_h);
+  if (std::fabs(aspect - 1.0) > 0.01) {
+    *error = where + ": the intrinsics are given at " + std::to_string(k.width) + "x" + std::to_string(k.height) +
+             ", the frames are " + std::to_string(frame_w) + "x" + std::to_string(frame_h) +
+             ": another aspect ratio (cropped or padded frames need their own intrinsics)";
+    return false;
+  }
+  *out = scale_intrinsics(k, model_w, model_h);
+  return true;
+}
+
 Intrinsics scale_intrinsics(const Intrinsics& k, int out_w, int out_h) {
   if (k.width <= 0 || k.height <= 0) {
     Intrinsics r = k;

@@ -24,6 +24,13 @@ bool read_intrinsics_file(const std::string& path, Intrinsics* out, std::string*
 // `where` names the source in the message.
 bool check_intrinsics(const Intrinsics& k, int width, int height, const std::string& where, std::string* error);
 
+// Intrinsics as a user gave them (at k.width x k.height, or without a size at the frames'
+// frame_w x frame_h) checked (check_intrinsics, and the frames' aspect ratio: scaling per axis to
+// frames of another shape would make another camera) and scaled to the model's model_w x model_h.
+// `where` names the source in the message.
+bool intrinsics_for_model(const Intrinsics& given, int frame_w, int frame_h, int model_w, int model_h,
+                          const std::string& where, Intrinsics* out, std::string* error);
+
 // The same camera at out_w x out_h, pixel centres at integer coordinates (the resize convention
 // of the runtime, align_corners=false): f' = f * s, c' = (c + 0.5) * s - 0.5 with s = out / in.
 Intrinsics scale_intrinsics(const Intrinsics& k, int out_w, int out_h);

@@ -1,6 +1,5 @@
 #include "common/session.h"
 
-#include <cmath>
 #include <cstdio>
 
 namespace dvo::tools {
@@ -31,26 +30,13 @@ bool ModelSession::set_intrinsics(const SessionSettings& s) {
                  s.self_check ? "--self-check" : "--pose-refine", s.intrinsics_hint.c_str());
     return false;
   }
-  Intrinsics k = s.intrinsics;
-  if (k.width <= 0) {
-    k.width = s.input_width > 0 ? s.input_width : info_.width;
-    k.height = s.input_height > 0 ? s.input_height : info_.height;
-  }
+  const int fw = s.input_width > 0 ? s.input_width : info_.width, fh = s.input_height > 0 ? s.input_height : info_.height;
   std::string error;
-  if (!check_intrinsics(k, k.width, k.height, s.intrinsics_source, &error)) {
+  if (!intrinsics_for_model(s.intrinsics, fw, fh, info_.width, info_.height, s.intrinsics_source, &model_intrinsics_,
+                            &error)) {
     std::fprintf(stderr, "%s: %s\n", program_, error.c_str());
     return false;
   }
-  // Scaling per axis to frames of another shape would make a different camera.
-  const int fw = s.input_width > 0 ? s.input_width : info_.width, fh = s.input_height > 0 ? s.input_height : info_.height;
-  const double aspect = (double(k.width) / k.height) / (double(fw) / fh);
-  if (std::fabs(aspect - 1.0) > 0.01) {
-    std::fprintf(stderr, "%s: %s: the intrinsics are given at %dx%d, the frames are %dx%d: another aspect ratio "
-                 "(cropped or padded frames need their own intrinsics)\n",
-                 program_, s.intrinsics_source.c_str(), k.width, k.height, fw, fh);
-    return false;
-  }
-  model_intrinsics_ = scale_intrinsics(k, info_.width, info_.height);
   options_.self_check = s.self_check ? 1 : 0;
   options_.pose_refine = s.pose_refine ? 1 : 0;
   options_.fx = static_cast<float>(model_intrinsics_.fx);
