@@ -18,8 +18,8 @@ head fp32 and the other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS); --precision
 pose head fp32 too (FP32_STAGES). Per stage (patch_embed, encoder, decoder (with
 decoder_embed), linear_head, dpt, pose) and per layer (module name) overrides refine --precision. Activations of int8 layers are quantised per token at
 run time, or with static scales calibrated on frames (--calibrate); the calibration prints a
-per-layer error report (and --report writes it as JSON). --pack writes the int8/fp16 Linear
-weights in a kernel family's layout so the runtime uses them in place.
+per-layer error report (and --report writes it as JSON). --pack writes every layer weight in a
+kernel family's layout so the runtime uses them in place and repacks nothing at open.
 
 Checkpoint layouts accepted (docs/MODEL_FORMAT.md, "Converting"):
   training   {'model', 'dvo_config'}       written by models/crocodvo/checkpoint.py
@@ -670,34 +670,36 @@ def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[in
         mod = k[:-len(".weight")] if k.endswith(".weight") else None
         dt = plan[mod][3] if mod in plan else "F32"
         dtypes[dt] = dtypes.get(dt, 0) + 1
-        if dt == "F32":
-            tensors.append((k, a))
-            continue
-        kind = plan[mod][0]
-        packable = pack != "reference" and kind in ("linear", "patch", "conv1x1")
+        # Every layer weight but the transposed convolutions' (read as they are) can be pre-packed.
+        packable = pack != "reference" and mod in plan and plan[mod][0] != "convT"
+        scales, s_in = None, 0.0
         if dt == "F16":
             try:
-                h = dvo_quant.to_fp16(a, k)
+                a = dvo_quant.to_fp16(a, k)
             except ValueError as e:
                 raise ConvertError(str(e)) from None
-            if packable:
-                tensors.append(dvo_format.TensorData(k, dvo_packing.pack(pack, h.reshape(h.shape[0], -1)),
-                                                     shape=a.shape, dtype="F16", packing=pack))
-            else:
-                tensors.append(dvo_format.TensorData(k, h))
-            continue
-        q, scales = dvo_quant.quantize_weight_rows(a.reshape(a.shape[0], -1))
-        s_in = float(input_scales.get(mod, 0.0))
-        if packable:
-            tensors.append(dvo_format.TensorData(k, dvo_packing.pack(pack, q, scales), shape=a.shape, dtype="I8",
-                                                 packing=pack, scale=scales, axis=0, input_scale=s_in))
+        elif dt == "I8":
+            q, scales = dvo_quant.quantize_weight_rows(a.reshape(a.shape[0], -1))
+            a = q.reshape(a.shape)
+            s_in = float(input_scales.get(mod, 0.0))
+        packed = dvo_packing.pack_tensor(pack, k, a, scales) if packable else None
+        if packed is not None:
+            tensors.append(dvo_format.TensorData(k, packed, shape=a.shape, dtype=dt, packing=pack, scale=scales,
+                                                 axis=0, input_scale=s_in))
+        elif dt == "F32":
+            tensors.append((k, a))
+        elif dt == "F16":
+            tensors.append(dvo_format.TensorData(k, a))
         else:
-            tensors.append(dvo_format.TensorData(k, q.reshape(a.shape), scale=scales, axis=0, input_scale=s_in))
+            tensors.append(dvo_format.TensorData(k, a, scale=scales, axis=0, input_scale=s_in))
     if any(p[2] == "int8" and p[0] == "conv" for p in plan.values()) and int8_convs != "int8":
         notes.append(f"int8: 3x3 convolutions stored {int8_convs} (--int8-convs)")
     if pack != "reference":
-        notes.append(f"--pack {pack}: int8/fp16 Linear weights pre-packed; fp32 weights and convolutions stay in "
-                     f"the reference layout (packed by the runtime at load)")
+        kept = [m for m, p in plan.items() if p[0] == "conv" and p[3] != "F32" and
+                dvo_packing.conv_packed_bytes(pack, p[3], 1, 3, 1) == 0]
+        notes.append(f"--pack {pack}: every layer weight pre-packed (transposed convolutions are read as they are)"
+                     + (f"; {len(kept)} convolutions stay plain: {pack} reads them in the reference layout, in place"
+                        if kept else ""))
 
     summary = _summary(plan)
     act = "" if "I8" not in dtypes else (", static activation scales" if activations == "static" else
@@ -795,7 +797,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--int8-convs", default=DEFAULT_INT8_CONVS, choices=INT8_CONV_CHOICES,
                    help=f"what int8 stages store 3x3 convolutions as (default {DEFAULT_INT8_CONVS})")
     p.add_argument("--pack", default="reference", choices=dvo_packing.FAMILIES,
-                   help="store int8/fp16 Linear weights in this kernel family's layout (default reference)")
+                   help="store every layer weight in this kernel family's layout, read in place by its "
+                        "runtime (default reference)")
     p.add_argument("--calibrate", metavar="FRAMES_DIR",
                    help="PNG/JPG frames of a video: static activation scales + per-layer error report")
     p.add_argument("--calib-frames", type=int, default=24, help="frames used for calibration (default 24; 0: all)")

@@ -226,7 +226,7 @@ class TensorData:
     """One tensor for write_dvo beyond plain float32 (format 1.1).
 
     data: the stored layout as float32 / float16 / int8, or, for a packed tensor, the packed bytes
-    (uint8, dvo_packing.pack) with `shape` the logical stored shape and `dtype` "I8" or "F16".
+    (uint8, dvo_packing.pack_tensor) with `shape` the logical stored shape and `dtype` "I8", "F16" or "F32".
     int8 tensors carry `scale` (one per index of `axis`, 0: per output channel) and optionally the
     static activation scale `input_scale` (0 = dynamic).
     """
@@ -268,10 +268,10 @@ def _prepare(t: TensorData) -> Tuple[TensorData, bytes]:
         if t.packing not in dvo_packing.FAMILIES:
             raise ValueError(f"tensor {t.name!r}: unknown packing {t.packing!r}")
         if t.dtype not in dvo_packing.PACKED_DTYPES or t.shape is None or arr.dtype != np.uint8:
-            raise ValueError(f"tensor {t.name!r}: a packed tensor needs uint8 bytes, its logical shape and dtype I8/F16")
+            raise ValueError(f"tensor {t.name!r}: a packed tensor needs uint8 bytes, its logical shape and dtype "
+                             f"I8/F16/F32")
         shape = tuple(int(v) for v in t.shape)
-        n, k = shape[0], int(np.prod(shape[1:], dtype=np.int64))
-        want = dvo_packing.packed_bytes(t.packing, t.dtype, n, k)
+        want = dvo_packing.tensor_packed_bytes(t.packing, t.dtype, t.name, shape)
         if arr.size != want:
             raise ValueError(f"tensor {t.name!r}: {arr.size} packed bytes, {t.packing} {t.dtype} {list(shape)} needs {want}")
         dtype, raw = t.dtype, np.ascontiguousarray(arr).tobytes()
@@ -388,9 +388,7 @@ class DvoFile:
         t = self.entry(name)
         a = self.tensors[name]
         if t["packing"] != "reference":
-            n, k = t["shape"][0], int(np.prod(t["shape"][1:], dtype=np.int64))
-            a, _ = dvo_packing.unpack(t["packing"], t["dtype"], a, n, k)
-            a = a.reshape(t["shape"])
+            a, _ = dvo_packing.unpack_tensor(t["packing"], t["dtype"], name, t["shape"], a)
         if t["dtype"] == "I8":
             q = t["quant"]
             shape = [1] * a.ndim
@@ -531,7 +529,7 @@ def read_dvo(path: str) -> DvoFile:
         if t["packing"] != "reference":
             _check(dname in dvo_packing.PACKED_DTYPES and len(t["shape"]) >= 2,
                    f"tensor {tn!r}: {dname} {list(t['shape'])} cannot be packed for {t['packing']}", path)
-            want = dvo_packing.packed_bytes(t["packing"], dname, t["shape"][0], n // max(1, t["shape"][0]))
+            want = dvo_packing.tensor_packed_bytes(t["packing"], dname, tn, t["shape"])
             _check(t["data_size"] == want, f"tensor {tn!r}: data_size {t['data_size']} != the {t['packing']} "
                    f"{dname} layout's {want} bytes", path)
         else:
@@ -574,6 +572,19 @@ def describe(path: str, tensors: bool = True) -> str:
         counts[t["dtype"]] = counts.get(t["dtype"], 0) + 1
     lines.append(f"tensors: {len(d.tensors)}, {n_params} parameters ("
                  + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) + ")")
+    here = None
+    try:
+        here = dvo_packing.family_here()
+    except dvo_packing.PackingLibraryMissing:
+        lines.append("packing: (build/converter/libdvo_pack.so missing: what this machine repacks is not shown)")
+    if here is not None:
+        marked = [t["name"] for t in d.meta["table"]
+                  if dvo_packing.repacked_at_open(t["name"], t["shape"], t["dtype"], t["packing"], here)]
+        layers = sum(dvo_packing.layer_kind(t["name"], t["shape"]) is not None for t in d.meta["table"])
+        lines.append(f"packing: this machine runs {here} by default: {len(marked)} of {layers} layer weights "
+                     f"repacked at open" + (", all read in place from the file" if not marked else
+                                           " (marked below)" if len(marked) == layers else
+                                           " (marked below), the rest read in place"))
     if tensors:
         w = max([len(t["name"]) for t in d.meta["table"]] + [4])
         lines.append(f"  {'name':{w}s}  {'dtype':5s} {'shape':22s} {'offset':>10s} {'bytes':>10s}  notes")
@@ -582,6 +593,9 @@ def describe(path: str, tensors: bool = True) -> str:
             notes = []
             if t["packing"] != "reference":
                 notes.append(f"packed {t['packing']}")
+            if here is not None and dvo_packing.repacked_at_open(t["name"], t["shape"], t["dtype"], t["packing"],
+                                                                 here):
+                notes.append(f"repacked at open for {here}")
             if t["quant"] is not None:
                 q = t["quant"]
                 notes.append(f"per-channel scales {q['scale'].min():.3g}..{q['scale'].max():.3g}")

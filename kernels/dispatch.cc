@@ -45,7 +45,7 @@ struct LinearEntry {
   const LinearImpl* impl;
 };
 struct ConvEntry {
-  PanelLayout layout;  // over [out_c][kernel * kernel * in_c_pad]
+  PanelLayout layout;  // over [out_c][kernel * kernel * in_c_pad]; kNoLayout: the reference's
   const ConvImpl* impl;
   int channel_multiple = 1;  // in_c_pad = in_c rounded up to it (int8: the kernel's k group)
 };
@@ -105,14 +105,14 @@ const FamilyEntry kFamilies[kNumFamilies] = {
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonLinearF16)},
       {kArmNeonS8Layout, DVO_ARM64_ONLY(kArmNeonLinearS8)}},
-     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
      neon_float_ops},
     // arm_dotprod shares arm_neon's fp32 kernels and convolutions: only its int8 and fp16 differ.
     {Family::kArmDotprod, "arm_dotprod", 2, dotprod_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
       {kArmDotprodS8Layout, DVO_ARM64_ONLY(kArmDotprodLinearS8)}},
-     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
      neon_float_ops},
 };
 
@@ -185,6 +185,15 @@ void resolve(const ConvEntry& e, Family f, WeightType t, int out_c, int kernel, 
 }
 
 int padded_channels(const ConvEntry& e, int in_c) { return ceil_div(in_c, e.channel_multiple) * e.channel_multiple; }
+
+// The family's own convolution layout for t, whether or not this build has its kernels (what a
+// file pre-packed for it holds), or null when the family reads t convolutions in the reference
+// layout (a file keeps those plain, and the runtime reads them in place).
+const ConvEntry* declared_conv(Family f, WeightType t) {
+  if (f == Family::kReference) return nullptr;
+  const ConvEntry& e = conv_entry(f, t);
+  return e.layout.elem_bytes == 0 ? nullptr : &e;
+}
 
 // The reference needs one row of scores per call.
 std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
@@ -304,6 +313,40 @@ void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* sc
   result->scales = view.scales;
   result->bias = bias;
   resolve(e, f, t, out_c, kernel, in_c, result);
+}
+
+bool conv_reads_reference_layout(Family f, WeightType t) { return conv_family(f, t) == Family::kReference; }
+
+std::size_t file_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c) {
+  const ConvEntry* e = declared_conv(f, t);
+  return e ? layout_bytes(e->layout, out_c, kernel * kernel * padded_channels(*e, in_c)) : 0;
+}
+
+void file_pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* scales, int out_c, int kernel,
+                    int in_c, void* out) {
+  const ConvEntry* e = declared_conv(f, t);
+  if (e) layout_pack_padded(e->layout, weights_ohwi, scales, out_c, kernel * kernel, in_c, padded_channels(*e, in_c), out);
+}
+
+void unpack_conv(Family f, WeightType t, const void* packed, int out_c, int kernel, int in_c, void* weights_ohwi,
+                 float* scales) {
+  const ConvEntry* e = declared_conv(f, t);
+  if (e)
+    layout_unpack_padded(e->layout, packed, out_c, kernel * kernel, in_c, padded_channels(*e, in_c), weights_ohwi,
+                         scales);
+}
+
+bool view_packed_conv(Family f, WeightType t, const void* packed, const float* bias, int out_c, int kernel, int in_c,
+                      PackedConv* result) {
+  const ConvEntry* e = declared_conv(f, t);
+  if (!e || !e->impl) return false;
+  PackedLinear view;  // the layout's weights and side tables
+  layout_view(e->layout, packed, out_c, kernel * kernel * padded_channels(*e, in_c), &view);
+  result->weights = packed;
+  result->scales = view.scales;
+  result->bias = bias;
+  resolve(*e, f, t, out_c, kernel, in_c, result);
+  return true;
 }
 
 void view_reference_conv(WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,

@@ -56,16 +56,19 @@ void place(const PanelLayout& l, const T* src, int n, int segments, int seg, int
   }
 }
 
+// The inverse of place: packed column s * seg_pad + c back to source run s, element c.
 template <typename T>
-void gather(const PanelLayout& l, const T* packed, int n, int k, T* dst) {
-  if (row_major(l)) {
+void gather(const PanelLayout& l, const T* packed, int n, int segments, int seg, int seg_pad, T* dst) {
+  const int k = segments * seg_pad;
+  if (row_major(l) && seg == seg_pad) {
     if (n > 0 && k > 0) std::memcpy(dst, packed, std::size_t(n) * k * sizeof(T));
     return;
   }
   const Placement at = placement(l, k);
   for (int col = 0; col < n; ++col) {
-    T* row = dst + std::size_t(col) * k;
-    for (int i = 0; i < k; ++i) row[i] = packed[at.at(col, i)];
+    T* row = dst + std::size_t(col) * segments * seg;
+    for (int s = 0; s < segments; ++s)
+      for (int c = 0; c < seg; ++c) row[std::size_t(s) * seg + c] = packed[at.at(col, s * seg_pad + c)];
   }
 }
 
@@ -77,11 +80,17 @@ void place_any(const PanelLayout& l, const void* w, int n, int segments, int seg
   }
 }
 
-void gather_any(const PanelLayout& l, const void* packed, int n, int k, void* w) {
+void gather_any(const PanelLayout& l, const void* packed, int n, int segments, int seg, int seg_pad, void* w) {
   switch (l.elem_bytes) {
-    case 4: gather(l, static_cast<const uint32_t*>(packed), n, k, static_cast<uint32_t*>(w)); break;
-    case 2: gather(l, static_cast<const uint16_t*>(packed), n, k, static_cast<uint16_t*>(w)); break;
-    default: gather(l, static_cast<const uint8_t*>(packed), n, k, static_cast<uint8_t*>(w)); break;
+    case 4:
+      gather(l, static_cast<const uint32_t*>(packed), n, segments, seg, seg_pad, static_cast<uint32_t*>(w));
+      break;
+    case 2:
+      gather(l, static_cast<const uint16_t*>(packed), n, segments, seg, seg_pad, static_cast<uint16_t*>(w));
+      break;
+    default:
+      gather(l, static_cast<const uint8_t*>(packed), n, segments, seg, seg_pad, static_cast<uint8_t*>(w));
+      break;
   }
 }
 
@@ -154,8 +163,13 @@ void layout_pack_padded(const PanelLayout& l, const void* w, const float* scales
 }
 
 void layout_unpack(const PanelLayout& l, const void* packed, int n, int k, void* w, float* scales) {
-  gather_any(l, packed, n, k, w);
-  const std::size_t at = layout_side_offset(l, n, k, Side::kScales);
+  layout_unpack_padded(l, packed, n, 1, k, k, w, scales);
+}
+
+void layout_unpack_padded(const PanelLayout& l, const void* packed, int n, int segments, int seg, int seg_pad, void* w,
+                          float* scales) {
+  gather_any(l, packed, n, segments, seg, seg_pad, w);
+  const std::size_t at = layout_side_offset(l, n, segments * seg_pad, Side::kScales);
   if (scales && at != std::numeric_limits<std::size_t>::max() && n > 0)
     std::memcpy(scales, static_cast<const uint8_t*>(packed) + at, std::size_t(n) * sizeof(float));
 }

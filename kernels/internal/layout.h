@@ -51,6 +51,9 @@ void layout_pack_padded(const PanelLayout& l, const void* w, const float* scales
                         int seg_pad, void* out);
 // The inverse: W [n][k] into `w`, and the scales [n] into `scales` when both exist.
 void layout_unpack(const PanelLayout& l, const void* packed, int n, int k, void* w, float* scales);
+// The inverse of layout_pack_padded: W [n][segments * seg] without the padding.
+void layout_unpack_padded(const PanelLayout& l, const void* packed, int n, int segments, int seg, int seg_pad, void* w,
+                          float* scales);
 // Points weights, scales, col_sums and weight_max_half of `r` into packed bytes.
 void layout_view(const PanelLayout& l, const void* packed, int n, int k, PackedLinear* r);
 

@@ -18,6 +18,8 @@ constexpr PanelLayout s8_layout(int nr, int kb, int k_blocks_multiple, Side firs
   return PanelLayout{1, uint16_t(nr), uint8_t(kb), uint8_t(k_blocks_multiple), {first, second}};
 }
 
+// No layout of the family's own: its layers of that weight type read the reference layout in place.
+inline constexpr PanelLayout kNoLayout = PanelLayout{0, 1, 1, 1, {Side::kNone, Side::kNone}};
 // reference: the file's own row-major [n][k] (int8 followed by its scales).
 inline constexpr PanelLayout kReferenceF32Layout = kmajor_layout(4, 1);
 inline constexpr PanelLayout kReferenceF16Layout = kmajor_layout(2, 1);

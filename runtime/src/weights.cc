@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 #include "dvo_model_generated.h"
@@ -36,7 +37,7 @@ class Binder {
       return nullptr;
     }
     if (packing(t) != fb::Packing::Reference) {
-      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' is packed but only Linear weights can be", name.c_str()));
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' is packed, but only layer weights can be", name.c_str()));
       return nullptr;
     }
     return reinterpret_cast<const float*>(t->data);
@@ -65,17 +66,41 @@ class Binder {
     const float* b = bias ? f32(prefix + ".bias", {out_c}) : nullptr;
     if (!t || status_ != DVO_OK) return c;
     WeightType type;
-    if (!weight_type(prefix, t, /*allow_int8=*/true, &type) || !plain_layout(prefix, t)) return c;
+    if (!weight_type(prefix, t, /*allow_int8=*/true, &type)) return c;
     // int8: per-output-channel scales; the input map is quantised per tensor, with the file's
     // calibrated scale or, when it has none, the map's own max |x| per frame.
     const float* scales = type == WeightType::kS8 ? int8_scales(prefix, t, out_c, &c.input_scale) : nullptr;
     if (status_ != DVO_OK) return c;
-    if (family_ == Family::kReference) {
+    const fb::Packing file_packing = packing(t);
+    const Family file_family = family_of(file_packing);
+    if (file_packing == fb::Packing::Reference && kernels::conv_reads_reference_layout(family_, type)) {
       kernels::view_reference_conv(type, t->data, scales, b, out_c, kernel, in_c, &c.packed);  // zero copy
+    } else if (file_packing != fb::Packing::Reference && file_family == family_) {
+      if (!packed_size_is(prefix, t, kernels::file_conv_bytes(family_, type, out_c, kernel, in_c)) ||
+          !kernels::view_packed_conv(family_, type, t->data, b, out_c, kernel, in_c, &c.packed) ||
+          !side_scales_match(prefix, c.packed.scales, scales, out_c))
+        return c;
     } else {
-      void* dst = allocate(prefix, kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
-      if (!dst) return c;
-      kernels::pack_conv(family_, type, t->data, scales, b, out_c, kernel, in_c, dst, &c.packed);
+      // Plain weights for a family with a layout of its own, or a file packed for another family:
+      // packed here, from the file's plain layout or from the other family's unpacked.
+      const void* plain = t->data;
+      std::vector<uint8_t> unpacked;
+      if (file_packing != fb::Packing::Reference) {
+        if (!packed_size_is(prefix, t, kernels::file_conv_bytes(file_family, type, out_c, kernel, in_c))) return c;
+        unpacked.resize(std::size_t(out_c) * kernel * kernel * in_c * element_bytes(type));
+        kernels::unpack_conv(file_family, type, t->data, out_c, kernel, in_c, unpacked.data(), nullptr);
+        plain = unpacked.data();
+      }
+      if (kernels::conv_reads_reference_layout(family_, type)) {
+        void* dst = allocate(prefix, unpacked.size());
+        if (!dst) return c;
+        std::memcpy(dst, plain, unpacked.size());
+        kernels::view_reference_conv(type, dst, scales, b, out_c, kernel, in_c, &c.packed);
+      } else {
+        void* dst = allocate(prefix, kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
+        if (!dst) return c;
+        kernels::pack_conv(family_, type, plain, scales, b, out_c, kernel, in_c, dst, &c.packed);
+      }
       file_.release_pages(t->data, t->bytes);  // the packed copy is what runs
       ++storage_->layers;
     }
@@ -153,11 +178,31 @@ class Binder {
     return false;
   }
 
-  bool plain_layout(const std::string& prefix, const TensorRecord* t) {
-    if (packing(t) == fb::Packing::Reference) return true;
-    fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is pre-packed, which only Linear weights may be",
-                   prefix.c_str()));
+  // A tensor pre-packed for `family` in the file is exactly that family's layout long (0: the
+  // family keeps this layer in the reference layout, so nothing packed for it is valid).
+  bool packed_size_is(const std::string& prefix, const TensorRecord* t, std::size_t want) {
+    if (t->bytes == want) return true;
+    const Family f = family_of(packing(t));
+    if (want == 0)
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is packed for %s, which keeps this layer in the "
+                     "reference layout: the file is corrupt", prefix.c_str(), kernels::family_name(f)));
+    else
+      fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is packed for %s in %zu bytes; its layout needs %zu",
+                     prefix.c_str(), kernels::family_name(f), t->bytes, want));
     return false;
+  }
+
+  // The scales a pre-packed int8 layer carries beside its weights are the ones its kernels
+  // read: they must be the quantisation table's, which the file check vouched for.
+  bool side_scales_match(const std::string& prefix, const float* side, const float* table, int n) {
+    if (!table || (side && std::memcmp(side, table, std::size_t(n) * sizeof(float)) == 0)) return true;
+    fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight': its packed scales differ from its quantisation "
+                   "table: the file is corrupt", prefix.c_str()));
+    return false;
+  }
+
+  static std::size_t element_bytes(WeightType t) {
+    return t == WeightType::kF32 ? 4 : t == WeightType::kF16 ? 2 : 1;
   }
 
   // int8 weights carry one positive finite scale per output channel.
@@ -209,31 +254,29 @@ class Binder {
     if (file_packing == fb::Packing::Reference && family_ == Family::kReference) {
       // Zero copy: the reference kernels read the file's row-major weights in place.
       kernels::view_reference_linear(type, t->data, scales, b, out, in, &l.packed);
-    } else if (file_family == family_) {
-      const std::size_t want = kernels::packed_linear_bytes(family_, type, out, in);
-      if (t->bytes != want) {
-        fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s.weight' is packed for %s in %zu bytes; %dx%d needs %zu",
-                       prefix.c_str(), kernels::family_name(family_), t->bytes, out, in, want));
-        return l;
-      }
+    } else if (file_packing != fb::Packing::Reference && file_family == family_) {
+      if (!packed_size_is(prefix, t, kernels::packed_linear_bytes(family_, type, out, in))) return l;
       if (!kernels::view_packed_linear(family_, type, t->data, b, out, in, &l.packed)) {
         fail_once(fail(DVO_ERROR_UNSUPPORTED, "tensor '%s.weight' is packed for %s, which cannot read it in place",
                        prefix.c_str(), kernels::family_name(family_)));
         return l;
       }
-    } else if (file_packing == fb::Packing::Reference) {
+      if (!side_scales_match(prefix, l.packed.scales, scales, out)) return l;
+    } else {
+      // Plain weights, or a file packed for another family (unpacked to row-major first).
+      const void* plain = t->data;
+      std::vector<uint8_t> unpacked;
+      if (file_packing != fb::Packing::Reference) {
+        if (!packed_size_is(prefix, t, kernels::file_linear_bytes(file_family, type, out, in))) return l;
+        unpacked.resize(std::size_t(out) * in * element_bytes(type));
+        kernels::unpack_linear(file_family, type, t->data, out, in, unpacked.data(), nullptr);
+        plain = unpacked.data();
+      }
       void* dst = allocate(prefix, kernels::packed_linear_bytes(family_, type, out, in));
       if (!dst) return l;
-      kernels::pack_linear(family_, type, t->data, scales, b, out, in, dst, &l.packed);
+      kernels::pack_linear(family_, type, plain, scales, b, out, in, dst, &l.packed);
       file_.release_pages(t->data, t->bytes);  // the packed copy is what runs
       ++storage_->layers;
-    } else {
-      fail_once(fail(DVO_ERROR_UNSUPPORTED,
-                     "tensor '%s.weight' is packed for %s but this runtime runs %s: convert the model with "
-                     "--pack %s (or --pack reference)",
-                     prefix.c_str(), kernels::family_name(file_family), kernels::family_name(family_),
-                     kernels::family_name(family_)));
-      return l;
     }
     l.packed.act.static_scale = input_scale;
     note_scratch(kernels::linear_scratch_bytes(l.packed, kRowBlock));

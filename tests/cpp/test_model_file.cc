@@ -241,17 +241,20 @@ TEST(ModelFile, NormsMustBeFp32AndUnpacked) {
                  DVO_ERROR_INVALID_MODEL, "'enc_norm.bias' is packed");
 }
 
-TEST(ModelFile, PackedForAnotherFamilyIsRefusedWithTheFix) {
-  const std::vector<uint8_t> f = edited([](dvo::fb::ModelT* m) {
-    tensor_named(m, "enc_blocks.0.mlp.fc1.weight")->packing = dvo::fb::Packing::ArmDotprod;
-  });
+TEST(ModelFile, PackedLayerNotOfItsFamilysLengthIsRefused) {
+  // A layer packed for another family is unpacked and repacked at open, but only when its bytes
+  // are that family's layout: arm_dotprod lays the 6 outputs of fc2 in one 16-column panel.
+  const std::vector<uint8_t> f =
+      edited([](dvo::fb::ModelT* m) { tensor_named(m, "pose_head.fc2.weight")->packing = dvo::fb::Packing::ArmDotprod; });
   AlignedBytes b = aligned_copy(f.data(), f.size());
-  dvo_model_options o = dvo_model_default_options();
-  o.kernels = DVO_KERNELS_REFERENCE;
-  dvo_model* m = nullptr;
-  EXPECT_EQ(dvo_model_open_memory_ex(b.get(), b.size, &o, &m), DVO_ERROR_UNSUPPORTED);
-  EXPECT_NE(std::strstr(dvo_last_error(), "packed for arm_dotprod"), nullptr) << dvo_last_error();
-  EXPECT_NE(std::strstr(dvo_last_error(), "--pack"), nullptr) << dvo_last_error();
+  for (dvo_kernels k : {DVO_KERNELS_REFERENCE, DVO_KERNELS_AUTO}) {
+    dvo_model_options o = dvo_model_default_options();
+    o.kernels = k;
+    dvo_model* m = nullptr;
+    EXPECT_EQ(dvo_model_open_memory_ex(b.get(), b.size, &o, &m), DVO_ERROR_INVALID_MODEL);
+    EXPECT_NE(std::strstr(dvo_last_error(), "'pose_head.fc2.weight' is packed for arm_dotprod in"), nullptr)
+        << dvo_last_error();
+  }
 }
 
 TEST(ModelFile, PackedTensorShorterThanItsElementsIsRefused) {

@@ -75,10 +75,13 @@ PACK_SHAPES = [(1, 1), (7, 13), (33, 70), (65, 129), (64, 128)]
 
 
 def _random_weights(dtype: str, n: int, k: int, seed: int):
-    """Random weights as the converter produces them: (int8 q, f32 scales) or (float16, None)."""
+    """Random weights as the converter produces them: (int8 q, f32 scales), (float16, None) or
+    (float32, None)."""
     import dvo_quant
     rng = np.random.default_rng(seed)
-    w = rng.standard_normal((n, k)).astype(np.float32) / np.float32(math.sqrt(k))
+    w = rng.standard_normal((n, k)).astype(np.float32) / np.float32(math.sqrt(max(k, 1)))
+    if dtype == "F32":
+        return w, None
     if dtype == "I8":
         return dvo_quant.quantize_weight_rows(w)
     h = w.astype(np.float16)
@@ -89,6 +92,24 @@ def _random_weights(dtype: str, n: int, k: int, seed: int):
     return h, None
 
 
+def _a64(x: int) -> int:
+    return (x + 63) // 64 * 64
+
+
+def _formula_kmajor(w: np.ndarray, nr: int) -> bytes:
+    """fp32 / fp16 panels of nr output columns, k-major: element (p, i, c) = W[p * nr + c][i]."""
+    n, k = w.shape
+    panels = (n + nr - 1) // nr
+    out = np.zeros(_a64(panels * k * nr * w.itemsize) // w.itemsize, dtype=w.dtype.newbyteorder("<"))
+    j, i = np.meshgrid(np.arange(n), np.arange(k), indexing="ij")
+    out[((j // nr) * k + i) * nr + j % nr] = w
+    return out.tobytes()
+
+
+# fp32 panel widths (kernels/x86/avx2_f32.cc, vnni_f32.cc, kernels/arm/neon_f32.cc).
+F32_PANEL = {"x86_avx2": 16, "x86_vnni": 32, "arm_neon": 16, "arm_dotprod": 16}
+
+
 def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]) -> bytes:
     """The packed bytes built one element at a time from the index expressions the kernels read
     (kernels/x86/avx2_s8.cc, vnni_s8.cc, avx2_f16.cc; kernels/arm/neon_s8.cc, dotprod_s8.cc,
@@ -97,6 +118,8 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
     def a64(x):
         return (x + 63) // 64 * 64
     n, k = w.shape
+    if dtype == "F32":
+        return _formula_kmajor(w, F32_PANEL[family])
     if dtype == "F16":
         p = (n + 15) // 16
         body = a64(p * k * 16 * 2)
@@ -151,7 +174,7 @@ def test_packing_library_knows_the_schema_families():
 
 
 @pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
-@pytest.mark.parametrize("dtype", ["I8", "F16"])
+@pytest.mark.parametrize("dtype", ["I8", "F16", "F32"])
 @pytest.mark.parametrize("family", SIMD_FAMILIES)
 def test_packing_equals_the_layouts_index_formulas(family, dtype, shape):
     n, k = shape
@@ -159,6 +182,54 @@ def test_packing_equals_the_layouts_index_formulas(family, dtype, shape):
     py = dvo_packing.pack(family, w, scales).tobytes()
     assert py == _formula_pack(family, dtype, w, scales)
     back, s = dvo_packing.unpack(family, dtype, np.frombuffer(py, np.uint8), n, k)
+    assert np.array_equal(back.view(np.uint8), np.ascontiguousarray(w).view(np.uint8))
+    if dtype == "I8":
+        assert np.array_equal(s, scales)
+
+
+# A convolution's OHWI weights are packed as the matrix [out_c][kernel * kernel * in_c_pad], the
+# input channels of every tap zero-padded to the kernel's channel group (int8 on x86: one 4-byte
+# vpmaddubsw group), in the layout its kernel reads (kernels/x86/avx2_conv.cc, vnni_conv.cc,
+# kernels/arm/neon_conv.cc): (formula, channel group), None where the family reads the reference.
+CONV_LAYOUTS = {
+    ("x86_avx2", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("x86_avx2", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("x86_avx2", "I8"): (lambda w, s: _formula_pack("x86_avx2", "I8", w, s), 4),
+    ("x86_vnni", "F32"): (lambda w, s: _formula_kmajor(w, 32), 1),
+    ("x86_vnni", "F16"): (lambda w, s: _formula_kmajor(w, 32), 1),
+    ("x86_vnni", "I8"): (lambda w, s: _formula_pack("x86_avx2", "I8", w, s), 4),
+    ("arm_neon", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_neon", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_neon", "I8"): None,
+    ("arm_dotprod", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_dotprod", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_dotprod", "I8"): None,
+}
+CONV_SHAPES = [(1, 3, 1), (5, 3, 7), (17, 3, 13), (33, 2, 6), (40, 3, 64)]   # (out_c, kernel, in_c)
+
+
+@pytest.mark.parametrize("shape", CONV_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}x{s[1]}x{s[2]}")
+@pytest.mark.parametrize("dtype", ["I8", "F16", "F32"])
+@pytest.mark.parametrize("family", SIMD_FAMILIES)
+def test_conv_packing_equals_the_layouts_index_formulas(family, dtype, shape):
+    out_c, kernel, in_c = shape
+    w, scales = _random_weights(dtype, out_c, kernel * kernel * in_c, seed=11 * out_c + in_c)
+    w = w.reshape(out_c, kernel, kernel, in_c)
+    name = "depth_head.scratch.refinenet1.resConfUnit1.conv1.weight"
+    assert dvo_packing.layer_kind(name, w.shape) == "conv"
+    layout = CONV_LAYOUTS[(family, dtype)]
+    if layout is None:   # kept in the reference layout: a file stores such a convolution plain
+        assert dvo_packing.conv_packed_bytes(family, dtype, out_c, kernel, in_c) == 0
+        assert dvo_packing.pack_tensor(family, name, w, scales) is None
+        return
+    formula, group = layout
+    pad = (in_c + group - 1) // group * group
+    padded = np.zeros((out_c, kernel, kernel, pad), dtype=w.dtype)
+    padded[..., :in_c] = w
+    packed = dvo_packing.pack_tensor(family, name, w, scales)
+    assert packed.tobytes() == formula(padded.reshape(out_c, -1), scales)
+    assert dvo_packing.tensor_packed_bytes(family, dtype, name, w.shape) == packed.size
+    back, s = dvo_packing.unpack_tensor(family, dtype, name, w.shape, packed)
     assert np.array_equal(back.view(np.uint8), np.ascontiguousarray(w).view(np.uint8))
     if dtype == "I8":
         assert np.array_equal(s, scales)
@@ -437,31 +508,79 @@ def _runtime_family(model) -> str:
     return fam
 
 
-def test_prepacked_model_equals_packed_at_load(model):
-    """--pack FAMILY stores the int8/fp16 Linear weights in the runtime's layout: the runtime uses
-    them in place (fewer layers packed at open) and computes the same bits."""
+@pytest.mark.parametrize("precision", ["fp32", "fp16", "int8"])
+def test_prepacked_model_repacks_nothing_and_equals_packed_at_load(model, precision):
+    """--pack FAMILY stores every layer weight in the runtime's layout: the runtime uses them all
+    in place (nothing packed at open) and computes the same bits as from the plain file."""
     from dvo_convert import convert
-    auto = model["runs"][("int8", "auto")]
+    auto = model["runs"][(precision, "auto")]
     fam = _runtime_family(model)
-    path = os.path.join(model["folder"], f"int8-{fam}.dvo")
-    convert(model["checkpoint"], path, **dict(model["case"].int8_options or {"precision": "int8"}, pack=fam))
+    chosen = {"fp16": model["case"].fp16_options, "int8": model["case"].int8_options}.get(precision)
+    path = os.path.join(model["folder"], f"{precision}-{fam}.dvo")
+    convert(model["checkpoint"], path, **dict(chosen or {"precision": precision}, pack=fam))
+    assert auto["info"]["packed_at_load"] > 0
     run = run_stream(model["lib"], path, fam, model["frames"], model["symmetric"])
-    assert run["info"]["packed_at_load"] < auto["info"]["packed_at_load"]
+    assert run["info"]["packed_at_load"] == 0
     for a, b in zip(run["results"], auto["results"]):
         np.testing.assert_array_equal(a.depth, b.depth)
         np.testing.assert_array_equal(a.pose6, b.pose6)
 
 
-def test_model_packed_for_another_family_is_refused(model):
-    """The runtime does not repack a pre-packed tensor: it refuses the file, naming the --pack to use."""
+# int8 with the DPT head's convolutions int8 too: arm families keep those in the reference layout.
+INT8_ALL = {"precision": "int8", "stage_precision": "dpt=int8", "int8_convs": "int8"}
+
+
+def test_model_packed_for_another_family_is_repacked_at_load(model):
+    """A file packed for any other family opens everywhere: its layers are unpacked and packed for
+    the family that runs, and give the bits of the plain file."""
     from dvo_convert import convert
     fam = _runtime_family(model)
-    other = next(f for f in SIMD_FAMILIES if f != fam)   # the converter packs for any family
-    wrong = os.path.join(model["folder"], f"int8-{other}.dvo")
-    convert(model["checkpoint"], wrong, precision="int8", pack=other)
+    plain = os.path.join(model["folder"], "int8-all.dvo")
+    convert(model["checkpoint"], plain, **INT8_ALL)
+    want = {f: run_stream(model["lib"], plain, f, model["frames"][:3], model["symmetric"]) for f in (fam, "reference")}
+    for other in (f for f in SIMD_FAMILIES if f != fam):
+        path = os.path.join(model["folder"], f"int8-all-{other}.dvo")
+        convert(model["checkpoint"], path, **dict(INT8_ALL, pack=other))
+        table = dvo_format.read_dvo(path).meta["table"]
+        convs = [t for t in table if t["dtype"] == "I8" and dvo_packing.layer_kind(t["name"], t["shape"]) == "conv"]
+        assert convs and all(t["packing"] == ("reference" if other.startswith("arm") else other) for t in convs)
+        # dvo_convert --inspect marks exactly the layers the runtime repacks here.
+        assert f"by default: {want[fam]['info']['packed_at_load']} of " in dvo_format.describe(plain, tensors=False)
+        for f in (fam, "reference"):
+            run = run_stream(model["lib"], path, f, model["frames"][:3], model["symmetric"])
+            if f == fam:
+                assert f"by default: {run['info']['packed_at_load']} of " in dvo_format.describe(path, tensors=False)
+            packed_here = want[f]["info"]["packed_at_load"]
+            assert run["info"]["packed_at_load"] == (packed_here if f == fam else
+                                                      sum(t["packing"] != "reference" for t in table)), (other, f)
+            for a, b in zip(run["results"], want[f]["results"]):
+                np.testing.assert_array_equal(a.depth, b.depth)
+                np.testing.assert_array_equal(a.pose6, b.pose6)
+
+
+def test_packed_scales_that_differ_from_the_quantisation_table_are_refused(model):
+    """The kernels of a pre-packed int8 layer read the scales stored beside its weights: the
+    runtime checks them against the file's (verified) quantisation table."""
+    from dvo_convert import convert
+    fam = _runtime_family(model)
+    path = os.path.join(model["folder"], f"int8-{fam}-bad-scale.dvo")
+    convert(model["checkpoint"], path, precision="int8", pack=fam)
+    f = dvo_format.read_dvo(path)
+    t = f.entry("enc_blocks.0.mlp.fc1.weight")
+    # The scales are the layout's last side table: the packed bytes end with them and their padding.
+    packed = bytearray(f.tensors[t["name"]].tobytes())
+    n = t["shape"][0]
+    start = len(packed) - _a64(((n + 15) // 16) * 16 * 4)
+    assert np.array_equal(np.frombuffer(bytes(packed[start:start + 4 * n]), "<f4"), t["quant"]["scale"])
+    packed[start:start + 4] = np.float32(t["quant"]["scale"][0] * 2).tobytes()
+    raw = bytearray(open(path, "rb").read())
+    at = f.preamble["data_offset"] + t["data_offset"]
+    raw[at:at + len(packed)] = packed
+    with open(path, "wb") as out:
+        out.write(raw)
     with pytest.raises(dvo_ctypes.DvoError) as e:
-        dvo_ctypes.Model(model["lib"], wrong, fam)
-    assert e.value.status == 4 and f"--pack {fam}" in str(e.value), str(e.value)
+        dvo_ctypes.Model(model["lib"], path, fam)
+    assert e.value.status == 3 and "packed scales differ" in str(e.value), str(e.value)   # DVO_ERROR_INVALID_MODEL
 
 
 # ---- c. the calibration CLI and static activations ---------------------------------------------

@@ -163,6 +163,22 @@ void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* sc
 // (zero copy).
 void view_reference_conv(WeightType t, const void* weights_ohwi, const float* scales, const float* bias, int out_c,
                          int kernel, int in_c, PackedConv* result);
+// True when a runtime of family f runs t convolutions from the reference layout (no kernels of its
+// own for t): such a layer is viewed in place with view_reference_conv, never copied.
+bool conv_reads_reference_layout(Family f, WeightType t);
+// Points `result` at bytes laid out by file_pack_conv for (f, t) without copying; false when f
+// has no kernels of its own for t here.
+bool view_packed_conv(Family f, WeightType t, const void* packed, const float* bias, int out_c, int kernel, int in_c,
+                      PackedConv* result);
+// Convolutions pre-packed in a model file, as file_pack_linear: f's own layout over the OHWI
+// weights, input channels padded to its group. 0 bytes when f keeps t convolutions in the
+// reference layout (the file then stores them plain).
+std::size_t file_conv_bytes(Family f, WeightType t, int out_c, int kernel, int in_c);
+void file_pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* scales, int out_c, int kernel,
+                    int in_c, void* out);
+// The inverse of file_pack_conv: OHWI weights and, for kS8 and non-null `scales`, the scales.
+void unpack_conv(Family f, WeightType t, const void* packed, int out_c, int kernel, int in_c, void* weights_ohwi,
+                 float* scales);
 
 // The input of a kS8 convolution, quantised per tensor with the int8 Linear's rule
 // (quantize_row_s8 over the whole map): dynamic, scale = amax / 127 and q = clamp(nearbyint(x * inv),
