@@ -53,8 +53,41 @@ ResidentMemory read_resident_memory() {
   return m;
 }
 
+namespace {
+
+// The stack pointer of thread `tid` while it waits in a system call (/proc/self/task/TID/syscall:
+// "nr arg0..arg5 sp pc"), or 0 while it runs. Idle pool workers wait in futex or sched_yield.
+uintptr_t waiting_stack_pointer(int tid) {
+  std::ifstream f("/proc/self/task/" + std::to_string(tid) + "/syscall");
+  std::vector<std::string> fields;
+  for (std::string w; f >> w;) fields.push_back(w);
+  if (fields.size() < 9) return 0;
+  return uintptr_t(std::strtoull(fields[7].c_str(), nullptr, 16));
+}
+
+// The other threads' stack pointers; a thread seen running is asked again for up to ~50 ms.
+std::vector<uintptr_t> other_threads_stack_pointers(int* not_located) {
+  std::vector<uintptr_t> sps;
+  *not_located = 0;
+  const int self = current_tid();
+  for (int tid : thread_ids()) {
+    if (tid == self) continue;
+    uintptr_t sp = 0;
+    for (int tries = 0; tries < 50 && sp == 0; ++tries) {
+      sp = waiting_stack_pointer(tid);
+      if (sp == 0) usleep(1000);
+    }
+    if (sp) sps.push_back(sp);
+    else ++*not_located;
+  }
+  return sps;
+}
+
+}  // namespace
+
 MemoryAccount read_memory_account(const std::string& model_path) {
   MemoryAccount a;
+  const std::vector<uintptr_t> stack_pointers = other_threads_stack_pointers(&a.threads_not_located);
   char real[PATH_MAX];
   const std::string model = realpath(model_path.c_str(), real) ? real : model_path;
   std::ifstream f("/proc/self/smaps");
@@ -70,7 +103,13 @@ MemoryAccount read_memory_account(const std::string& model_path) {
       std::string range, perms, offset, dev, inode, path;
       fields >> range >> perms >> offset >> dev >> inode;
       std::getline(fields >> std::ws, path);
+      const uintptr_t lo = uintptr_t(std::strtoull(range.c_str(), nullptr, 16));
+      const uintptr_t hi = uintptr_t(std::strtoull(range.c_str() + range.find('-') + 1, nullptr, 16));
+      const int stacks_here = int(std::count_if(stack_pointers.begin(), stack_pointers.end(),
+                                                [&](uintptr_t sp) { return sp >= lo && sp < hi; }));
+      a.thread_stacks += path.empty() ? stacks_here : 0;
       if (path == model) into = &a.model_file_kib;
+      else if (path.empty() && stacks_here > 0) into = &a.thread_stacks_kib;
       else if (path == "[stack]") into = &a.main_stack_kib;
       else if (path.empty() || path == "[heap]" || path[0] == '[') into = &a.anonymous_kib;
       else into = &a.other_files_kib;

@@ -24,11 +24,14 @@ struct ResidentMemory {
   long vm_rss_kib = 0, vm_hwm_kib = 0;
 };
 ResidentMemory read_resident_memory();
-// Where the resident pages are now (/proc/self/smaps, KiB): the model file's mapping, anonymous
-// memory (the heap and anonymous mappings: packed weights, the arena, thread stacks, the rest of
-// the process), [stack], and other files (libraries, and any other mapped file). All 0 without /proc.
+// Where the resident pages are now (/proc/self/smaps, KiB): the model file's mapping, the other
+// threads' stacks (the mappings holding their stack pointers), other anonymous memory (the heap
+// and anonymous mappings: packed weights, the arena, the rest of the process), [stack], and other
+// files (libraries, and any other mapped file). All 0 without /proc.
 struct MemoryAccount {
-  long model_file_kib = 0, anonymous_kib = 0, main_stack_kib = 0, other_files_kib = 0;
+  long model_file_kib = 0, thread_stacks_kib = 0, anonymous_kib = 0, main_stack_kib = 0, other_files_kib = 0;
+  int thread_stacks = 0;        // threads whose stack was found
+  int threads_not_located = 0;  // threads running when asked (their stacks count as anonymous)
 };
 MemoryAccount read_memory_account(const std::string& model_path);
 std::string cpu_model_name();   // /proc/cpuinfo "model name", or "unknown"

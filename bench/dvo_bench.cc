@@ -436,9 +436,13 @@ void memory_json(Json& j, const Setup& s, const std::string& model_path) {
   j.integer("vm_rss_after_load_kib", s.mem_after_load.vm_rss_kib);
   // The runtime's own footprint: the peak less what the process held before the model opened.
   j.integer("footprint_kib", now.vm_hwm_kib - s.mem_before_load.vm_rss_kib);
+  // The open's transient peak: VmHWM right after the open, less the same baseline.
+  j.integer("open_peak_kib", s.mem_after_load.vm_hwm_kib - s.mem_before_load.vm_rss_kib);
   const MemoryAccount acc = read_memory_account(model_path);
   j.begin_object("resident_kib", Json::Layout::OneLine).integer("model_file", acc.model_file_kib).integer("anonymous", acc.anonymous_kib);
-  j.integer("main_stack", acc.main_stack_kib).integer("other_files", acc.other_files_kib).end_object();
+  j.integer("thread_stacks", acc.thread_stacks_kib).integer("main_stack", acc.main_stack_kib);
+  j.integer("other_files", acc.other_files_kib).end_object();
+  j.integer("thread_stacks_found", acc.thread_stacks).integer("threads_not_located", acc.threads_not_located);
   j.integer("vm_rss_after_create_kib", s.mem_after_create.vm_rss_kib);
   j.end_object();
 }
@@ -529,13 +533,18 @@ void print_table(const Setup& s, const Samples& smp, const Args& a) {
               s.load_ms, s.create_ms, mib(m.weight_bytes).c_str(), mib(s.arena.arena_bytes).c_str(),
               mib(s.arena.lower_bound_bytes).c_str(), mib(s.arena.persistent_bytes).c_str(), s.arena.num_buffers,
               mem.vm_rss_kib / 1024.0, mem.vm_hwm_kib / 1024.0);
-  std::printf("  footprint %.1f MiB (VmHWM less the %.1f MiB resident before the model opened)\n",
-              (mem.vm_hwm_kib - s.mem_before_load.vm_rss_kib) / 1024.0, s.mem_before_load.vm_rss_kib / 1024.0);
+  std::printf("  footprint %.1f MiB (VmHWM less the %.1f MiB resident before the model opened); the open's own "
+              "peak %.1f MiB\n",
+              (mem.vm_hwm_kib - s.mem_before_load.vm_rss_kib) / 1024.0, s.mem_before_load.vm_rss_kib / 1024.0,
+              (s.mem_after_load.vm_hwm_kib - s.mem_before_load.vm_rss_kib) / 1024.0);
   const MemoryAccount acc = read_memory_account(a.model);
   std::printf("  resident now: model file %.1f MiB, anonymous %.1f MiB (packed weights %s and arena %s of it), "
-              "main stack %.1f MiB, other files %.1f MiB\n",
+              "thread stacks %.2f MiB (%d threads%s), main stack %.2f MiB, other files %.1f MiB\n",
               acc.model_file_kib / 1024.0, acc.anonymous_kib / 1024.0, mib(m.packed_bytes).c_str(),
-              mib(s.arena.arena_bytes).c_str(), acc.main_stack_kib / 1024.0, acc.other_files_kib / 1024.0);
+              mib(s.arena.arena_bytes).c_str(), acc.thread_stacks_kib / 1024.0, acc.thread_stacks,
+              acc.threads_not_located ? (", " + std::to_string(acc.threads_not_located) + " running, not located").c_str()
+                                      : "",
+              acc.main_stack_kib / 1024.0, acc.other_files_kib / 1024.0);
   std::printf("  %d timed %s after %d warm-up; encoder runs %llu, frames pushed %llu\n\n", int(smp.total.size()),
               pair ? "pairs" : "frames", a.warmup, (unsigned long long)smp.encoder_runs,
               (unsigned long long)smp.pushes);

@@ -6,6 +6,7 @@
                 [--int8-convs fp16|fp32] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod]
                 [--calibrate FRAMES_DIR [--calib-frames N] [--calib-percentile P] [--activations static|dynamic]
                  [--report REPORT.json]]
+    dvo_convert MODEL.dvo -o OUT.dvo --pack FAMILY     (the same model, every layer weight repacked)
     dvo_convert --inspect FILE.dvo
 
 Precisions (docs/QUANTIZATION.md): fp32 writes format 1.0 files, byte for byte as before. fp16
@@ -39,6 +40,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import sys
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
@@ -820,8 +822,53 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dpt-hooks", help="four DPT hook indices a,b,c,d into [enc blocks, dec blocks]")
     p.add_argument("--name", help="model name stored in the file (default: the config's)")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
-    p.add_argument("--inspect", metavar="FILE.dvo", help="print a .dvo file's preamble, hparams and tensor table")
+    p.add_argument("--inspect", metavar="FILE.dvo", help="print a .dvo file's preamble, hparams and tensor table, "
+                                                         "and which layers this machine repacks at open")
     return p
+
+
+def repack(in_path: str, out_path: str, pack: str = "reference", quiet: bool = True, log=None) -> Dict[str, int]:
+    """Writes the .dvo IN_PATH again with every layer weight in `pack`'s layout ("reference": all
+    plain): the same tensors, dtypes, quantisation tables, hyper-parameters and strings, so a model
+    whose checkpoint is not at hand can be pre-packed for the robot's kernel family (or unpacked).
+    Packing and unpacking move bytes only: the runtime computes the same bits from either file."""
+    if pack not in dvo_packing.FAMILIES:
+        raise ConvertError(f"--pack {pack}: expected one of {', '.join(dvo_packing.FAMILIES)}")
+    d = dvo_format.read_dvo(in_path)
+    tensors: List[Any] = []
+    for t in d.meta["table"]:
+        name, a, q = t["name"], d.tensors[t["name"]], t["quant"]
+        if t["packing"] != "reference":
+            a, _ = dvo_packing.unpack_tensor(t["packing"], t["dtype"], name, t["shape"], a)
+        if q is not None and q["axis"] != 0 and dvo_packing.layer_kind(name, t["shape"]):
+            raise ConvertError(f"{in_path}: tensor {name!r} is quantised along axis {q['axis']}; layer weights are "
+                               f"per output channel (axis 0)")
+        extra = {} if q is None else {"scale": q["scale"], "axis": q["axis"], "input_scale": q["input_scale"]}
+        packed = None
+        if pack != "reference" and dvo_packing.layer_kind(name, t["shape"]) is not None:
+            packed = dvo_packing.pack_tensor(pack, name, a, extra.get("scale"))
+        if packed is not None:
+            tensors.append(dvo_format.TensorData(name, packed, shape=tuple(t["shape"]), dtype=t["dtype"],
+                                                 packing=pack, **extra))
+        else:
+            tensors.append(dvo_format.TensorData(name, np.array(a), **extra))
+    desc = re.sub(r", packed for [a-z0-9_]+", "", d.meta["description"])
+    if pack != "reference":
+        desc = (desc.replace("; stored layouts", f", packed for {pack}; stored layouts", 1)
+                if "; stored layouts" in desc else f"{desc}, packed for {pack}")
+    info = dvo_format.write_dvo(out_path, d.config_dict(), tensors, name=d.meta["name"], variant=d.meta["variant"],
+                                producer=d.meta["producer"], description=desc)
+    if not quiet:
+        print(f"dvo_convert: wrote {out_path}: {info['tensors']} tensors, {info['file_size']} bytes; "
+              + (f"every layer weight packed for {pack}" if pack != "reference" else "every tensor plain")
+              + f" (from {os.path.basename(in_path)})", file=log or sys.stdout)
+    return info
+
+
+# The options that shape a conversion from a checkpoint; a .dvo input takes only --pack.
+_CHECKPOINT_ONLY = ("precision", "stage_precision", "layer_precision", "int8_convs", "calibrate", "calib_frames",
+                    "calib_percentile", "activations", "report", "auto_precision", "budget", "height", "width",
+                    "variant", "dpt_hooks", "name")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -836,6 +883,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             raise ConvertError("no checkpoint given (usage: dvo_convert CHECKPOINT -o OUT.dvo)")
         if not args.output:
             raise ConvertError("no output file given (-o OUT.dvo)")
+        if args.checkpoint.endswith(".dvo"):
+            defaults = _parser().parse_args([args.checkpoint])
+            given = [k for k in _CHECKPOINT_ONLY if getattr(args, k) != getattr(defaults, k)]
+            if given:
+                raise ConvertError(f"a .dvo input is only repacked (--pack); --{given[0].replace('_', '-')} needs "
+                                   f"the checkpoint")
+            repack(args.checkpoint, args.output, args.pack, quiet=args.quiet)
+            return 0
         convert(args.checkpoint, args.output, precision=args.precision, height=args.height, width=args.width,
                 variant=args.variant, dpt_hooks=args.dpt_hooks, name=args.name, quiet=args.quiet,
                 stage_precision=args.stage_precision, layer_precision=args.layer_precision,

@@ -100,6 +100,15 @@ static int fail(const char* what, dvo_status s) {
 }
 
 #ifdef __linux__
+/* The image's extent, from the symbols the GNU linker defines for every executable: code up to
+ * etext, then read-only data and data up to edata (the embedded model and frames among them),
+ * then bss up to end (the static arena among it). */
+extern const char __executable_start[], etext[], edata[], end[];
+
+static unsigned long kib_between(const char* lo, const char* hi) {
+  return (unsigned long)(((size_t)(hi - lo) + 1023u) / 1024u);
+}
+
 /* The process's peak resident memory in KiB (VmHWM of /proc/self/status), -1 when unknown: on a
  * board without a kernel the same figure is the linker map's sections plus the heap's peak. */
 static long peak_resident_kib(void) {
@@ -201,6 +210,13 @@ int main(void) {
          "arena %lu KiB\n",
          peak_resident_kib(), (unsigned long)(DVO_EMBED_SIZE(dvo_fw_model) / 1024),
          (unsigned long)(info.packed_bytes / 1024), (unsigned long)(sizeof(g_arena) / 1024));
+  printf("firmware_demo: image %lu KiB: code %lu KiB, read-only data and data %lu KiB (model %lu KiB, frames and "
+         "expected outputs %lu KiB), bss %lu KiB (arena %lu KiB)\n",
+         kib_between(__executable_start, end), kib_between(__executable_start, etext), kib_between(etext, edata),
+         (unsigned long)(DVO_EMBED_SIZE(dvo_fw_model) / 1024),
+         (unsigned long)((DVO_EMBED_SIZE(dvo_fw_frame0) + DVO_EMBED_SIZE(dvo_fw_frame1) +
+                          DVO_EMBED_SIZE(dvo_fw_frame2) + DVO_EMBED_SIZE(dvo_fw_expected)) / 1024),
+         kib_between(edata, end), (unsigned long)(sizeof(g_arena) / 1024));
 #endif
 
   if (matched != PASSES * NUM_FRAMES) {

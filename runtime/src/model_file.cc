@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -60,25 +61,53 @@ bool fits(uint64_t offset, uint64_t size, uint64_t limit) {
 // 2^-48. The scan costs one pass over the weights at open (memory bandwidth).
 constexpr float kMaxWeightMagnitude = 65504.0f;
 
+// The file's floats are little-endian, as are the hosts the runtime builds for (x86-64, aarch64):
+// a weight's bits are read with a plain load.
+static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "model files are little-endian");
+
+// The largest magnitude (bits & magnitude_mask) of block[0, kBlock): a fixed-length max
+// reduction, which the compiler vectorises at -O2, so the scan runs at memory speed.
+constexpr std::size_t kScanBlock = 256;
+
+template <typename Bits>
+Bits block_max_magnitude(const uint8_t* block, Bits magnitude_mask) {
+  Bits m = 0;
+  for (std::size_t i = 0; i < kScanBlock; ++i) {
+    Bits v;
+    std::memcpy(&v, block + i * sizeof(Bits), sizeof(Bits));
+    m = std::max(m, Bits(v & magnitude_mask));
+  }
+  return m;
+}
+
+template <typename Bits>
+int64_t first_bad(const uint8_t* data, uint64_t count, Bits magnitude_mask, Bits limit) {
+  auto bad = [&](uint64_t i) {
+    Bits v;
+    std::memcpy(&v, data + i * sizeof(Bits), sizeof(Bits));
+    return Bits(v & magnitude_mask) > limit;
+  };
+  uint64_t start = 0;
+  for (; start + kScanBlock <= count; start += kScanBlock) {
+    if (block_max_magnitude<Bits>(data + start * sizeof(Bits), magnitude_mask) <= limit) continue;
+    for (uint64_t i = start;; ++i)
+      if (bad(i)) return int64_t(i);
+  }
+  for (uint64_t i = start; i < count; ++i)
+    if (bad(i)) return int64_t(i);
+  return -1;
+}
+
 // Index of the first value of `count` IEEE floats of `bytes` each (4: fp32, 2: fp16) that is NaN,
-// infinite or beyond kMaxWeightMagnitude, or -1.
+// infinite or beyond kMaxWeightMagnitude, or -1. |v| as bits: NaN and Inf have the largest
+// exponent, so one compare of the magnitude bits covers all three.
 int64_t first_bad_weight(const uint8_t* data, uint64_t count, std::size_t bytes) {
   if (bytes == 4) {
     uint32_t limit;
     std::memcpy(&limit, &kMaxWeightMagnitude, 4);
-    for (uint64_t i = 0; i < count; ++i) {
-      uint32_t v;
-      std::memcpy(&v, data + 4 * i, 4);
-      // |v| as bits: NaN and Inf have the largest exponent, so one compare covers all three.
-      if ((v & 0x7FFFFFFFu) > limit) return static_cast<int64_t>(i);
-    }
-  } else {
-    for (uint64_t i = 0; i < count; ++i) {
-      const uint16_t v = static_cast<uint16_t>(data[2 * i] | (data[2 * i + 1] << 8));
-      if ((v & 0x7C00u) == 0x7C00u) return static_cast<int64_t>(i);  // fp16 Inf / NaN
-    }
+    return first_bad<uint32_t>(data, count, 0x7FFFFFFFu, limit);
   }
-  return -1;
+  return first_bad<uint16_t>(data, count, 0x7FFFu, 0x7BFFu);  // 0x7C00 and above: fp16 Inf / NaN
 }
 
 bool is_float(fb::DType t) { return t == fb::DType::F32 || t == fb::DType::F16; }
@@ -328,10 +357,10 @@ dvo_status ModelFile::read_tensor(const fb::Tensor* t, TensorRecord* out) const 
   r.bytes = static_cast<std::size_t>(t->data_size());
   if (t->quant()) DVO_RETURN_IF_ERROR(check_quantization(t, r.shape));
   if (is_float(t->dtype())) {
-    // Packed float data holds values only (weights and zero padding): scan all of them, then let
-    // the pages go (the binder reads them again where it packs or uses the tensor).
+    // Packed float data holds values only (weights and zero padding): scan all of them. The pages
+    // stay: a tensor used in place is read by every frame, and the binder releases those of a
+    // layer it repacks once the packed copy exists.
     const int64_t bad = first_bad_weight(r.data, packed ? t->data_size() / esize : elements, esize);
-    release_pages(r.data, r.bytes);
     if (bad >= 0) {
       if (esize == 2)
         return fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' holds a NaN or infinity at element %lld: the file is corrupt",

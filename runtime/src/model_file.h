@@ -57,6 +57,8 @@ class ModelFile {
   // or to repack, need not stay resident. A later read faults them back from the page cache with
   // the same contents. Nothing for a model in the caller's memory, whose pages are not ours.
   void release_pages(const void* data, std::size_t bytes) const;
+  // True when the model is the mapped file (open_file), false for the caller's memory.
+  bool mapped() const { return mapping_ != nullptr; }
 
  private:
   dvo_status parse();

@@ -26,9 +26,13 @@ std::string shape_string(const int64_t* begin, const int64_t* end) {
 class Binder {
  public:
   Binder(const ModelFile& file, const HParams& hp, Family family, PackedStorage* storage)
-      : file_(file), hp_(hp), family_(family), storage_(storage), used_(file.tensors().size(), false) {}
+      : file_(file), hp_(hp), family_(family), storage_(storage), used_(file.tensors().size(), false),
+        copy_small_tensors_(repacks_every_layer(file, family)) {}
 
-  // An fp32 tensor used as it is in the file (norms, biases, positional tables).
+  // An fp32 tensor read as it is stored (norms, biases, positional tables, transposed
+  // convolutions): in place, or a heap copy when the open repacks every layer of a mapped file
+  // (then no frame touches the mapping: the page cache maps a file in folios of up to 2 MiB, so
+  // reading a bias in place would keep the neighbouring weights' pages resident too).
   const float* f32(const std::string& name, std::initializer_list<int64_t> shape) {
     const TensorRecord* t = lookup(name, shape);
     if (!t) return nullptr;
@@ -40,7 +44,12 @@ class Binder {
       fail_once(fail(DVO_ERROR_INVALID_MODEL, "tensor '%s' is packed, but only layer weights can be", name.c_str()));
       return nullptr;
     }
-    return reinterpret_cast<const float*>(t->data);
+    if (!copy_small_tensors_) return reinterpret_cast<const float*>(t->data);
+    void* copy = allocate(name, t->bytes);
+    if (!copy) return nullptr;
+    std::memcpy(copy, t->data, t->bytes);
+    file_.release_pages(t->data, t->bytes);
+    return static_cast<const float*>(copy);
   }
 
   LinearW linear(const std::string& prefix, int out, int in, bool bias = true) {
@@ -92,12 +101,12 @@ class Binder {
         plain = unpacked.data();
       }
       if (kernels::conv_reads_reference_layout(family_, type)) {
-        void* dst = allocate(prefix, unpacked.size());
+        void* dst = allocate(prefix + ".weight", unpacked.size());
         if (!dst) return c;
         std::memcpy(dst, plain, unpacked.size());
         kernels::view_reference_conv(type, dst, scales, b, out_c, kernel, in_c, &c.packed);
       } else {
-        void* dst = allocate(prefix, kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
+        void* dst = allocate(prefix + ".weight", kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
         if (!dst) return c;
         kernels::pack_conv(family_, type, plain, scales, b, out_c, kernel, in_c, dst, &c.packed);
       }
@@ -137,6 +146,14 @@ class Binder {
  private:
   void fail_once(dvo_status s) {
     if (status_ == DVO_OK) status_ = s;
+  }
+
+  // A mapped file with no tensor pre-packed for `family` (a SIMD one): every layer is packed at open.
+  static bool repacks_every_layer(const ModelFile& file, Family family) {
+    if (!file.mapped() || family == Family::kReference) return false;
+    for (const fb::Tensor* t : *file.root()->tensors())
+      if (t->packing() != fb::Packing::Reference && family_of(t->packing()) == family) return false;
+    return true;
   }
 
   const fb::Tensor* meta(const TensorRecord* t) const {
@@ -272,7 +289,7 @@ class Binder {
         kernels::unpack_linear(file_family, type, t->data, out, in, unpacked.data(), nullptr);
         plain = unpacked.data();
       }
-      void* dst = allocate(prefix, kernels::packed_linear_bytes(family_, type, out, in));
+      void* dst = allocate(prefix + ".weight", kernels::packed_linear_bytes(family_, type, out, in));
       if (!dst) return l;
       kernels::pack_linear(family_, type, plain, scales, b, out, in, dst, &l.packed);
       file_.release_pages(t->data, t->bytes);  // the packed copy is what runs
@@ -283,11 +300,11 @@ class Binder {
     return l;
   }
 
-  void* allocate(const std::string& prefix, std::size_t bytes) {
+  void* allocate(const std::string& name, std::size_t bytes) {
     void* p = std::aligned_alloc(64, (std::max<std::size_t>(bytes, 1) + 63) / 64 * 64);
     if (!p) {
-      fail_once(fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate %zu bytes of packed weights for '%s.weight'",
-                     bytes, prefix.c_str()));
+      fail_once(fail(DVO_ERROR_OUT_OF_MEMORY, "out of memory: cannot allocate %zu bytes of packed weights for '%s'",
+                     bytes, name.c_str()));
       return nullptr;
     }
     // Owned before the list grows: if growing it throws, the block is freed, not leaked.
@@ -304,6 +321,7 @@ class Binder {
   Family family_;
   PackedStorage* storage_;
   std::vector<bool> used_;
+  const bool copy_small_tensors_;
   dvo_status status_ = DVO_OK;
 };
 

@@ -405,8 +405,12 @@ std::string temp_copy(const std::string& src, const char* tag) {
   const rlimit no_core = {0, 0};
   setrlimit(RLIMIT_CORE, &no_core);
   const std::string path = temp_copy(src, "truncated");
+  // The reference family reads every weight in place from the mapping (a SIMD family packs a
+  // plain file's layers, and copies its small tensors, at open: no frame would touch the file).
+  dvo_model_options mo = dvo_model_default_options();
+  mo.kernels = DVO_KERNELS_REFERENCE;
   dvo_model* m = nullptr;
-  if (path.empty() || dvo_model_open_file(path.c_str(), &m) != DVO_OK) _exit(2);
+  if (path.empty() || dvo_model_open_file_ex(path.c_str(), &mo, &m) != DVO_OK) _exit(2);
   // Keep a descriptor and remove the name: the dying child leaves no file behind.
   const int fd = ::open(path.c_str(), O_RDWR);
   ::unlink(path.c_str());

@@ -396,7 +396,7 @@ long long mapped_file_rss(const std::string& path) {
 // inside one tensor (the preamble, the metadata, pages tensors share) and at most a tenth of the
 // file more (what the binder reads of the weights it uses in place); without the release it would
 // hold the whole file. The frames then run as from a copy in memory, which releases nothing.
-TEST(ModelFile, PagesReadOnlyToVerifyOrRepackAreReleased) {
+TEST(ModelFile, PagesOfARepackedFileAreReleased) {
   const long long page = sysconf(_SC_PAGESIZE);
   const std::string zoo = std::string(DVO_GOLDEN_DIR) + "/../../models/zoo/";
   for (const std::string& path : {zoo + "crocodvo-small-trained.dvo"}) {

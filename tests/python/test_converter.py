@@ -494,3 +494,43 @@ def test_reader_rejects_misaligned_data_offset(good_file, tmp_path):
     bad = _rewrite(good_file, str(tmp_path / "align.dvo"), shift)
     with pytest.raises(ValueError, match="not a multiple of 64"):
         dvo_format.read_dvo(bad)
+
+
+# ---- repacking a .dvo ---------------------------------------------------------------------------
+
+ZOO = os.path.join(ROOT, "models", "zoo")
+
+
+@pytest.mark.parametrize("bundled", ["crocodvo-small-trained.dvo", "crocodvo-small-trained-int8.dvo"])
+def test_repacking_a_dvo_packs_every_layer_and_round_trips_byte_for_byte(tmp_path, bundled):
+    import dvo_packing
+    src = os.path.join(ZOO, bundled)
+    for family in ("x86_vnni", "arm_dotprod"):
+        packed = tmp_path / f"{family}.dvo"
+        r = run_cli(src, "-o", packed, "--pack", family)
+        assert r.returncode == 0, r.stderr
+        for t in dvo_format.read_dvo(str(packed)).meta["table"]:
+            kind = dvo_packing.layer_kind(t["name"], t["shape"])
+            kept_plain = kind is None or (kind == "conv" and dvo_packing.conv_packed_bytes(
+                family, t["dtype"], t["shape"][0], t["shape"][1], t["shape"][3]) == 0)
+            assert t["packing"] == ("reference" if kept_plain else family), t["name"]
+        back = tmp_path / f"{family}-plain.dvo"
+        r = run_cli(packed, "-o", back)
+        assert r.returncode == 0, r.stderr
+        with open(src, "rb") as a, open(back, "rb") as b:
+            assert a.read() == b.read(), f"{bundled} -> {family} -> plain is not the original file"
+
+
+def test_repacking_equals_converting_with_pack(tmp_path):
+    ckpt = os.path.join(ZOO, "crocodvo-small-trained.pth")
+    dvo_convert.convert(ckpt, str(tmp_path / "converted.dvo"), pack="x86_avx2")
+    r = run_cli(os.path.join(ZOO, "crocodvo-small-trained.dvo"), "-o", tmp_path / "repacked.dvo", "--pack", "x86_avx2")
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "converted.dvo", "rb") as a, open(tmp_path / "repacked.dvo", "rb") as b:
+        assert a.read() == b.read()
+
+
+def test_a_dvo_input_takes_only_pack(tmp_path):
+    r = run_cli(os.path.join(ZOO, "crocodvo-small-trained.dvo"), "-o", tmp_path / "x.dvo", "--precision", "int8")
+    assert r.returncode == 2 and "only repacked" in r.stderr and "--precision" in r.stderr, r.stderr
+    assert not os.path.exists(tmp_path / "x.dvo")

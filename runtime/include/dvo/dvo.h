@@ -131,7 +131,8 @@ typedef struct dvo_model_info {
   /* How the model runs here. */
   char kernels[16];          /* the kernel family, e.g. "x86_vnni" or "reference" */
   int layers_packed_at_load; /* weight tensors repacked at open (file not pre-packed for this family) */
-  size_t packed_bytes;       /* heap bytes those repacked weights take */
+  size_t packed_bytes;       /* heap bytes those layers take, with the norms and biases copied
+                                beside them when every layer of a mapped file is repacked */
   double load_ms;            /* wall time of the open: map, verify, bind, pack */
 } dvo_model_info;
 
