@@ -3,7 +3,7 @@
     dvo_convert CHECKPOINT -o OUT.dvo [--precision fp32|fp16|int8] [--height H --width W] [--variant V]
                 [--dpt-hooks a,b,c,d] [--name NAME] [--quiet]
                 [--stage-precision encoder=int8,dpt=fp16,...] [--layer-precision depth_head.head.4=fp32,...]
-                [--int8-convs fp16|fp32] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod]
+                [--int8-convs fp16|fp32] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod|arm_i8mm]
                 [--calibrate FRAMES_DIR [--calib-frames N] [--calib-percentile P] [--activations static|dynamic]
                  [--report REPORT.json]]
     dvo_convert MODEL.dvo -o OUT.dvo --pack FAMILY     (the same model, every layer weight repacked)

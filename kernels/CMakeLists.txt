@@ -45,8 +45,10 @@ endif()
 if(DVO_ARCH_ARM64)
   set(DVO_ARM_NEON_SOURCES arm/neon_float_ops.cc arm/neon_pose_refine.cc arm/neon_f32.cc arm/neon_f16.cc arm/neon_s8.cc arm/neon_conv.cc)
   set(DVO_ARM_DOT_SOURCES arm/dotprod_f16.cc arm/dotprod_s8.cc)
-  target_sources(dvo_kernels PRIVATE ${DVO_ARM_NEON_SOURCES} ${DVO_ARM_DOT_SOURCES})
+  set(DVO_ARM_I8MM_SOURCES arm/i8mm_s8.cc)
+  target_sources(dvo_kernels PRIVATE ${DVO_ARM_NEON_SOURCES} ${DVO_ARM_DOT_SOURCES} ${DVO_ARM_I8MM_SOURCES})
   set_source_files_properties(${DVO_ARM_DOT_SOURCES} PROPERTIES COMPILE_OPTIONS "-march=armv8.2-a+dotprod+fp16")
+  set_source_files_properties(${DVO_ARM_I8MM_SOURCES} PROPERTIES COMPILE_OPTIONS "-march=armv8.2-a+dotprod+fp16+i8mm")
 endif()
 
 target_include_directories(dvo_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include

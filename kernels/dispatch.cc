@@ -16,6 +16,9 @@
 #if defined(__x86_64__) || defined(__i386__)
 #include <cpuid.h>
 #endif
+#if defined(__aarch64__) && defined(__linux__)
+#include <sys/auxv.h>
+#endif
 
 // A table that exists only in builds for one architecture (kernels/CMakeLists.txt compiles the
 // family files of the target's architecture only).
@@ -67,6 +70,7 @@ bool vnni_cpu(const CpuFeatures& c) {
 }
 bool neon_cpu(const CpuFeatures& c) { return c.neon; }
 bool dotprod_cpu(const CpuFeatures& c) { return c.neon && c.dotprod; }
+bool i8mm_cpu(const CpuFeatures& c) { return c.neon && c.dotprod && c.i8mm; }
 
 const FloatOps* reference_float_ops(const CpuFeatures&) { return &detail::kReferenceFloatOps; }
 const FloatOps* avx2_float_ops(const CpuFeatures&) { return DVO_X86_ONLY(detail::kX86Avx2FloatOps); }
@@ -77,7 +81,7 @@ const FloatOps* vnni_float_ops(const CpuFeatures& c) {
 const FloatOps* neon_float_ops(const CpuFeatures&) { return DVO_ARM64_ONLY(detail::kArmNeonFloatOps); }
 
 const FamilyEntry kFamilies[kNumFamilies] = {
-    {Family::kReference, "reference", 4, any_cpu,
+    {Family::kReference, "reference", 5, any_cpu,
      {{kReferenceF32Layout, &kReferenceLinear[0]},
       {kReferenceF16Layout, &kReferenceLinear[1]},
       {kReferenceS8Layout, &kReferenceLinear[2]}},
@@ -101,17 +105,24 @@ const FamilyEntry kFamilies[kNumFamilies] = {
       // x86_avx2's int8 convolution (vpmaddubsw), which every x86_vnni CPU runs.
       {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2ConvS8), 4}},
      vnni_float_ops},
-    {Family::kArmNeon, "arm_neon", 3, neon_cpu,
+    {Family::kArmNeon, "arm_neon", 4, neon_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonLinearF16)},
       {kArmNeonS8Layout, DVO_ARM64_ONLY(kArmNeonLinearS8)}},
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
      neon_float_ops},
     // arm_dotprod shares arm_neon's fp32 kernels and convolutions: only its int8 and fp16 differ.
-    {Family::kArmDotprod, "arm_dotprod", 2, dotprod_cpu,
+    {Family::kArmDotprod, "arm_dotprod", 3, dotprod_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
       {kArmDotprodS8Layout, DVO_ARM64_ONLY(kArmDotprodLinearS8)}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
+     neon_float_ops},
+    // arm_i8mm is arm_dotprod with smmla for int8 Linear layers.
+    {Family::kArmI8mm, "arm_i8mm", 2, i8mm_cpu,
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
+      {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
+      {kArmI8mmS8Layout, DVO_ARM64_ONLY(kArmI8mmLinearS8)}},
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
      neon_float_ops},
 };
@@ -149,6 +160,10 @@ CpuFeatures detect() {
   f.neon = cpuinfo_has_arm_neon();
   f.dotprod = cpuinfo_has_arm_neon_dot();
   f.fp16_arith = cpuinfo_has_arm_neon_fp16_arith();
+#endif
+#if defined(__aarch64__) && defined(__linux__)
+  // Debian's cpuinfo predates I8MM: the kernel's HWCAP2_I8MM bit (uapi asm/hwcap.h).
+  f.i8mm = f.neon && (getauxval(AT_HWCAP2) & (1UL << 13)) != 0;
 #endif
   return f;
 }

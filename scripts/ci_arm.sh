@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Arm CI (docs/DEPLOYMENT.md): cross-builds the runtime, kernels and C++ test suite for aarch64 with
 # Debian's cross compiler and :arm64 multiarch libraries, then runs the suite under qemu-aarch64
-# twice:
+# under three CPU models:
 #   -cpu neoverse-n1  Armv8.2 with dotprod and fp16 arithmetic: AUTO picks arm_dotprod
 #   -cpu cortex-a53   plain Armv8.0 (NEON only):                 AUTO picks arm_neon
+#   -cpu max          every extension qemu has, I8MM among them: AUTO picks arm_i8mm
 # Each run first prints what the dispatcher sees (deploy.platform_probe: CPU features, families
 # in this build, the family picked) and checks it against the CPU model. The suite includes the
 # firmware example and the installed-package consumer (find_package + pkg-config), cross-built and
@@ -34,8 +35,11 @@
 #         reliability) or the self-check's (SelfCheck*), nor the reference / arm_dotprod family
 #         tests: they run code the neoverse-n1 run ran (the golden models are fp32, whose tables
 #         arm_dotprod and arm_neon share).
-#     The split applies when DVO_ARM_CPUS holds a CPU of each kind (the default); a single model,
-#     or DVO_ARM_FULL=1, runs the whole suite (still without soak and bench) under each.
+#       max: what only arm_i8mm runs: its family tests but the sweeps (its fp32 tables are
+#         arm_neon's) and the int8 / fp16 kernels (quant.*: its smmla int8 Linear against the
+#         reference, bit for bit; its fp16 kernel is arm_dotprod's).
+#     The split applies when DVO_ARM_CPUS holds a neon and a dotprod CPU (the default); a single
+#     model, or DVO_ARM_FULL=1, runs the whole suite (still without soak and bench) under each.
 #
 # Then the outputs of this build against the x86-64 build's: tools/dvo_dump_outputs runs 8 sample
 # frames through the bundled model as fp32, fp16 and int8 files natively and under each CPU model,
@@ -51,7 +55,7 @@ cd "$root"
 t_start=$(date +%s)
 build=${DVO_ARM_BUILD_DIR:-$root/build/aarch64}
 jobs=${DVO_JOBS:-2}
-cpus=${DVO_ARM_CPUS:-"neoverse-n1 cortex-a53"}
+cpus=${DVO_ARM_CPUS:-"neoverse-n1 cortex-a53 max"}
 SUDO=""
 [ "$(id -u)" -eq 0 ] || SUDO="sudo"
 export DEBIAN_FRONTEND=noninteractive
@@ -102,11 +106,12 @@ nice cmake --build "$build" -j "$jobs"
 say "aarch64 build done ($(( $(date +%s) - t_build ))s)"
 
 # ---- the suite under each CPU model ------------------------------------------------------------
-# Which family AUTO must pick on a CPU model: the Armv8.0 cores qemu models lack dotprod and fp16.
-kind_of() { case "$1" in cortex-a53|cortex-a57|cortex-a72) echo neon ;; *) echo dotprod ;; esac; }
+# Which family AUTO must pick on a CPU model: the Armv8.0 cores qemu models lack dotprod and fp16;
+# of the models qemu 7.2 has, only max has I8MM.
+kind_of() { case "$1" in cortex-a53|cortex-a57|cortex-a72) echo neon ;; max) echo i8mm ;; *) echo dotprod ;; esac; }
 have_neon=0 have_dot=0
 for cpu in $cpus; do
-  if [ "$(kind_of "$cpu")" = neon ]; then have_neon=1; else have_dot=1; fi
+  case "$(kind_of "$cpu")" in neon) have_neon=1 ;; dotprod) have_dot=1 ;; esac
 done
 split=0
 [ "${DVO_ARM_FULL:-0}" = 1 ] || [ "$have_neon$have_dot" != 11 ] || split=1
@@ -114,7 +119,9 @@ split=0
 # gtest_discover_tests' full names, which go on with "  # GetParam() = ...").
 sweeps='(LinearF32[.](ModelShapes|RowRangesBitIdentical)|Conv[.]DptShapes)'
 select_tests() {  # select_tests KIND
-  if [ "$split" = 1 ] && [ "$1" = dotprod ]; then
+  if [ "$split" = 1 ] && [ "$1" = i8mm ]; then
+    sel=(-LE 'soak|bench' -R '^families[.]Families/[^ ]*/arm_i8mm|^quant[.]' -E "^families[.]Families/$sweeps/")
+  elif [ "$split" = 1 ] && [ "$1" = dotprod ]; then
     sel=(-LE 'soak|bench' -E "^families[.]Families/[^ ]*/arm_neon|^families[.]Families/$sweeps/(reference|arm_dotprod)")
   elif [ "$split" = 1 ]; then
     sel=(-LE 'soak|bench|reliability' -E '^SelfCheck|^families[.]Families/[^ ]*/(reference|arm_dotprod)')
@@ -136,10 +143,16 @@ for cpu in $cpus; do
   family=$(echo "$probe" | sed -n 's/^platform: best_family=//p')
   families=$(echo "$probe" | sed -n 's/^platform: families that run here://p')
   kind=$(kind_of "$cpu")
-  if [ "$kind" = neon ]; then want_dot=0; want_family=arm_neon; else want_dot=1; want_family=arm_dotprod; fi
-  if [ "$(feat neon)" != 1 ] || [ "$(feat dotprod)" != "$want_dot" ] || [ "$(feat fp16_arith)" != "$want_dot" ]; then
+  case "$kind" in
+    neon) want_dot=0 want_i8mm=0 want_family=arm_neon ;;
+    i8mm) want_dot=1 want_i8mm=1 want_family=arm_i8mm ;;
+    *) want_dot=1 want_i8mm=0 want_family=arm_dotprod ;;
+  esac
+  if [ "$(feat neon)" != 1 ] || [ "$(feat dotprod)" != "$want_dot" ] || [ "$(feat fp16_arith)" != "$want_dot" ] ||
+     [ "$(feat i8mm)" != "$want_i8mm" ]; then
     echo "ci_arm: FAIL: -cpu $cpu: the dispatcher sees neon=$(feat neon) dotprod=$(feat dotprod)" \
-         "fp16_arith=$(feat fp16_arith), expected neon=1 dotprod=$want_dot fp16_arith=$want_dot"
+         "fp16_arith=$(feat fp16_arith) i8mm=$(feat i8mm), expected neon=1 dotprod=$want_dot" \
+         "fp16_arith=$want_dot i8mm=$want_i8mm"
     status=1
   fi
   if [[ " $families " == *" $want_family "* ]]; then
@@ -151,6 +164,8 @@ for cpu in $cpus; do
   fi
   [ "$want_dot" = 1 ] || [[ " $families " != *" arm_dotprod "* ]] || {
     echo "ci_arm: FAIL: -cpu $cpu lists arm_dotprod without dotprod"; status=1; }
+  [ "$want_i8mm" = 1 ] || [[ " $families " != *" arm_i8mm "* ]] || {
+    echo "ci_arm: FAIL: -cpu $cpu lists arm_i8mm without I8MM"; status=1; }
 
   log=$build/ctest_$cpu.log
   t_run=$(date +%s)

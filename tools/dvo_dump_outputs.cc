@@ -51,7 +51,7 @@ constexpr int kWritten = 0, kRuntimeFailed = 1, kBadInput = 2;
 constexpr const char* kUsage =
     "usage: dvo_dump_outputs MODEL.dvo FRAMES.bin OUT.bin [--threads N] [--kernels NAME] [--frames N]\n"
     "  --threads N     session threads (default 2)\n"
-    "  --kernels NAME  pin a family: reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod\n"
+    "  --kernels NAME  pin a family: reference, x86_avx2, x86_vnni, arm_neon, arm_dotprod, arm_i8mm\n"
     "                  (default auto: DVO_KERNELS, else the best this CPU runs)\n"
     "  --frames N      use the first N frames of FRAMES.bin (default all)\n";
 
@@ -71,7 +71,7 @@ void put_str(std::vector<unsigned char>& out, size_t at, const char* s, size_t c
 bool write_all(std::FILE* f, const void* data, size_t n) { return std::fwrite(data, 1, n, f) == n; }
 
 bool parse_kernels(const char* s, dvo_kernels* k) {
-  static const char* names[] = {"auto", "reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod"};
+  static const char* names[] = {"auto", "reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod", "arm_i8mm"};
   for (int i = 0; i < 6; ++i)
     if (std::strcmp(s, names[i]) == 0) {
       *k = static_cast<dvo_kernels>(i);

@@ -34,6 +34,7 @@ extern const ConvImpl kX86VnniConvF32, kX86VnniConvF16;
 extern const LinearImpl kArmNeonLinearF32, kArmNeonLinearF16, kArmNeonLinearS8;  // [arm/neon_*.cc]
 extern const ConvImpl kArmNeonConvF32, kArmNeonConvF16;
 extern const LinearImpl kArmDotprodLinearF16, kArmDotprodLinearS8;  // [arm/dotprod_*.cc]
+extern const LinearImpl kArmI8mmLinearS8;                           // [arm/i8mm_s8.cc]
 // Float ops (float_ops.h): one table per ISA, shared by its families.
 extern const FloatOps kReferenceFloatOps;  // [dispatch.cc]
 extern const FloatOps kX86Avx2FloatOps;    // [x86/avx2_float_ops.cc] (AVX2 + FMA)

@@ -43,5 +43,8 @@ inline constexpr PanelLayout kArmNeonS8Layout = s8_layout(4, 16, 1, Side::kScale
 // followed by max |w| for its native-fp16 kernel.
 inline constexpr PanelLayout kArmDotprodF16Layout = kmajor_layout(2, 16, Side::kMaxAbsHalf);
 inline constexpr PanelLayout kArmDotprodS8Layout = s8_layout(16, 4, 4, Side::kScales);
+// arm_i8mm: int8 in smmla's 8-byte k-blocks, two columns' blocks side by side (one 16-byte right
+// operand), a multiple of 2 blocks (16 k) per panel; fp32 and fp16 as arm_dotprod.
+inline constexpr PanelLayout kArmI8mmS8Layout = s8_layout(16, 8, 2, Side::kScales);
 
 }  // namespace dvo::kernels::detail

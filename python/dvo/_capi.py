@@ -15,7 +15,7 @@ from typing import Optional
 ABI_VERSION = (0, 3)
 
 # dvo_kernels, by family name (docs/KERNELS.md); None = DVO_KERNELS_AUTO.
-KERNELS = {None: 0, "reference": 1, "x86_avx2": 2, "x86_vnni": 3, "arm_neon": 4, "arm_dotprod": 5}
+KERNELS = {None: 0, "reference": 1, "x86_avx2": 2, "x86_vnni": 3, "arm_neon": 4, "arm_dotprod": 5, "arm_i8mm": 6}
 PIXEL_FORMATS = {"rgb": 0, "bgr": 1}
 STATUS_NAMES = {0: "DVO_OK", 1: "DVO_ERROR_INVALID_ARGUMENT", 2: "DVO_ERROR_IO", 3: "DVO_ERROR_INVALID_MODEL",
                 4: "DVO_ERROR_UNSUPPORTED", 5: "DVO_ERROR_OUT_OF_MEMORY", 6: "DVO_ERROR_BUFFER_TOO_SMALL",

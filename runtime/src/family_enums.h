@@ -27,6 +27,7 @@ constexpr Row kRows[] = {
     {Family::kX86Vnni, DVO_KERNELS_X86_VNNI, fb::Packing::X86Vnni},
     {Family::kArmNeon, DVO_KERNELS_ARM_NEON, fb::Packing::ArmNeon},
     {Family::kArmDotprod, DVO_KERNELS_ARM_DOTPROD, fb::Packing::ArmDotprod},
+    {Family::kArmI8mm, DVO_KERNELS_ARM_I8MM, fb::Packing::ArmI8mm},
 };
 constexpr bool rows_agree() {
   for (int i = 0; i < kernels::kNumFamilies; ++i) {
@@ -40,7 +41,7 @@ constexpr bool rows_agree() {
 static_assert(sizeof(kRows) / sizeof(kRows[0]) == kernels::kNumFamilies, "one row per kernel family");
 static_assert(rows_agree(), "kernels::Family, dvo_kernels and fb::Packing list the families in the same order");
 static_assert(static_cast<int>(fb::Packing::MAX) == kernels::kNumFamilies - 1, "the schema has no extra packing");
-static_assert(DVO_KERNELS_ARM_DOTPROD == kernels::kNumFamilies, "dvo_kernels has no extra family");
+static_assert(DVO_KERNELS_ARM_I8MM == kernels::kNumFamilies, "dvo_kernels has no extra family");
 }  // namespace family_enums_check
 
 }  // namespace dvo

@@ -21,8 +21,9 @@ int main() {
   const char* arch = "other";
 #endif
   std::printf("platform: arch %s\n", arch);
-  std::printf("platform: cpu neon=%d dotprod=%d fp16_arith=%d avx2=%d fma=%d f16c=%d avx512f=%d avx512vnni=%d avxvnni=%d\n",
-              c.neon, c.dotprod, c.fp16_arith, c.avx2, c.fma, c.f16c, c.avx512f, c.avx512vnni, c.avxvnni);
+  std::printf("platform: cpu neon=%d dotprod=%d fp16_arith=%d i8mm=%d avx2=%d fma=%d f16c=%d avx512f=%d avx512vnni=%d "
+              "avxvnni=%d\n",
+              c.neon, c.dotprod, c.fp16_arith, c.i8mm, c.avx2, c.fma, c.f16c, c.avx512f, c.avx512vnni, c.avxvnni);
   std::printf("platform: families that run here:");
   for (int i = 0; i < kNumFamilies; ++i)
     if (family_runs_here(static_cast<Family>(i))) std::printf(" %s", family_name(static_cast<Family>(i)));

@@ -53,10 +53,12 @@ inline bool os_cpu_features(dvo::kernels::CpuFeatures* out, std::string* source,
 #elif defined(__aarch64__) && defined(__linux__)
   *source = "getauxval(AT_HWCAP)";
   const unsigned long hwcap = getauxval(AT_HWCAP);
-  // The bits of the kernel's uapi asm/hwcap.h: HWCAP_ASIMD, HWCAP_ASIMDHP, HWCAP_ASIMDDP.
+  // The bits of the kernel's uapi asm/hwcap.h: HWCAP_ASIMD, HWCAP_ASIMDHP, HWCAP_ASIMDDP, and
+  // HWCAP2_I8MM of AT_HWCAP2.
   f.neon = (hwcap & (1UL << 1)) != 0;
   f.fp16_arith = (hwcap & (1UL << 10)) != 0;
   f.dotprod = (hwcap & (1UL << 20)) != 0;
+  f.i8mm = f.neon && (getauxval(AT_HWCAP2) & (1UL << 13)) != 0;  // HWCAP2_I8MM
 #else
   *source = "none (no SIMD kernel family for this architecture)";
 #endif
@@ -75,6 +77,7 @@ inline bool cpu_has_what_family_needs(dvo::kernels::Family f, const dvo::kernels
       return c.f16c && ((c.avx512f && c.avx512bw && c.avx512vl && c.avx512vnni) || (c.avxvnni && c.avx2 && c.fma));
     case Family::kArmNeon: return c.neon;
     case Family::kArmDotprod: return c.neon && c.dotprod;
+    case Family::kArmI8mm: return c.neon && c.dotprod && c.i8mm;
   }
   return false;
 }

@@ -73,7 +73,8 @@ std::vector<Variant> variants(WeightType t, const dvo::kernels::CpuFeatures& f =
       const bool zmm = f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni;
       v.push_back({name + "/zmm", fam, 1, runs && zmm});
       v.push_back({name + "/ymm", fam, 2, runs && f.avxvnni});
-    } else if (fam == Family::kArmDotprod && t == WeightType::kF16) {
+    } else if ((fam == Family::kArmDotprod || fam == Family::kArmI8mm) && t == WeightType::kF16) {
+      // arm_i8mm's fp16 kernel is arm_dotprod's (the family table), with the same two paths.
       v.push_back({name + "/widen", fam, 2, runs});
       v.push_back({name + "/fp16", fam, 1, runs && f.fp16_arith, true});
     } else {
@@ -87,7 +88,7 @@ void set_path(const Variant& v) {
 #if defined(__x86_64__)
   detail::x86_vnni_s8_force_path(v.family == Family::kX86Vnni ? v.path : 0);
 #elif defined(__aarch64__)
-  detail::arm_dotprod_f16_force_path(v.family == Family::kArmDotprod ? v.path : 0);
+  detail::arm_dotprod_f16_force_path(v.family == Family::kArmDotprod || v.family == Family::kArmI8mm ? v.path : 0);
 #else
   (void)v;
 #endif

@@ -80,6 +80,7 @@ std::vector<Family> families_of_this_arch() {
 #elif defined(__aarch64__)
   v.push_back(Family::kArmNeon);
   v.push_back(Family::kArmDotprod);
+  v.push_back(Family::kArmI8mm);
 #endif
   return v;
 }
@@ -319,8 +320,8 @@ TEST(KernelFamilies, ReportWhichRun) {
   EXPECT_EQ(unchanged, Family::kX86Avx2);
 
   // The order of preference (docs/KERNELS.md): the fastest first, the reference last.
-  const Family preference[] = {Family::kX86Vnni, Family::kX86Avx2, Family::kArmDotprod, Family::kArmNeon,
-                               Family::kReference};
+  const Family preference[] = {Family::kX86Vnni,  Family::kX86Avx2, Family::kArmI8mm,
+                               Family::kArmDotprod, Family::kArmNeon, Family::kReference};
   Family want_best = Family::kReference;
   for (Family f : preference) {
     if (dk::family_runs_here(f)) {

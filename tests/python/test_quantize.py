@@ -107,7 +107,7 @@ def _formula_kmajor(w: np.ndarray, nr: int) -> bytes:
 
 
 # fp32 panel widths (kernels/x86/avx2_f32.cc, vnni_f32.cc, kernels/arm/neon_f32.cc).
-F32_PANEL = {"x86_avx2": 16, "x86_vnni": 32, "arm_neon": 16, "arm_dotprod": 16}
+F32_PANEL = {"x86_avx2": 16, "x86_vnni": 32, "arm_neon": 16, "arm_dotprod": 16, "arm_i8mm": 16}
 
 
 def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.ndarray]) -> bytes:
@@ -123,14 +123,15 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
     if dtype == "F16":
         p = (n + 15) // 16
         body = a64(p * k * 16 * 2)
-        out = bytearray(body + (64 if family == "arm_dotprod" else 0))
+        max_side = family in ("arm_dotprod", "arm_i8mm")   # arm_i8mm reads fp16 as arm_dotprod
+        out = bytearray(body + (64 if max_side else 0))
         bits = np.ascontiguousarray(w, dtype="<f2").view("<u2")
         for j in range(n):
             pj, c = divmod(j, 16)
             for i in range(k):
                 e = (pj * k + i) * 16 + c
                 out[2 * e:2 * e + 2] = int(bits[j, i]).to_bytes(2, "little")
-        if family == "arm_dotprod":
+        if max_side:
             wmax = max(int(b) & 0x7FFF for b in bits.reshape(-1))
             out[body:body + 2] = wmax.to_bytes(2, "little")
         return bytes(out)
@@ -142,6 +143,13 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
 
         def index(pj, c, i):
             return ((pj * blocks + i // 16) * 4 + c) * 16 + i % 16
+    elif family == "arm_i8mm":   # 8-byte k-blocks, two columns' blocks side by side, 16 k per step
+        cols = 16
+        p, blocks = (n + 15) // 16, (k + 15) // 16 * 2
+        wbytes = p * blocks * 128
+
+        def index(pj, c, i):
+            return ((pj * blocks + i // 8) * 16 + c) * 8 + i % 8
     else:
         cols = 16
         p = (n + 15) // 16
@@ -170,7 +178,7 @@ def test_packing_library_knows_the_schema_families():
     # The names and enum values the converter writes come from the schema (dvo.fb.Packing); the
     # library packs by kernels::Family. The two lists must be one.
     assert dvo_packing.library_families() == dvo_packing.FAMILIES
-    assert dvo_packing.FAMILIES == ("reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod")
+    assert dvo_packing.FAMILIES == ("reference", "x86_avx2", "x86_vnni", "arm_neon", "arm_dotprod", "arm_i8mm")
 
 
 @pytest.mark.parametrize("shape", PACK_SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
@@ -204,6 +212,9 @@ CONV_LAYOUTS = {
     ("arm_dotprod", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_dotprod", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_dotprod", "I8"): None,
+    ("arm_i8mm", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_i8mm", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
+    ("arm_i8mm", "I8"): None,
 }
 CONV_SHAPES = [(1, 3, 1), (5, 3, 7), (17, 3, 13), (33, 2, 6), (40, 3, 64)]   # (out_c, kernel, in_c)
 

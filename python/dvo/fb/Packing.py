@@ -8,3 +8,4 @@ class Packing(object):
     X86Vnni = 2
     ArmNeon = 3
     ArmDotprod = 4
+    ArmI8mm = 5

@@ -83,7 +83,8 @@ typedef enum dvo_kernels {
   DVO_KERNELS_X86_AVX2 = 2,
   DVO_KERNELS_X86_VNNI = 3,
   DVO_KERNELS_ARM_NEON = 4,
-  DVO_KERNELS_ARM_DOTPROD = 5
+  DVO_KERNELS_ARM_DOTPROD = 5,
+  DVO_KERNELS_ARM_I8MM = 6
 } dvo_kernels;
 
 typedef struct dvo_model_options {

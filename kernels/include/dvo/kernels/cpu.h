@@ -12,7 +12,7 @@ struct CpuFeatures {
   bool avx512f = false, avx512bw = false, avx512vl = false, avx512vnni = false;
   bool avxvnni = false;
   // Arm
-  bool neon = false, dotprod = false, fp16_arith = false;
+  bool neon = false, dotprod = false, fp16_arith = false, i8mm = false;
 };
 
 const CpuFeatures& cpu_features();

@@ -10,6 +10,7 @@
 //   x86_vnni     AVX-512F fp32 / F16C fp16 / vpdpbusd int8 (AVX-512 VNNI or AVX-VNNI)
 //   arm_neon     NEON fp32 / fp16 / int8 without dot product            (kernels/arm/)
 //   arm_dotprod  NEON + sdot int8 (+ native fp16 arithmetic when the CPU has it)
+//   arm_i8mm     arm_dotprod + smmla int8 (Armv8.6 I8MM: 2x8 by 8x2 int8 matrix products)
 #pragma once
 
 #include <array>
@@ -26,10 +27,11 @@ enum class Family : uint8_t {
   kX86Vnni = 2,
   kArmNeon = 3,
   kArmDotprod = 4,
+  kArmI8mm = 5,
 };
-constexpr int kNumFamilies = 5;
+constexpr int kNumFamilies = 6;
 constexpr std::array<Family, kNumFamilies> kAllFamilies = {Family::kReference, Family::kX86Avx2, Family::kX86Vnni,
-                                                           Family::kArmNeon, Family::kArmDotprod};
+                                                           Family::kArmNeon,   Family::kArmDotprod, Family::kArmI8mm};
 
 const char* family_name(Family f);                 // "reference", "x86_avx2", ...
 bool parse_family(const char* name, Family* out);  // inverse of family_name
