@@ -15,14 +15,10 @@
 #include <algorithm>
 #include <cstring>
 
+#include "arm/neon_s8_common.h"
 #include "internal/impl.h"
 
 namespace dvo::kernels::detail {
-
-// neon_s8.cc
-float arm_quantize_row_neon(const float* a, int k, float static_scale, int8_t* q);
-void arm_s8_epilogue4(int32x4_t acc, float sa, const float* scales, const float* bias, float alpha,
-                      bool accumulate, float* c, int valid);
 
 namespace {
 
@@ -39,20 +35,7 @@ std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
 }
 
-struct Args {
-  const int8_t* qa;
-  std::size_t qs;
-  const float* sa;
-  const int8_t* w;
-  int G;
-  const float* scales;
-  const float* bias;
-  float* c;
-  int ldc;
-  float alpha;
-  bool accumulate;
-  int n;
-};
+using Args = ArmS8Args;
 
 template <int LANE, int MR>
 inline void step(int32x4_t* acc, const int8x16_t* av, const int8_t* wg) {
@@ -73,9 +56,9 @@ __attribute__((noinline)) void dot_tile(const Args& r, int row0, int p, int32_t*
   int32x4_t acc[MR * 4];
 #pragma GCC unroll 16
   for (int t = 0; t < MR * 4; ++t) acc[t] = vdupq_n_s32(0);
-  const int8_t* wp = r.w + std::size_t(p) * r.G * 64;
+  const int8_t* wp = r.w + std::size_t(p) * r.blocks * 64;
   const int8_t* ap = r.qa + std::size_t(row0) * r.qs;
-  for (int g = 0; g < r.G; g += 4) {
+  for (int g = 0; g < r.blocks; g += 4) {
     int8x16_t av[MR];
 #pragma GCC unroll 4
     for (int i = 0; i < MR; ++i) av[i] = vld1q_s8(ap + i * r.qs + std::size_t(g) * 4);

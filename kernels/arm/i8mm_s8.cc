@@ -19,14 +19,10 @@
 #include <algorithm>
 #include <cstring>
 
+#include "arm/neon_s8_common.h"
 #include "internal/impl.h"
 
 namespace dvo::kernels::detail {
-
-// neon_s8.cc
-float arm_quantize_row_neon(const float* a, int k, float static_scale, int8_t* q);
-void arm_s8_epilogue4(int32x4_t acc, float sa, const float* scales, const float* bias, float alpha,
-                      bool accumulate, float* c, int valid);
 
 namespace {
 
@@ -47,20 +43,7 @@ std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(quads(rows)) * quad_stride(w.k) + row_bytes(w.k) + align64(std::size_t(rows) * sizeof(float));
 }
 
-struct Args {
-  const int8_t* qa;  // rows by four, interleaved by k-block
-  std::size_t qs;    // bytes per four rows
-  const float* sa;
-  const int8_t* w;
-  int KB;
-  const float* scales;
-  const float* bias;
-  float* c;
-  int ldc;
-  float alpha;
-  bool accumulate;
-  int n;
-};
+using Args = ArmS8Args;
 
 // The exact int32 sums of PAIRS row pairs x 16 columns, as 2x2 tiles: out[(pr * 8 + cp) * 4] holds
 // rows (2pr, 2pr+1) x columns (2cp, 2cp+1), row-major.
@@ -69,9 +52,9 @@ __attribute__((noinline)) void mm_tile(const Args& r, int row0, int p, int32_t* 
   int32x4_t acc[PAIRS * kColPairs];
 #pragma GCC unroll 16
   for (int t = 0; t < PAIRS * kColPairs; ++t) acc[t] = vdupq_n_s32(0);
-  const int8_t* wp = r.w + std::size_t(p) * r.KB * kPanel * 8;
+  const int8_t* wp = r.w + std::size_t(p) * r.blocks * kPanel * 8;
   const int8_t* ap = r.qa + std::size_t(row0 / 4) * r.qs;  // row0 is a multiple of 4
-  for (int b = 0; b < r.KB; b += 2) {  // KB is even (the layout's k_blocks_multiple)
+  for (int b = 0; b < r.blocks; b += 2) {  // KB is even (the layout's k_blocks_multiple)
 #pragma GCC unroll 2
     for (int half = 0; half < 2; ++half) {
       int8x16_t av[PAIRS];

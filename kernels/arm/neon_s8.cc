@@ -18,6 +18,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "arm/neon_s8_common.h"
 #include "internal/impl.h"
 
 namespace dvo::kernels::detail {
@@ -98,20 +99,7 @@ std::size_t s8_scratch(const PackedLinear& w, int rows) {
   return std::size_t(rows) * act_stride(w.k) + align64(std::size_t(rows) * sizeof(float));
 }
 
-struct Args {
-  const int8_t* qa;
-  std::size_t qs;
-  const float* sa;
-  const int8_t* w;
-  int B;
-  const float* scales;
-  const float* bias;
-  float* c;
-  int ldc;
-  float alpha;
-  bool accumulate;
-  int n;
-};
+using Args = ArmS8Args;
 
 // The exact int32 sums of MR rows x 4 columns into out[MR * 4] (accumulators only indexed by
 // unrolled constant loops, so they stay in registers).
@@ -120,9 +108,9 @@ __attribute__((noinline)) void dot_tile(const Args& r, int row0, int p, int32_t*
   int32x4_t acc[MR * kCols];
 #pragma GCC unroll 16
   for (int t = 0; t < MR * kCols; ++t) acc[t] = vdupq_n_s32(0);
-  const int8_t* wp = r.w + std::size_t(p) * r.B * 64;
+  const int8_t* wp = r.w + std::size_t(p) * r.blocks * 64;
   const int8_t* ap = r.qa + std::size_t(row0) * r.qs;
-  for (int b = 0; b < r.B; ++b) {
+  for (int b = 0; b < r.blocks; ++b) {
     int8x16_t wv[kCols];
 #pragma GCC unroll 4
     for (int c = 0; c < kCols; ++c) wv[c] = vld1q_s8(wp + (std::size_t(b) * kCols + c) * 16);
