@@ -784,7 +784,7 @@ TEST(BadOptions, RefusedNamingTheFieldAndTheModelStillWorks) {
   // Bad model options and null pointers.
   const std::string path = golden_case("dvo_dpt_ad-rope").model_path;
   const AlignedBytes bytes = read_file_aligned(path);
-  for (int k : {-1, 6, 42, INT_MAX}) {
+  for (int k : {-1, DVO_KERNELS_ARM_I8MM + 1, 42, INT_MAX}) {  // below, one past the last family, far
     dvo_model_options mo = dvo_model_default_options();
     std::memcpy(&mo.kernels, &k, sizeof k);
     dvo_model* m = reinterpret_cast<dvo_model*>(0x1);
