@@ -22,7 +22,8 @@
 #     dispatcher reads and which instructions are legal (a newer one traps: SIGILL). A test that
 #     runs the same code under both models gives the same bits twice. So:
 #       neoverse-n1: the whole suite except the arm_neon family tests (families.*/arm_neon*, run
-#         under cortex-a53, where they also show Armv8.0 is enough) and the large-shape sweeps
+#         under cortex-a53, where they also show Armv8.0 is enough), the arm_i8mm ones (run under
+#         max, the one model with I8MM) and the large-shape sweeps
 #         (LinearF32.ModelShapes, LinearF32.RowRangesBitIdentical, Conv.DptShapes) of the
 #         reference and arm_dotprod families: arm_dotprod's fp32 Linear and convolution tables are
 #         arm_neon's (the family table, kernels/dispatch.cc), swept under cortex-a53, and every arm_neon sweep
@@ -32,8 +33,8 @@
 #         AUTO = arm_neon (test_runtime: golden parity, token reuse, arena, threads), firmware.demo,
 #         deploy.consumer, the reference kernels (kernels.*), the int8 / fp16 kernels (quant.*)
 #         and every arm_neon family test, sweeps included. Not the reliability tests (label
-#         reliability) or the self-check's (SelfCheck*), nor the reference / arm_dotprod family
-#         tests: they run code the neoverse-n1 run ran (the golden models are fp32, whose tables
+#         reliability) or the self-check's (SelfCheck*), nor the reference / arm_dotprod / arm_i8mm
+#         family tests: they run code the neoverse-n1 run ran (the golden models are fp32, whose tables
 #         arm_dotprod and arm_neon share).
 #       max: what only arm_i8mm runs: its family tests but the sweeps (its fp32 tables are
 #         arm_neon's) and the int8 / fp16 kernels (quant.*: its smmla int8 Linear against the
@@ -122,9 +123,9 @@ select_tests() {  # select_tests KIND
   if [ "$split" = 1 ] && [ "$1" = i8mm ]; then
     sel=(-LE 'soak|bench' -R '^families[.]Families/[^ ]*/arm_i8mm|^quant[.]' -E "^families[.]Families/$sweeps/")
   elif [ "$split" = 1 ] && [ "$1" = dotprod ]; then
-    sel=(-LE 'soak|bench' -E "^families[.]Families/[^ ]*/arm_neon|^families[.]Families/$sweeps/(reference|arm_dotprod)")
+    sel=(-LE 'soak|bench' -E "^families[.]Families/[^ ]*/(arm_neon|arm_i8mm)|^families[.]Families/$sweeps/(reference|arm_dotprod)")
   elif [ "$split" = 1 ]; then
-    sel=(-LE 'soak|bench|reliability' -E '^SelfCheck|^families[.]Families/[^ ]*/(reference|arm_dotprod)')
+    sel=(-LE 'soak|bench|reliability' -E '^SelfCheck|^families[.]Families/[^ ]*/(reference|arm_dotprod|arm_i8mm)')
   else
     sel=(-LE 'soak|bench')
   fi
