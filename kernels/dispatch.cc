@@ -210,6 +210,18 @@ const ConvEntry* declared_conv(Family f, WeightType t) {
   return e.layout.elem_bytes == 0 ? nullptr : &e;
 }
 
+// Points `result` at a convolution laid out by entry e (its weights and side tables) and resolves
+// its kernel.
+void view_conv(const ConvEntry& e, Family f, WeightType t, const void* packed, const float* bias, int out_c,
+               int kernel, int in_c, PackedConv* result) {
+  PackedLinear view;
+  layout_view(e.layout, packed, out_c, kernel * kernel * padded_channels(e, in_c), &view);
+  result->weights = packed;
+  result->scales = view.scales;
+  result->bias = bias;
+  resolve(e, f, t, out_c, kernel, in_c, result);
+}
+
 // The reference needs one row of scores per call.
 std::size_t reference_attention_scratch_floats(int n_keys, int) { return std::size_t(n_keys > 0 ? n_keys : 0); }
 
@@ -322,12 +334,7 @@ void pack_conv(Family f, WeightType t, const void* weights_ohwi, const float* sc
   f = conv_family(f, t);
   const ConvEntry& e = conv_entry(f, t);
   layout_pack_padded(e.layout, weights_ohwi, scales, out_c, kernel * kernel, in_c, padded_channels(e, in_c), out);
-  PackedLinear view;  // the layout's weights and side tables
-  layout_view(e.layout, out, out_c, kernel * kernel * padded_channels(e, in_c), &view);
-  result->weights = out;
-  result->scales = view.scales;
-  result->bias = bias;
-  resolve(e, f, t, out_c, kernel, in_c, result);
+  view_conv(e, f, t, out, bias, out_c, kernel, in_c, result);
 }
 
 bool conv_reads_reference_layout(Family f, WeightType t) { return conv_family(f, t) == Family::kReference; }
@@ -355,12 +362,7 @@ bool view_packed_conv(Family f, WeightType t, const void* packed, const float* b
                       PackedConv* result) {
   const ConvEntry* e = declared_conv(f, t);
   if (!e || !e->impl) return false;
-  PackedLinear view;  // the layout's weights and side tables
-  layout_view(e->layout, packed, out_c, kernel * kernel * padded_channels(*e, in_c), &view);
-  result->weights = packed;
-  result->scales = view.scales;
-  result->bias = bias;
-  resolve(*e, f, t, out_c, kernel, in_c, result);
+  view_conv(*e, f, t, packed, bias, out_c, kernel, in_c, result);
   return true;
 }
 

@@ -92,20 +92,24 @@ class Binder {
     } else {
       // Plain weights for a family with a layout of its own, or a file packed for another family:
       // packed here, from the file's plain layout or from the other family's unpacked.
-      const void* plain = t->data;
-      std::vector<uint8_t> unpacked;
-      if (file_packing != fb::Packing::Reference) {
-        if (!packed_size_is(prefix, t, kernels::file_conv_bytes(file_family, type, out_c, kernel, in_c))) return c;
-        unpacked.resize(std::size_t(out_c) * kernel * kernel * in_c * element_bytes(type));
-        kernels::unpack_conv(file_family, type, t->data, out_c, kernel, in_c, unpacked.data(), nullptr);
-        plain = unpacked.data();
-      }
+      if (file_packing != fb::Packing::Reference &&
+          !packed_size_is(prefix, t, kernels::file_conv_bytes(file_family, type, out_c, kernel, in_c)))
+        return c;
+      const std::size_t plain_bytes = std::size_t(out_c) * kernel * kernel * in_c * element_bytes(type);
       if (kernels::conv_reads_reference_layout(family_, type)) {
-        void* dst = allocate(prefix + ".weight", unpacked.size());
+        // Only a file packed for another family gets here: unpacked straight into the copy that runs.
+        void* dst = allocate(prefix + ".weight", plain_bytes);
         if (!dst) return c;
-        std::memcpy(dst, plain, unpacked.size());
+        kernels::unpack_conv(file_family, type, t->data, out_c, kernel, in_c, dst, nullptr);
         kernels::view_reference_conv(type, dst, scales, b, out_c, kernel, in_c, &c.packed);
       } else {
+        const void* plain = t->data;
+        std::vector<uint8_t> unpacked;
+        if (file_packing != fb::Packing::Reference) {
+          unpacked.resize(plain_bytes);
+          kernels::unpack_conv(file_family, type, t->data, out_c, kernel, in_c, unpacked.data(), nullptr);
+          plain = unpacked.data();
+        }
         void* dst = allocate(prefix + ".weight", kernels::packed_conv_bytes(family_, type, out_c, kernel, in_c));
         if (!dst) return c;
         kernels::pack_conv(family_, type, plain, scales, b, out_c, kernel, in_c, dst, &c.packed);

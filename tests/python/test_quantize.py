@@ -549,14 +549,14 @@ def test_model_packed_for_another_family_is_repacked_at_load(model):
     plain = os.path.join(model["folder"], "int8-all.dvo")
     convert(model["checkpoint"], plain, **INT8_ALL)
     want = {f: run_stream(model["lib"], plain, f, model["frames"][:3], model["symmetric"]) for f in (fam, "reference")}
+    # dvo_convert --inspect marks exactly the layers the runtime repacks here.
+    assert f"by default: {want[fam]['info']['packed_at_load']} of " in dvo_format.describe(plain, tensors=False)
     for other in (f for f in SIMD_FAMILIES if f != fam):
         path = os.path.join(model["folder"], f"int8-all-{other}.dvo")
         convert(model["checkpoint"], path, **dict(INT8_ALL, pack=other))
         table = dvo_format.read_dvo(path).meta["table"]
         convs = [t for t in table if t["dtype"] == "I8" and dvo_packing.layer_kind(t["name"], t["shape"]) == "conv"]
         assert convs and all(t["packing"] == ("reference" if other.startswith("arm") else other) for t in convs)
-        # dvo_convert --inspect marks exactly the layers the runtime repacks here.
-        assert f"by default: {want[fam]['info']['packed_at_load']} of " in dvo_format.describe(plain, tensors=False)
         for f in (fam, "reference"):
             run = run_stream(model["lib"], path, f, model["frames"][:3], model["symmetric"])
             if f == fam:
