@@ -102,8 +102,7 @@ const FamilyEntry kFamilies[kNumFamilies] = {
       {kX86VnniS8Layout, DVO_X86_ONLY(kX86VnniLinearS8)}},
      {{kX86VnniConvF32Layout, DVO_X86_ONLY(kX86VnniConvF32)},
       {kX86VnniConvF16Layout, DVO_X86_ONLY(kX86VnniConvF16)},
-      // x86_avx2's int8 convolution (vpmaddubsw), which every x86_vnni CPU runs.
-      {kX86Avx2S8Layout, DVO_X86_ONLY(kX86Avx2ConvS8), 4}},
+      {kX86VnniConvS8Layout, DVO_X86_ONLY(kX86VnniConvS8), 4}},
      vnni_float_ops},
     {Family::kArmNeon, "arm_neon", 4, neon_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
@@ -218,6 +217,7 @@ void view_conv(const ConvEntry& e, Family f, WeightType t, const void* packed, c
   layout_view(e.layout, packed, out_c, kernel * kernel * padded_channels(e, in_c), &view);
   result->weights = packed;
   result->scales = view.scales;
+  result->col_sums = view.col_sums;
   result->bias = bias;
   resolve(e, f, t, out_c, kernel, in_c, result);
 }
@@ -370,6 +370,7 @@ void view_reference_conv(WeightType t, const void* weights_ohwi, const float* sc
                          int kernel, int in_c, PackedConv* result) {
   result->weights = weights_ohwi;
   result->scales = t == WeightType::kS8 ? scales : nullptr;
+  result->col_sums = nullptr;
   result->bias = bias;
   resolve(conv_entry(Family::kReference, t), Family::kReference, t, out_c, kernel, in_c, result);
 }

@@ -59,6 +59,7 @@ struct Geometry {
   const float* scales;    // int8: the slice's weight scales
   float in_scale;         // int8: the input map's scale
   bool in_nonneg;         // int8: every input q >= 0
+  const int32_t* col_sums;  // int8: the slice's column sums, in layouts that have them
 };
 
 // The input map a weight type reads.
@@ -130,10 +131,12 @@ void run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
       for (int h = 0; h < PS / Kernel::kNr; ++h) {
         const int c0 = p * PS + h * Kernel::kNr;
         if (c0 >= cout) break;
-        const WT* wp = packed + p * panel_elems + h * Kernel::kNr;
+        // int8 layouts interleave 4-byte input-channel groups (kb = 4): a slice of kNr channels
+        // starts kNr groups' bytes into the panel.
+        const WT* wp = packed + p * panel_elems + h * Kernel::kNr * (std::is_same_v<WT, int8_t> ? 4 : 1);
         const Geometry geo{std::ptrdiff_t(io.in_w) * cin, cin, k, w.bias ? w.bias + c0 : nullptr,
                            std::min(Kernel::kNr, cout - c0), io.relu, w.scales ? w.scales + c0 : nullptr,
-                           io.in_scale, io.in_nonneg};
+                           io.in_scale, io.in_nonneg, w.col_sums ? w.col_sums + c0 : nullptr};
         auto out_at = [&](int oy, int ox) { return io.out + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0; };
         auto res_at = [&](int oy, int ox) {
           return io.residual ? io.residual + (std::ptrdiff_t(oy) * io.out_w + ox) * cout + c0 : nullptr;

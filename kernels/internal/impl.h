@@ -30,7 +30,7 @@ extern const ConvImpl kReferenceConvF32, kReferenceConvF16, kReferenceConvS8;
 extern const LinearImpl kX86Avx2LinearF32, kX86Avx2LinearF16, kX86Avx2LinearS8;  // [x86/avx2_*.cc]
 extern const ConvImpl kX86Avx2ConvF32, kX86Avx2ConvF16, kX86Avx2ConvS8;
 extern const LinearImpl kX86VnniLinearF32, kX86VnniLinearF16, kX86VnniLinearS8;  // [x86/vnni_*.cc]
-extern const ConvImpl kX86VnniConvF32, kX86VnniConvF16;
+extern const ConvImpl kX86VnniConvF32, kX86VnniConvF16, kX86VnniConvS8;
 extern const LinearImpl kArmNeonLinearF32, kArmNeonLinearF16, kArmNeonLinearS8;  // [arm/neon_*.cc]
 extern const ConvImpl kArmNeonConvF32, kArmNeonConvF16;
 extern const LinearImpl kArmDotprodLinearF16, kArmDotprodLinearS8;  // [arm/dotprod_*.cc]
@@ -50,6 +50,19 @@ void x86_avx2_gelu(float* x, std::size_t n);
 float x86_avx2_input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu);
 void x86_avx2_quantize_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
                              bool relu, int8_t* q);
+// x86_vnni's int8 code path: AVX-512 VNNI (zmm) or AVX-VNNI (ymm), by the CPU's features or the
+// test hook x86_vnni_s8_force_path (kernels/x86/vnni_s8.cc).
+bool x86_vnni_s8_use_zmm();
+// x86_vnni's int8 convolutions read their input as u8 (vpdpbusd). x86_u8_conv_run prepares it
+// and calls `rows`, the ISA's driver over kX86VnniConvS8Layout (kernels/x86/avx2_conv.cc):
+// a ReLU'd map (every q >= 0) is passed as it is; a signed map is copied, a few rows at a time,
+// into the thread's scratch as q + 128 with its zero padding written out (128: a real zero), and
+// `rows` then sees pad 0 and in_nonneg false, which tells its tile to subtract 128 * col_sums.
+using U8ConvRowsFn = void (*)(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end);
+std::size_t x86_u8_conv_scratch(const PackedConv& w, int in_w);
+void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch,
+                     U8ConvRowsFn rows);
+void x86_avxvnni_conv_s8_rows(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end);  // avx2_conv.cc
 // The AVX2 pose refinement rows, shared by both x86 tables (kernels/x86/avx2_pose_refine.cc).
 void x86_avx2_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);
 void arm_neon_pose_refine_rows(const ref::PoseRefineArgs& args, int y_begin, int y_end);  // arm/neon_pose_refine.cc

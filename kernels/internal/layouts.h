@@ -35,6 +35,9 @@ inline constexpr PanelLayout kX86VnniF16Layout = kmajor_layout(2, 16);
 inline constexpr PanelLayout kX86VnniS8Layout = s8_layout(16, 4, 1, Side::kColSums, Side::kScales);
 inline constexpr PanelLayout kX86VnniConvF32Layout = kmajor_layout(4, 32);
 inline constexpr PanelLayout kX86VnniConvF16Layout = kmajor_layout(2, 32);
+// x86_vnni int8 convolutions: 32-channel panels of 4-byte input-channel groups (two zmm of
+// vpdpbusd lanes), the column sums that remove the +128 of a signed map read as u8, the scales.
+inline constexpr PanelLayout kX86VnniConvS8Layout = s8_layout(32, 4, 1, Side::kColSums, Side::kScales);
 // arm_neon: 16-column panels; int8 in 4-column panels of 16-byte k blocks (smull / sadalp).
 inline constexpr PanelLayout kArmNeonF32Layout = kmajor_layout(4, 16);
 inline constexpr PanelLayout kArmNeonF16Layout = kmajor_layout(2, 16);

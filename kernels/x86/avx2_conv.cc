@@ -189,6 +189,96 @@ struct Avx2ConvS8Kernel {
 static_assert(Avx2ConvS8Kernel::kNr == kX86Avx2S8Layout.nr && kX86Avx2S8Layout.kb == 4,
               "a tile is one panel of 4-byte channel groups");
 
+// x86_vnni's int8 tile on CPUs with AVX-VNNI and no AVX-512 (VEX vpdpbusd, ymm), over
+// kX86VnniConvS8Layout: a slice of 16 of the panel's 32 channels, up to 6 pixels, 12 ymm
+// accumulators. The activations are u8 (x86_u8_conv_run): a signed map arrives as q + 128 and its
+// sums lose 128 * col_sums. Epilogue as Avx2ConvS8Kernel's.
+struct AvxVnniConvS8Kernel {
+  static constexpr int kNr = 16;
+  static constexpr int kMr = 6;
+  static constexpr int kGroupPixels = 168;
+
+  template <int MR, int PS, typename WT>
+  __attribute__((target("avxvnni"))) static void tile(const TileS8& t, const Geometry& g, const WT* __restrict w0) {
+    static_assert(std::is_same_v<WT, int8_t> && PS == kX86VnniConvS8Layout.nr, "x86_vnni's int8 panels");
+    __m256i c0[MR], c1[MR];
+#pragma GCC unroll 8
+    for (int r = 0; r < MR; ++r) c0[r] = c1[r] = _mm256_setzero_si256();
+    const int groups = g.in_c / 4;
+    for (int ky = 0; ky < t.ky_n; ++ky) {
+      for (int kx = 0; kx < t.kx_n; ++kx) {
+        const int8_t* ar[MR];
+#pragma GCC unroll 8
+        for (int r = 0; r < MR; ++r) ar[r] = t.in0 + r * t.pix_in + ky * g.row_in + std::ptrdiff_t(kx) * g.in_c;
+        const int8_t* b = w0 + (std::ptrdiff_t(ky) * g.kernel + kx) * g.in_c * PS;
+        for (int gi = 0; gi < groups; ++gi) {
+          const __m256i b0 = _mm256_load_si256(reinterpret_cast<const __m256i*>(b + std::ptrdiff_t(gi) * PS * 4));
+          const __m256i b1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(b + std::ptrdiff_t(gi) * PS * 4 + 32));
+#pragma GCC unroll 8
+          for (int r = 0; r < MR; ++r) {
+            int32_t a4;
+            std::memcpy(&a4, ar[r] + 4 * gi, 4);
+            const __m256i av = _mm256_set1_epi32(a4);
+            c0[r] = _mm256_dpbusd_avx_epi32(c0[r], av, b0);
+            c1[r] = _mm256_dpbusd_avx_epi32(c1[r], av, b1);
+          }
+        }
+      }
+    }
+    const __m256i m0 = tail_mask(std::min(g.ncols, 8));
+    const __m256i m1 = tail_mask(std::max(g.ncols - 8, 0));
+    if (!g.in_nonneg) {
+      const __m256i k0 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums, m0), 7);
+      const __m256i k1 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums + 8, m1), 7);
+#pragma GCC unroll 8
+      for (int r = 0; r < MR; ++r) {
+        c0[r] = _mm256_sub_epi32(c0[r], k0);
+        c1[r] = _mm256_sub_epi32(c1[r], k1);
+      }
+    }
+    const __m256 sa = _mm256_set1_ps(g.in_scale);
+    const __m256 s0 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales, m0));
+    const __m256 s1 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales + 8, m1));
+    const __m256 bias0 = g.bias ? _mm256_maskload_ps(g.bias, m0) : _mm256_setzero_ps();
+    const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
+#pragma GCC unroll 8
+    for (int r = 0; r < MR; ++r) {
+      float* o = t.out0 + r * t.pix_out;
+      __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
+      __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
+      if (g.bias) {
+        v0 = _mm256_add_ps(v0, bias0);
+        v1 = _mm256_add_ps(v1, bias1);
+      }
+      if (t.res0) {
+        const float* q = t.res0 + r * t.pix_out;
+        v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
+        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
+      }
+      if (g.relu) {
+        v0 = relu8(v0);
+        v1 = relu8(v1);
+      }
+      _mm256_maskstore_ps(o, m0, v0);
+      _mm256_maskstore_ps(o + 8, m1, v1);
+    }
+  }
+};
+
+// Rows of input a signed map's chunk holds: 2 * kernel + 2 (stride 1: 6 output rows of a 3x3
+// convolution per 8 rows copied).
+int u8_chunk_rows(int kernel) { return 2 * kernel + 2; }
+
+// n bytes of q + 128 (as u8: q ^ 0x80).
+void copy_offset(const int8_t* src, std::size_t n, uint8_t* dst) {
+  const __m256i flip = _mm256_set1_epi8(char(0x80));
+  std::size_t i = 0;
+  for (; i + 32 <= n; i += 32)
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i),
+                        _mm256_xor_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(src + i)), flip));
+  for (; i < n; ++i) dst[i] = uint8_t(src[i]) ^ 0x80u;
+}
+
 void run_f32(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
   conv::run<Avx2ConvKernel, 16, float>(w, io, oy_begin, oy_end);
 }
@@ -210,6 +300,50 @@ void x86_avx2_conv_run(const PackedConv& w, int panel_width, const ConvIo& io, i
     half ? conv::run<Avx2ConvKernel, 16, uint16_t>(w, io, oy_begin, oy_end)
          : conv::run<Avx2ConvKernel, 16, float>(w, io, oy_begin, oy_end);
   }
+}
+
+std::size_t x86_u8_conv_scratch(const PackedConv& w, int in_w) {
+  return align64(std::size_t(u8_chunk_rows(w.kernel)) * (std::size_t(std::max(in_w, 0)) + 2 * w.kernel) * w.in_c_pad);
+}
+
+void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch,
+                     U8ConvRowsFn rows) {
+  if (io.in_nonneg) {  // q in [0, 127]: the same bytes as u8
+    rows(w, io, oy_begin, oy_end);
+    return;
+  }
+  const int k = w.kernel, s = io.stride, p = io.pad;
+  const std::size_t c = std::size_t(w.in_c_pad), row_bytes = std::size_t(io.in_w + 2 * p) * c;
+  const int chunk = (u8_chunk_rows(k) - k) / s + 1;  // output rows per chunk
+  uint8_t* buf = static_cast<uint8_t*>(scratch);
+  for (int oy = oy_begin; oy < oy_end; oy += chunk) {
+    const int n_out = std::min(chunk, oy_end - oy), n_in = (n_out - 1) * s + k;
+    for (int r = 0; r < n_in; ++r) {
+      uint8_t* dst = buf + std::size_t(r) * row_bytes;
+      const int iy = oy * s - p + r;
+      if (iy < 0 || iy >= io.in_h) {
+        std::memset(dst, 0x80, row_bytes);
+        continue;
+      }
+      std::memset(dst, 0x80, p * c);
+      copy_offset(io.in_q + std::size_t(iy) * io.in_w * c, std::size_t(io.in_w) * c, dst + p * c);
+      std::memset(dst + (p + io.in_w) * c, 0x80, p * c);
+    }
+    ConvIo sub = io;
+    sub.in_q = reinterpret_cast<const int8_t*>(buf);
+    sub.in_h = n_in;
+    sub.in_w = io.in_w + 2 * p;
+    sub.pad = 0;
+    const std::size_t first = std::size_t(oy) * io.out_w * w.out_c;
+    sub.out = io.out + first;
+    sub.residual = io.residual ? io.residual + first : nullptr;
+    sub.out_h = n_out;
+    rows(w, sub, 0, n_out);
+  }
+}
+
+void x86_avxvnni_conv_s8_rows(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end) {
+  conv::run<AvxVnniConvS8Kernel, kX86VnniConvS8Layout.nr, int8_t>(w, io, oy_begin, oy_end);
 }
 
 extern const ConvImpl kX86Avx2ConvF32{no_conv_scratch, run_f32};

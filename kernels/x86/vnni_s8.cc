@@ -36,7 +36,8 @@ std::size_t x86_s8_act_stride(int k);
 void x86_avxvnni_s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha,
                         bool accumulate, int m_begin, int m_end, void* scratch);
 
-// Test hook: 0 = by CPU features, 1 = force the AVX-512 (zmm) path, 2 = force AVX-VNNI (ymm).
+// Test hook: 0 = by CPU features, 1 = force the AVX-512 (zmm) path, 2 = force AVX-VNNI (ymm); the
+// int8 convolutions (vnni_conv.cc) follow it too.
 std::atomic<int> g_x86_vnni_s8_path{0};
 void x86_vnni_s8_force_path(int path) { g_x86_vnni_s8_path.store(path); }
 
@@ -208,12 +209,16 @@ void zmm_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, 
   }
 }
 
-bool use_zmm() {
+}  // namespace
+
+bool x86_vnni_s8_use_zmm() {
   const int forced = g_x86_vnni_s8_path.load(std::memory_order_relaxed);
   if (forced) return forced == 1;
   const CpuFeatures& f = cpu_features();
   return f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni;
 }
+
+namespace {
 
 // ---- table ---------------------------------------------------------------------------------------
 std::size_t s8_scratch(const PackedLinear& w, int rows) {
@@ -223,7 +228,7 @@ std::size_t s8_scratch(const PackedLinear& w, int rows) {
 void s8_run(const PackedLinear& w, const float* a, int lda, float* c, int ldc, float alpha, bool accumulate,
             int m_begin, int m_end, void* scratch) {
   if (m_end <= m_begin || w.n <= 0) return;
-  if (use_zmm())
+  if (x86_vnni_s8_use_zmm())
     zmm_run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);
   else
     x86_avxvnni_s8_run(w, a, lda, c, ldc, alpha, accumulate, m_begin, m_end, scratch);

@@ -17,7 +17,14 @@
 
 #include "dvo/kernels/linear.h"
 #include "dvo/kernels/reference.h"
+#include "dvo/kernels/cpu.h"
 #include "internal/impl.h"
+
+#if defined(__x86_64__)
+namespace dvo::kernels::detail {
+void x86_vnni_s8_force_path(int path);  // vnni_s8.cc: 0 auto, 1 zmm, 2 ymm (AVX-VNNI)
+}
+#endif
 
 namespace {
 
@@ -150,8 +157,13 @@ std::vector<float> run(const Packed& p, const Data& d, const Input& in, int b, i
   io.in_q = in.q.data();
   io.in_scale = in.scale;
   io.in_nonneg = d.c.nonneg_input;
-  Aligned scratch(dk::conv_scratch_bytes(p.w, d.c.in_w) + 64);
+  // The kernel's scratch, then a guard it must leave as it is.
+  const std::size_t bytes = dk::conv_scratch_bytes(p.w, d.c.in_w);
+  Aligned scratch(bytes + 64);
+  std::memset(scratch.get() + bytes, 0x5A, 64);
   dk::conv2d_run(p.w, io, b, e, scratch.get());
+  for (std::size_t i = bytes; i < bytes + 64; ++i)
+    if (scratch.get()[i] != 0x5A) ADD_FAILURE() << "conv2d_run wrote past conv_scratch_bytes";
   return out;
 }
 
@@ -178,33 +190,68 @@ std::vector<Case> cases() {
   return v;
 }
 
-// Every family that packs int8 convolutions of its own, and the reference.
-std::vector<Family> families() {
-  std::vector<Family> f;
-  for (Family x : dk::kAllFamilies)
-    if (dk::family_runs_here(x) && (x == Family::kReference || dk::family_has_conv(x, WeightType::kS8))) f.push_back(x);
-  return f;
+// A family to test, and for x86_vnni the code path (vnni_s8.cc's test hook: 1 zmm, 2 ymm), so the
+// AVX-VNNI tile is tested wherever the CPU has AVX-VNNI, AVX-512 or not.
+struct Variant {
+  Family family;
+  int path;
+  std::string name;
+};
+
+// Every family that packs int8 convolutions of its own and runs here, and the reference.
+std::vector<Variant> families() {
+  std::vector<Variant> v;
+  for (Family x : dk::kAllFamilies) {
+    if (!dk::family_runs_here(x) || !(x == Family::kReference || dk::family_has_conv(x, WeightType::kS8))) continue;
+    const std::string name = dk::family_name(x);
+#if defined(__x86_64__)
+    if (x == Family::kX86Vnni) {
+      const dk::CpuFeatures& f = dk::cpu_features();
+      if (f.avx512f && f.avx512bw && f.avx512vl && f.avx512vnni) v.push_back({x, 1, name + "/zmm"});
+      if (f.avxvnni) v.push_back({x, 2, name + "/ymm"});
+      continue;
+    }
+#endif
+    v.push_back({x, 0, name});
+  }
+  return v;
 }
 
+// Sets the variant's code path for its lifetime.
+struct UsePath {
+  explicit UsePath(const Variant& v) { set(v.path); }
+  ~UsePath() { set(0); }
+  static void set(int path) {
+#if defined(__x86_64__)
+    dk::detail::x86_vnni_s8_force_path(path);
+#else
+    (void)path;
+#endif
+  }
+};
+
 TEST(Int8Conv, EveryFamilyEqualsTheDefinition) {
-  const std::vector<Family> fams = families();
+  const std::vector<Variant> fams = families();
   ASSERT_FALSE(fams.empty());
   for (const Case& c : cases()) {
     const Data d = make(c);
-    for (Family f : fams) {
-      const Packed p = pack(f, d);
+    for (const Variant& v : fams) {
+      const UsePath path(v);
+      const Packed p = pack(v.family, d);
       ASSERT_EQ(p.w.type, WeightType::kS8);
       ASSERT_GE(p.w.in_c_pad, c.in_c);
       const Input in = quantise(d, p.w.in_c_pad);
       const std::vector<float> want = naive(d, in, p.w.in_c_pad);
       const std::vector<float> got = run(p, d, in, 0, d.out_h, std::vector<float>(want.size(), 7.0f));
-      ASSERT_TRUE(same_bits(got, want)) << dk::family_name(f) << " " << describe(c);
+      ASSERT_TRUE(same_bits(got, want)) << v.name << " " << describe(c);
     }
   }
 }
 
 TEST(Int8Conv, RowSplitsGiveTheSameBits) {
-  for (Family f : families()) {
+  for (const Variant& v : families()) {
+    const UsePath path(v);
+    const Family f = v.family;
     const Case c{13, 17, 19, 21, 3, 1, 1, true, true, true, false, 77};
     const Data d = make(c);
     const Packed p = pack(f, d);
@@ -214,13 +261,13 @@ TEST(Int8Conv, RowSplitsGiveTheSameBits) {
     for (int step : {1, 2, 5}) {
       std::vector<float> out = sentinel;
       for (int b = 0; b < 13; b += step) out = run(p, d, in, b, std::min(13, b + step), out);
-      ASSERT_TRUE(same_bits(out, whole)) << dk::family_name(f) << " step " << step;
+      ASSERT_TRUE(same_bits(out, whole)) << v.name << " step " << step;
     }
     // A sub-range writes only its own rows.
     const std::vector<float> part = run(p, d, in, 4, 9, sentinel);
     for (std::size_t i = 0; i < part.size(); ++i) {
       const std::size_t row = i / (17 * 21);
-      ASSERT_EQ(part[i], row >= 4 && row < 9 ? whole[i] : 5.0f) << dk::family_name(f) << " at " << i;
+      ASSERT_EQ(part[i], row >= 4 && row < 9 ? whole[i] : 5.0f) << v.name << " at " << i;
     }
   }
 }

@@ -174,6 +174,31 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
     return bytes(out)
 
 
+def _formula_s8_groups(w: np.ndarray, scales: np.ndarray, cols: int, col_sums: bool) -> bytes:
+    """int8 in panels of `cols` columns of 4-byte k groups, element (p, g, c, t) = W[p * cols + c][4 g + t]
+    (kernels/x86/vnni_conv.cc), then the column sums sum_k q when the kernel reads u8 activations,
+    then the scales."""
+    def a64(x):
+        return (x + 63) // 64 * 64
+    n, k = w.shape
+    q = np.asarray(w, dtype=np.int8)
+    p, groups = (n + cols - 1) // cols, (k + 3) // 4
+    wbytes, side = a64(p * groups * cols * 4), a64(p * cols * 4)
+    out = bytearray(wbytes + side * (2 if col_sums else 1))
+    for j in range(n):
+        pj, c = divmod(j, cols)
+        for i in range(k):
+            out[((pj * groups + i // 4) * cols + c) * 4 + i % 4] = int(q[j, i]) & 0xFF
+    off = wbytes
+    if col_sums:
+        for j in range(n):
+            out[off + 4 * j:off + 4 * j + 4] = int(q[j].astype(np.int64).sum()).to_bytes(4, "little", signed=True)
+        off += side
+    for j in range(n):
+        out[off + 4 * j:off + 4 * j + 4] = np.float32(scales[j]).tobytes()
+    return bytes(out)
+
+
 def test_packing_library_knows_the_schema_families():
     # The names and enum values the converter writes come from the schema (dvo.fb.Packing); the
     # library packs by kernels::Family. The two lists must be one.
@@ -205,7 +230,7 @@ CONV_LAYOUTS = {
     ("x86_avx2", "I8"): (lambda w, s: _formula_pack("x86_avx2", "I8", w, s), 4),
     ("x86_vnni", "F32"): (lambda w, s: _formula_kmajor(w, 32), 1),
     ("x86_vnni", "F16"): (lambda w, s: _formula_kmajor(w, 32), 1),
-    ("x86_vnni", "I8"): (lambda w, s: _formula_pack("x86_avx2", "I8", w, s), 4),
+    ("x86_vnni", "I8"): (lambda w, s: _formula_s8_groups(w, s, 32, col_sums=True), 4),
     ("arm_neon", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_neon", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_neon", "I8"): None,

@@ -140,6 +140,8 @@ struct ConvIo {
   float in_scale = 0.0f;
   bool in_nonneg = false;           // kS8: every q >= 0 (a ReLU'd input): kernels may skip sign handling
 };
+// Every family takes pad <= kernel (the DPT head's convolutions: pad = kernel / 2), and maps no
+// wider than the in_w that conv_scratch_bytes was given.
 
 struct PackedConv;
 using ConvRunFn = void (*)(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch);
@@ -153,6 +155,7 @@ struct PackedConv {
   const void* weights = nullptr;
   const float* bias = nullptr;
   const float* scales = nullptr;   // [out_c], kS8 only
+  const int32_t* col_sums = nullptr;  // [out_c] sum of q over every tap, kS8 families that need it (u8 x s8)
   ConvRunFn run = nullptr;
   ConvScratchFn scratch_bytes = nullptr;
 };
