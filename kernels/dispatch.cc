@@ -108,21 +108,27 @@ const FamilyEntry kFamilies[kNumFamilies] = {
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonLinearF16)},
       {kArmNeonS8Layout, DVO_ARM64_ONLY(kArmNeonLinearS8)}},
-     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)},
+      {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)},
+      {kArmConvS8Layout, DVO_ARM64_ONLY(kArmNeonConvS8), 4}},
      neon_float_ops},
-    // arm_dotprod shares arm_neon's fp32 kernels and convolutions: only its int8 and fp16 differ.
+    // arm_dotprod shares arm_neon's fp32 kernels and float convolutions: its int8 and fp16 differ.
     {Family::kArmDotprod, "arm_dotprod", 3, dotprod_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
       {kArmDotprodS8Layout, DVO_ARM64_ONLY(kArmDotprodLinearS8)}},
-     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)},
+      {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)},
+      {kArmConvS8Layout, DVO_ARM64_ONLY(kArmDotprodConvS8), 4}},
      neon_float_ops},
-    // arm_i8mm is arm_dotprod with smmla for int8 Linear layers.
+    // arm_i8mm is arm_dotprod with smmla for int8 Linear layers (its int8 convolutions: sdot).
     {Family::kArmI8mm, "arm_i8mm", 2, i8mm_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
       {kArmDotprodF16Layout, DVO_ARM64_ONLY(kArmDotprodLinearF16)},
       {kArmI8mmS8Layout, DVO_ARM64_ONLY(kArmI8mmLinearS8)}},
-     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)}, {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)}, {kNoLayout, nullptr}},
+     {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonConvF32)},
+      {kArmNeonF16Layout, DVO_ARM64_ONLY(kArmNeonConvF16)},
+      {kArmConvS8Layout, DVO_ARM64_ONLY(kArmDotprodConvS8), 4}},
      neon_float_ops},
 };
 

@@ -32,8 +32,9 @@ extern const ConvImpl kX86Avx2ConvF32, kX86Avx2ConvF16, kX86Avx2ConvS8;
 extern const LinearImpl kX86VnniLinearF32, kX86VnniLinearF16, kX86VnniLinearS8;  // [x86/vnni_*.cc]
 extern const ConvImpl kX86VnniConvF32, kX86VnniConvF16, kX86VnniConvS8;
 extern const LinearImpl kArmNeonLinearF32, kArmNeonLinearF16, kArmNeonLinearS8;  // [arm/neon_*.cc]
-extern const ConvImpl kArmNeonConvF32, kArmNeonConvF16;
+extern const ConvImpl kArmNeonConvF32, kArmNeonConvF16, kArmNeonConvS8;
 extern const LinearImpl kArmDotprodLinearF16, kArmDotprodLinearS8;  // [arm/dotprod_*.cc]
+extern const ConvImpl kArmDotprodConvS8;
 extern const LinearImpl kArmI8mmLinearS8;                           // [arm/i8mm_s8.cc]
 // Float ops (float_ops.h): one table per ISA, shared by its families.
 extern const FloatOps kReferenceFloatOps;  // [dispatch.cc]

@@ -42,6 +42,9 @@ inline constexpr PanelLayout kX86VnniConvS8Layout = s8_layout(32, 4, 1, Side::kC
 inline constexpr PanelLayout kArmNeonF32Layout = kmajor_layout(4, 16);
 inline constexpr PanelLayout kArmNeonF16Layout = kmajor_layout(2, 16);
 inline constexpr PanelLayout kArmNeonS8Layout = s8_layout(4, 16, 1, Side::kScales);
+// Every Arm family's int8 convolutions: 16-channel panels of 4-byte input-channel groups, the
+// x86_avx2 arrangement (arm_neon: smull / sadalp; arm_dotprod and arm_i8mm: sdot).
+inline constexpr PanelLayout kArmConvS8Layout = s8_layout(16, 4, 1, Side::kScales);
 // arm_dotprod: int8 in sdot's 4-byte k groups, a multiple of 4 groups (16 k) per panel; fp16
 // followed by max |w| for its native-fp16 kernel.
 inline constexpr PanelLayout kArmDotprodF16Layout = kmajor_layout(2, 16, Side::kMaxAbsHalf);

@@ -233,13 +233,13 @@ CONV_LAYOUTS = {
     ("x86_vnni", "I8"): (lambda w, s: _formula_s8_groups(w, s, 32, col_sums=True), 4),
     ("arm_neon", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_neon", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
-    ("arm_neon", "I8"): None,
+    ("arm_neon", "I8"): (lambda w, s: _formula_s8_groups(w, s, 16, col_sums=False), 4),
     ("arm_dotprod", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_dotprod", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
-    ("arm_dotprod", "I8"): None,
+    ("arm_dotprod", "I8"): (lambda w, s: _formula_s8_groups(w, s, 16, col_sums=False), 4),
     ("arm_i8mm", "F32"): (lambda w, s: _formula_kmajor(w, 16), 1),
     ("arm_i8mm", "F16"): (lambda w, s: _formula_kmajor(w, 16), 1),
-    ("arm_i8mm", "I8"): None,
+    ("arm_i8mm", "I8"): (lambda w, s: _formula_s8_groups(w, s, 16, col_sums=False), 4),
 }
 CONV_SHAPES = [(1, 3, 1), (5, 3, 7), (17, 3, 13), (33, 2, 6), (40, 3, 64)]   # (out_c, kernel, in_c)
 
@@ -562,7 +562,7 @@ def test_prepacked_model_repacks_nothing_and_equals_packed_at_load(model, precis
         np.testing.assert_array_equal(a.pose6, b.pose6)
 
 
-# int8 with the DPT head's convolutions int8 too: arm families keep those in the reference layout.
+# int8 with the DPT head's convolutions int8 too.
 INT8_ALL = {"precision": "int8", "stage_precision": "dpt=int8", "int8_convs": "int8"}
 
 
@@ -581,7 +581,7 @@ def test_model_packed_for_another_family_is_repacked_at_load(model):
         convert(model["checkpoint"], path, **dict(INT8_ALL, pack=other))
         table = dvo_format.read_dvo(path).meta["table"]
         convs = [t for t in table if t["dtype"] == "I8" and dvo_packing.layer_kind(t["name"], t["shape"]) == "conv"]
-        assert convs and all(t["packing"] == ("reference" if other.startswith("arm") else other) for t in convs)
+        assert convs and all(t["packing"] == other for t in convs)
         for f in (fam, "reference"):
             run = run_stream(model["lib"], path, f, model["frames"][:3], model["symmetric"])
             if f == fam:
