@@ -3,7 +3,7 @@
     dvo_convert CHECKPOINT -o OUT.dvo [--precision fp32|fp16|int8] [--height H --width W] [--variant V]
                 [--dpt-hooks a,b,c,d] [--name NAME] [--quiet]
                 [--stage-precision encoder=int8,dpt=fp16,...] [--layer-precision depth_head.head.4=fp32,...]
-                [--int8-convs fp16|fp32] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod|arm_i8mm]
+                [--int8-convs int8|fp16|fp32] [--auto-precision [--budget ...]] [--pack reference|x86_avx2|x86_vnni|arm_neon|arm_dotprod|arm_i8mm]
                 [--calibrate FRAMES_DIR [--calib-frames N] [--calib-percentile P] [--activations static|dynamic]
                  [--report REPORT.json]]
     dvo_convert MODEL.dvo -o OUT.dvo --pack FAMILY     (the same model, every layer weight repacked)
@@ -13,10 +13,11 @@ Precisions (docs/QUANTIZATION.md): fp32 writes format 1.0 files, byte for byte a
 stores Linear and convolution weights as IEEE half (biases, norms, positional tables and the two
 transposed convolutions stay fp32). int8 stores Linear weights (with the patch embedding and the
 DPT 1x1 convolutions, which the runtime runs as Linear layers) as symmetric per-output-channel
-int8; 3x3 convolutions, which have no int8 kernels, as --int8-convs (default fp16). --precision
-int8 makes the encoder and decoder int8 but for their attention output projections, the pose
-head fp32 and the other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS); --precision fp16 keeps the
-pose head fp32 too (FP32_STAGES). Per stage (patch_embed, encoder, decoder (with
+int8, and 3x3 convolutions of int8 layers as --int8-convs (default int8). --precision int8 makes
+the encoder and decoder int8 but for their attention output projections, the pose head fp32 and
+the other stages fp16 (INT8_RECIPE, INT8_FP16_LAYERS); with --auto-precision it starts from the
+DPT head int8 too (INT8_MEASURED_RECIPE) and moves to fp16 what the measured budget does not
+allow. --precision fp16 keeps the pose head fp32 too (FP32_STAGES). Per stage (patch_embed, encoder, decoder (with
 decoder_embed), linear_head, dpt, pose) and per layer (module name) overrides refine --precision. Activations of int8 layers are quantised per token at
 run time, or with static scales calibrated on frames (--calibrate); the calibration prints a
 per-layer error report (and --report writes it as JSON). --pack writes every layer weight in a
@@ -60,17 +61,22 @@ PRODUCER = dvo_format.DEFAULT_PRODUCER
 PRECISIONS = ("fp32", "fp16", "int8")
 POS_EMBED_BUFFERS = ("enc_pos_embed", "dec_pos_embed")
 STAGES = ("patch_embed", "encoder", "decoder", "linear_head", "dpt", "pose")
-# What an int8 stage stores its 3x3 convolutions as (the runtime has no int8 convolutions).
-# What int8 stages store the 3x3 convolutions as: int8 (per-channel weights, the input quantised
-# per tensor at run time), fp16 or fp32.
+# What int8 layers store their 3x3 convolutions as: int8 (per-channel weights, the input quantised
+# per tensor at run time), fp16 or fp32 (for a CPU without int8 convolution kernels of its own,
+# docs/QUANTIZATION.md).
 INT8_CONV_CHOICES = ("int8", "fp16", "fp32")
-DEFAULT_INT8_CONVS = "fp16"
+DEFAULT_INT8_CONVS = "int8"
 # --precision int8 quantises the stages where int8 pays and the error budget allows; the others
 # default to fp16 (measured per stage on the bundled random models, docs/QUANTIZATION.md: the
 # patch embedding, the DPT 1x1 convolutions and the pose head each cost a large share of the
 # int8 error budget for a small share of the multiply-adds). --stage-precision overrides.
 INT8_RECIPE = {"patch_embed": "fp16", "encoder": "int8", "decoder": "int8", "linear_head": "fp16",
                "dpt": "fp16", "pose": "fp32"}
+# --auto-precision measures before it keeps a layer int8, so it starts from the DPT head int8 too
+# (most of a DPT model's multiply-adds): on the bundled trained model the whole head int8 stays
+# within the budget, on random-weight models it does not (docs/QUANTIZATION.md), and the
+# measurement moves back to fp16 what the budget does not allow.
+INT8_MEASURED_RECIPE = dict(INT8_RECIPE, dpt="int8")
 # Stages that --precision fp16 and int8 keep fp32 (--stage-precision overrides). The pose head's
 # first layer subtracts the two frames' tokens (on a trained model its two halves nearly cancel,
 # crocodvo.train.difference_pose_head), which amplifies any rounding of its weights: with only
@@ -502,10 +508,11 @@ def module_kinds(model) -> Dict[str, str]:
     return out
 
 
-def recipe_precision(name: str, stage: str) -> str:
-    """What --precision int8 gives a weight module without overrides: INT8_RECIPE per stage, and
-    fp16 for the INT8_FP16_LAYERS of its int8 stages."""
-    prec = INT8_RECIPE[stage]
+def recipe_precision(name: str, stage: str, recipe: Mapping[str, str] = INT8_RECIPE) -> str:
+    """What --precision int8 gives a weight module without overrides: the recipe's precision for
+    its stage (INT8_RECIPE; INT8_MEASURED_RECIPE with --auto-precision), and fp16 for the
+    INT8_FP16_LAYERS of its int8 stages."""
+    prec = recipe[stage]
     if prec == "int8" and tuple(name.split(".")[-2:]) in INT8_FP16_LAYERS:
         return "fp16"
     return prec
@@ -522,7 +529,8 @@ def _stored_dtype(kind: str, precision: str, int8_convs: str) -> str:
 
 
 def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=None, layer_precision=None,
-                    int8_convs: str = DEFAULT_INT8_CONVS) -> Dict[str, Tuple[str, str, str, str]]:
+                    int8_convs: str = DEFAULT_INT8_CONVS,
+                    recipe: Mapping[str, str] = INT8_RECIPE) -> Dict[str, Tuple[str, str, str, str]]:
     """module -> (kind, stage, requested precision, stored dtype) for every weight module.
 
     Order of precedence: --layer-precision (a module name, or a prefix of whole name components:
@@ -539,7 +547,7 @@ def plan_precisions(kinds: Mapping[str, str], precision: str, stage_precision=No
     plan = {}
     for name, kind in kinds.items():
         stage = stage_of(name)
-        default = recipe_precision(name, stage) if precision == "int8" else precision
+        default = recipe_precision(name, stage, recipe) if precision == "int8" else precision
         if stage in FP32_STAGES:
             default = "fp32"
         prec = stages.get(stage, default)
@@ -623,7 +631,8 @@ def convert(ckpt, out_path: str, *, precision: str = "fp32", height: Optional[in
     expected = model.state_dict()
     check_tensors(sd, expected, f"{cfg.name} {cfg.variant}")
     kinds = stored_layouts(model)
-    plan = plan_precisions(module_kinds(model), precision, stage_precision, layer_precision, int8_convs)
+    plan = plan_precisions(module_kinds(model), precision, stage_precision, layer_precision, int8_convs,
+                           INT8_MEASURED_RECIPE if auto_precision else INT8_RECIPE)
     del model
     if calibrating and not any(p[3] in ("I8", "F16") for p in plan.values()):
         notes.append("calibration frames given for an fp32 model: the report compares fp32 with itself")
