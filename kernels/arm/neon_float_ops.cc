@@ -222,6 +222,7 @@ void gelu(float* x, std::size_t n) {
 }  // namespace
 
 extern const FloatOps kArmNeonFloatOps = {"arm_neon", attention, attention_scratch_floats, layer_norm, gelu,
-                                           arm_neon_pose_refine_rows, conv_input_absmax, quantize_conv_input};
+                                           arm_neon_pose_refine_rows, conv_input_absmax, quantize_conv_input,
+                                           ref::resize_bilinear_nhwc_f32};
 
 }  // namespace dvo::kernels::detail

@@ -14,6 +14,7 @@
 #include <cstring>
 
 #include "internal/impl.h"
+#include "reference/common.h"
 
 namespace dvo::kernels::detail {
 namespace {
@@ -233,6 +234,37 @@ inline __m256 gelu8(__m256 x) {
 
 }  // namespace
 
+// The reference's per-element expression (a w0 + b w1) y0 + (c w0 + d w1) y1, one IEEE operation
+// at a time (no FMA), 8 channels a step: the same bits as ref::resize_bilinear_nhwc_f32.
+void x86_avx2_resize_bilinear(const float* in, int in_h, int in_w, int channels, float* out, int out_h, int out_w,
+                              bool align_corners, int oy_begin, int oy_end) {
+  namespace rd = ref::detail;
+  if (in_h <= 0 || in_w <= 0 || out_w <= 0 || channels <= 0) return;
+  const float sy = rd::bilinear_scale(in_h, out_h, align_corners);
+  const float sx = rd::bilinear_scale(in_w, out_w, align_corners);
+  const std::ptrdiff_t ch = channels;
+  for (int oy = oy_begin; oy < oy_end; ++oy) {
+    const rd::LinearTap ty = rd::bilinear_tap(sy, oy, in_h, out_h, align_corners);
+    const float* row0 = in + std::ptrdiff_t(ty.i0) * in_w * ch;
+    const float* row1 = in + std::ptrdiff_t(ty.i1) * in_w * ch;
+    float* orow = out + std::ptrdiff_t(oy) * out_w * ch;
+    const __m256 y0 = _mm256_set1_ps(ty.w0), y1 = _mm256_set1_ps(ty.w1);
+    for (int ox = 0; ox < out_w; ++ox) {
+      const rd::LinearTap tx = rd::bilinear_tap(sx, ox, in_w, out_w, align_corners);
+      const float *a = row0 + tx.i0 * ch, *b = row0 + tx.i1 * ch, *c = row1 + tx.i0 * ch, *d = row1 + tx.i1 * ch;
+      float* o = orow + ox * ch;
+      const __m256 x0 = _mm256_set1_ps(tx.w0), x1 = _mm256_set1_ps(tx.w1);
+      std::ptrdiff_t i = 0;
+      for (; i + 8 <= ch; i += 8) {
+        const __m256 top = _mm256_add_ps(_mm256_mul_ps(_mm256_loadu_ps(a + i), x0), _mm256_mul_ps(_mm256_loadu_ps(b + i), x1));
+        const __m256 bot = _mm256_add_ps(_mm256_mul_ps(_mm256_loadu_ps(c + i), x0), _mm256_mul_ps(_mm256_loadu_ps(d + i), x1));
+        _mm256_storeu_ps(o + i, _mm256_add_ps(_mm256_mul_ps(top, y0), _mm256_mul_ps(bot, y1)));
+      }
+      for (; i < ch; ++i) o[i] = (a[i] * tx.w0 + b[i] * tx.w1) * ty.w0 + (c[i] * tx.w0 + d[i] * tx.w1) * ty.w1;
+    }
+  }
+}
+
 void x86_avx2_gelu(float* x, std::size_t n) {
   std::size_t i = 0;
   for (; i + 8 <= n; i += 8) _mm256_storeu_ps(x + i, gelu8(_mm256_loadu_ps(x + i)));
@@ -244,6 +276,7 @@ void x86_avx2_gelu(float* x, std::size_t n) {
 
 extern const FloatOps kX86Avx2FloatOps = {"x86_avx2",          attention,     attention_scratch_floats,
                                           x86_avx2_layer_norm, x86_avx2_gelu, x86_avx2_pose_refine_rows,
-                                          x86_avx2_input_absmax, x86_avx2_quantize_input};
+                                          x86_avx2_input_absmax, x86_avx2_quantize_input,
+                                          x86_avx2_resize_bilinear};
 
 }  // namespace dvo::kernels::detail

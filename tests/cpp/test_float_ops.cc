@@ -235,6 +235,28 @@ TEST_P(FloatOpsTest, ConvInputQuantisationBitIdentical) {
   }
 }
 
+// The bilinear resize: the reference's bits on odd sizes and channel counts (tails of every SIMD
+// width), up and down, both corner conventions, the same size (a copy), row splits.
+TEST_P(FloatOpsTest, ResizeBilinearBitIdentical) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  std::mt19937 rng(11);
+  struct Size { int in_h, in_w, out_h, out_w; };
+  for (const Size z : {Size{5, 7, 10, 14}, Size{4, 5, 13, 17}, Size{9, 11, 4, 6}, Size{6, 6, 6, 6}, Size{1, 3, 2, 5}}) {
+    for (int ch : {1, 3, 8, 13, 24, 33}) {
+      const std::vector<float> x = random_vec(std::size_t(z.in_h) * z.in_w * ch, rng, -3.0f, 3.0f);
+      for (bool align : {false, true}) {
+        std::vector<float> want(std::size_t(z.out_h) * z.out_w * ch, 7.0f), got(want.size(), 5.0f);
+        ref.resize_bilinear(x.data(), z.in_h, z.in_w, ch, want.data(), z.out_h, z.out_w, align, 0, z.out_h);
+        const int mid = z.out_h / 2;
+        ops().resize_bilinear(x.data(), z.in_h, z.in_w, ch, got.data(), z.out_h, z.out_w, align, 0, mid);
+        ops().resize_bilinear(x.data(), z.in_h, z.in_w, ch, got.data(), z.out_h, z.out_w, align, mid, z.out_h);
+        ASSERT_EQ(std::memcmp(want.data(), got.data(), want.size() * sizeof(float)), 0)
+            << z.in_h << "x" << z.in_w << " -> " << z.out_h << "x" << z.out_w << " ch " << ch << " align " << align;
+      }
+    }
+  }
+}
+
 TEST_P(FloatOpsTest, GeluMatchesReference) {
   const dk::FloatOps& ref = dk::float_ops(Family::kReference);
   std::mt19937 rng(9);

@@ -272,8 +272,9 @@ inline void resize_bilinear(ExecContext& ctx, const Map& in, const Map& out, boo
   ctx.op({in.buf, out.buf}, [&] {
     const float* src = ctx.f32(in.buf);
     float* dst = ctx.f32(out.buf);
+    const auto resize = ctx.float_ops().resize_bilinear;
     ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) {
-      k::resize_bilinear_nhwc_f32(src, in.h, in.w, in.c, dst, out.h, out.w, align_corners, b, e);
+      resize(src, in.h, in.w, in.c, dst, out.h, out.w, align_corners, b, e);
     });
   });
 }
