@@ -10,7 +10,10 @@ Per resolution, in WORKDIR/CONFIG_VARIANT/WxH/:
   model_fp32.dvo (dvo_convert --width W --height H), model_fp16.dvo and model_int8.dvo when the
   converter supports them (else recorded as not supported, with its message), model.onnx (pair
   form, export_onnx.py; its outputs are checked against PyTorch with ONNX Runtime: relative L2
-  within 1e-3), model_int8.onnx (quantize_onnx.py; its error against PyTorch is recorded).
+  within 1e-3), model_int8.onnx (quantize_onnx.py, the MatMuls; its error against PyTorch is
+  recorded), model_int8_convs.onnx (the MatMuls and the Convs), and the stream form:
+  stream_{encoder,decoder}.onnx (checked within 1e-3) and stream_{encoder,decoder}_int8.onnx
+  (the MatMuls). model_int8-dpt.dvo: int8 with the DPT head int8 too.
 Files already there from the same checkpoint are reused unless --fresh.
 """
 from __future__ import annotations
@@ -42,9 +45,21 @@ def make_checkpoint(path: str, config: str, variant: str, seed: int) -> None:
     make_random_checkpoint(path, config, variant, None, seed)
 
 
+# The .dvo files timed, by row name: dvo_convert's options. int8-dpt is int8 with the DPT head
+# int8 too, what --auto-precision keeps on the bundled trained model (docs/QUANTIZATION.md); on
+# these random weights it is timed for its speed, its accuracy is not the budget's.
+DVO_FILES = {"fp32": ["--precision", "fp32"], "fp16": ["--precision", "fp16"], "int8": ["--precision", "int8"],
+             "int8-dpt": ["--precision", "int8", "--stage-precision", "dpt=int8"]}
+
+
+def dvo_files(variant: str):
+    """The rows of DVO_FILES a variant has: int8-dpt only with a DPT head (else it is int8)."""
+    return [p for p in DVO_FILES if p != "int8-dpt" or "dpt" in variant]
+
+
 def convert(ckpt: str, out: str, w: int, h: int, precision: str) -> dict:
     cmd = [sys.executable, os.path.join(peerlib.ROOT, "converter", "dvo_convert.py"), ckpt, "-o", out,
-           "--width", str(w), "--height", str(h), "--precision", precision, "--quiet"]
+           "--width", str(w), "--height", str(h), *DVO_FILES[precision], "--quiet"]
     r = run(cmd)
     if r.returncode != 0:
         if os.path.exists(out):
@@ -54,11 +69,18 @@ def convert(ckpt: str, out: str, w: int, h: int, precision: str) -> dict:
     return {"path": out, "status": "ok"}
 
 
-def ort_run(onnx_path: str, w: int, h: int, inputs_bin: str, out_bin: str) -> None:
-    r = run([NODE, os.path.join(peerlib.HERE, "run_ort.js"), "--model", onnx_path, "--res", f"{w}x{h}",
+def ort_model_args(graph) -> list:
+    """run_ort.js's model options: a pair graph's path, or the (encoder, decoder) paths of a stream."""
+    if isinstance(graph, str):
+        return ["--model", graph]
+    return ["--encoder", graph[0], "--decoder", graph[1]]
+
+
+def ort_run(graph, w: int, h: int, inputs_bin: str, out_bin: str) -> None:
+    r = run([NODE, os.path.join(peerlib.HERE, "run_ort.js"), *ort_model_args(graph), "--res", f"{w}x{h}",
              "--check", inputs_bin, "--out", out_bin])
     if r.returncode != 0:
-        raise RuntimeError(f"run_ort.js --check {onnx_path} failed: {r.stderr.strip()}")
+        raise RuntimeError(f"run_ort.js --check {graph} failed: {r.stderr.strip()}")
 
 
 def check_onnx(model, cfg, onnx_paths, tmp: str) -> dict:
@@ -80,6 +102,52 @@ def check_onnx(model, cfg, onnx_paths, tmp: str) -> dict:
         os.remove(out_bin)
     os.remove(inputs_bin)
     return errs
+
+
+def int8_graph(src: str, dst: str, convs: bool) -> dict:
+    """quantize_onnx.py's rewrite of src into dst: the MatMuls, and with convs the Convs too."""
+    import onnx
+    from quantize_onnx import float_weight_convs, float_weight_matmuls, quantize_convs, quantize_matmuls
+    m = onnx.load(src)
+    counts = {"matmuls_total": sum(1 for n in m.graph.node if n.op_type == "MatMul"),
+              "convs_total": sum(1 for n in m.graph.node if n.op_type == "Conv")}
+    m, counts["matmuls_rewritten"] = quantize_matmuls(m)
+    if convs:
+        m, counts["convs_rewritten"] = quantize_convs(m)
+        if float_weight_convs(m):
+            raise RuntimeError(f"{src}: float weight Convs left after the int8 rewrite")
+    if float_weight_matmuls(m):
+        raise RuntimeError(f"{src}: float weight MatMuls left after the int8 rewrite")
+    onnx.save(m, dst)
+    return counts
+
+
+def add_strong_peers(e: dict, ckpt: str, d: str, fresh: bool) -> list:
+    """ONNX Runtime at its strongest, where missing: the pair graph with its convolutions int8 too,
+    and the stream form (encoder graph + decoder graph, the caller keeping the previous frame's
+    tokens) in fp32 and int8. The stream's int8 graphs quantise the MatMuls only: ONNX Runtime
+    1.30's ConvInteger is slower than its float Conv (docs/PERFORMANCE.md), so that is its faster
+    int8. Each checked against PyTorch like the pair graphs. Returns what it made."""
+    from export_onnx import export_stream
+    keys = ("int8_convs", "stream_fp32", "stream_int8")
+    if not fresh and all(k in e["onnx"] for k in keys):
+        return []
+    w, h = e["width"], e["height"]
+    cfg, model = peerlib.load_model_at(ckpt, w, h)
+    made = {"int8_convs": os.path.join(d, "model_int8_convs.onnx"),
+            "stream_fp32": (os.path.join(d, "stream_encoder.onnx"), os.path.join(d, "stream_decoder.onnx")),
+            "stream_int8": (os.path.join(d, "stream_encoder_int8.onnx"), os.path.join(d, "stream_decoder_int8.onnx"))}
+    counts = {"int8_convs": int8_graph(e["onnx"]["fp32"]["path"], made["int8_convs"], True)}
+    export_stream(model, cfg, *made["stream_fp32"])
+    counts["stream_int8"] = {part: int8_graph(src, dst, False) for part, src, dst in
+                             zip(("encoder", "decoder"), made["stream_fp32"], made["stream_int8"])}
+    errs = check_onnx(model, cfg, made, d)
+    bad = {k: v for k, v in errs["stream_fp32"].items() if not v <= ONNX_TOLERANCE}
+    if bad:
+        raise RuntimeError(f"{made['stream_fp32']}: ONNX Runtime output differs from PyTorch: {bad}")
+    for k, graph in made.items():
+        e["onnx"][k] = {"path": graph, "status": "ok", "check": errs[k], **({"counts": counts[k]} if k in counts else {})}
+    return list(made)
 
 
 def build(config: str, variant: str, resolutions, workdir: str, seed: int, fresh: bool) -> dict:
@@ -110,10 +178,11 @@ def build(config: str, variant: str, resolutions, workdir: str, seed: int, fresh
         if os.path.exists(meta_path) and not fresh:
             e = json.load(open(meta_path))
             retried = []
-            for prec in ("fp16", "int8"):  # the converter may support it by now
-                if e["dvo"][prec]["status"] != "ok":
+            for prec in dvo_files(variant):  # the converter may support it by now
+                if prec not in e["dvo"] or e["dvo"][prec]["status"] != "ok":
                     e["dvo"][prec] = convert(ckpt, os.path.join(d, f"model_{prec}.dvo"), w, h, prec)
                     retried.append(f"{prec} {e['dvo'][prec]['status']}")
+            retried += add_strong_peers(e, ckpt, d, False)
             json.dump(e, open(meta_path, "w"), indent=1)
             entries.append(e)
             log(f"{config} {variant} {w}x{h}: reusing {d}" + (f" (retried {', '.join(retried)})" if retried else ""))
@@ -121,7 +190,7 @@ def build(config: str, variant: str, resolutions, workdir: str, seed: int, fresh
         t = time.time()
         e = {"config": config, "variant": variant, "res": f"{w}x{h}", "width": w, "height": h,
              "checkpoint": ckpt, "dvo": {}, "onnx": {}}
-        for prec in ("fp32", "fp16", "int8"):
+        for prec in dvo_files(variant):
             e["dvo"][prec] = convert(ckpt, os.path.join(d, f"model_{prec}.dvo"), w, h, prec)
         if e["dvo"]["fp32"]["status"] != "ok":
             raise RuntimeError(f"dvo_convert fp32 failed: {e['dvo']['fp32']['message']}")
@@ -144,6 +213,7 @@ def build(config: str, variant: str, resolutions, workdir: str, seed: int, fresh
         bad = {k: v for k, v in errs["fp32"].items() if not v <= ONNX_TOLERANCE}
         if bad:
             raise RuntimeError(f"{fp32}: ONNX Runtime output differs from PyTorch: {bad}")
+        add_strong_peers(e, ckpt, d, True)
         json.dump(e, open(meta_path, "w"), indent=1)
         entries.append(e)
         log(f"{config} {variant} {w}x{h}: dvo fp32; fp16 {e['dvo']['fp16']['status']}; int8 "

@@ -13,10 +13,12 @@ by one each round, so slow phases of a shared machine hit every runtime; a peak 
 "peak" command) runs once per round too and shows what the machine gave. All workers are
 restricted to the same THREADS CPUs.
 
-Rows: dvo stream (one frame: the product) at fp32 and, when dvo_convert makes them, fp16 and int8
-(--dvo-precisions restricts them); dvo pair (reset + two frames) at fp32; ONNX Runtime fp32 and
-int8 on the pair graph; PyTorch fp32 on the pair model. A pair-model runtime pays one pair per new
-frame of a stream.
+Rows: dvo stream (one frame: the product) at fp32 and, when dvo_convert makes them, fp16, int8
+and int8-dpt (the DPT head int8 too; --dvo-precisions restricts them); dvo pair (reset + two
+frames) at fp32; ONNX Runtime on the pair graph (fp32, int8 MatMul weights, int8 MatMul and Conv
+weights) and in stream form (encoder and decoder graphs, the previous frame's tokens kept: fp32,
+int8 MatMul weights); PyTorch fp32 on the pair model. A pair-model runtime pays one pair per new frame of a
+stream; ONNX Runtime streaming, like the runtime, one encoder pass.
 """
 from __future__ import annotations
 
@@ -138,7 +140,9 @@ def workers_for(entry, args, cpus, fl):
     pair_peer = fl["flop_breakdown"]["peer_pair"]["total"] / 1e9
     common = ["--threads", str(args.threads), "--warmup", str(args.warmup)]
     out, skipped = [], []
-    for prec in ("fp32", "fp16", "int8"):
+    for prec in ("fp32", "fp16", "int8", "int8-dpt"):
+        if prec not in entry["dvo"]:
+            continue
         d = entry["dvo"][prec]
         # pair mode at fp32 only: the like-for-like cost of encoding both frames; precisions
         # compare in the stream rows.
@@ -160,12 +164,25 @@ def workers_for(entry, args, cpus, fl):
             out.append(Worker(f"dvo-{prec}-{mode}", label, cmd, cpus, frame if mode == "stream" else 2 * frame,
                               prec, timed))
     node = [os.environ.get("NODE", "node"), os.path.join(peerlib.HERE, "run_ort.js")]
-    for prec in ("fp32", "int8"):
-        if prec == "int8" and args.no_ort_int8:
+    # ONNX Runtime: the pair graph (fp32; int8 MatMul weights; int8 MatMul and Conv weights) and the
+    # stream form (encoder graph + decoder graph, the previous frame's tokens kept: fp32, int8).
+    ort_rows = [("fp32", "ort-fp32", "fp32", "pair"), ("int8", "ort-int8", "int8 (MatMul weights)", "pair"),
+                ("int8_convs", "ort-int8-convs", "int8 (MatMul and Conv weights)", "pair"),
+                ("stream_fp32", "ort-stream-fp32", "fp32", "stream"),
+                ("stream_int8", "ort-stream-int8", "int8 (MatMul weights)", "stream")]
+    for key, wkey, precision, form in ort_rows:
+        if "int8" in key and args.no_ort_int8:
             continue
-        o = entry["onnx"][prec]
-        out.append(Worker(f"ort-{prec}", "ONNX Runtime 1.30", node + ["--model", o["path"], "--res", res] + common, cpus,
-                          pair_peer, prec + (" (MatMul weights)" if prec == "int8" else ""), "1 pair (2 frames encoded)"))
+        o = entry["onnx"].get(key)
+        if o is None:
+            skipped.append({"label": "ONNX Runtime 1.30", "precision": precision,
+                            "status": "not made (make_models.py makes it)", "message": ""})
+            continue
+        graph = ["--model", o["path"]] if form == "pair" else ["--encoder", o["path"][0], "--decoder", o["path"][1]]
+        out.append(Worker(wkey, "ONNX Runtime 1.30" + (" streaming" if form == "stream" else ""),
+                          node + graph + ["--res", res] + common, cpus, pair_peer if form == "pair" else frame,
+                          precision, "1 pair (2 frames encoded)" if form == "pair" else
+                          "1 frame (encoder + decoder graphs)"))
     if not args.no_torch:
         out.append(Worker("torch-fp32", "PyTorch", [sys.executable, os.path.join(peerlib.HERE, "run_torch.py"),
                                                     entry["checkpoint"], "--res", res] + common, cpus,
@@ -215,6 +232,8 @@ def table(result, args):
     fp32_peak = statistics.median([p["fp32_gflops"] for p in peaks]) if peaks else None
     ort = next((wk for wk in result["workers"] if wk.key == "ort-fp32" and wk.samples), None)
     ort_med = statistics.median(ort.samples) if ort else None
+    ort_s = next((wk for wk in result["workers"] if wk.key == "ort-stream-fp32" and wk.samples), None)
+    ort_s_med = statistics.median(ort_s.samples) if ort_s else None
     lines = []
     lines.append(f"### {e['config']} {e['variant']} {e['res']}: ViT enc {m['enc_dim']}x{m['enc_depth']}, "
                  f"dec {m['dec_dim']}x{m['dec_depth']}, {'DPT' if m['dpt'] else 'linear'} head, "
@@ -224,7 +243,7 @@ def table(result, args):
                  f"{args.warmup} warm-up each. GFLOP: stream frame {fmt_gflop(fl['flop_breakdown']['stream_frame']['total'] / 1e9)}, "
                  f"pair-model pair {fmt_gflop(fl['flop_breakdown']['peer_pair']['total'] / 1e9)}.")
     checks = []
-    for prec in ("fp32", "int8"):
+    for prec in ("fp32", "int8", "int8_convs", "stream_fp32", "stream_int8"):
         c = e["onnx"].get(prec, {}).get("check")
         if c:
             checks.append(f"{prec} depth {c['depth_rel_l2']:.1e}, pose6 {c['pose6_rel_l2']:.1e}")
@@ -236,22 +255,23 @@ def table(result, args):
                      f"({peaks[0]['int8_isa']}); load average {', '.join(p['loadavg'].split()[0] for p in peaks)}.")
     lines.append("")
     lines.append("| runtime | precision | timed | median ms | p10 ms | p90 ms | GFLOP | GFLOP/s | % fp32 peak | "
-                 "x ORT fp32 pair | VmHWM MiB |")
-    lines.append("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+                 "x ORT fp32 pair | x ORT fp32 stream | VmHWM MiB |")
+    lines.append("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for wk in result["workers"]:
         if not wk.samples:
-            lines.append(f"| {wk.label} | {wk.precision} | {wk.timed} | failed: {wk.error} | | | | | | | |")
+            lines.append(f"| {wk.label} | {wk.precision} | {wk.timed} | failed: {wk.error} | | | | | | | | |")
             continue
         med = statistics.median(wk.samples)
         rate = wk.gflop / (med / 1e3)
         pct = 100 * rate / fp32_peak if fp32_peak else None
         ratio = med / ort_med if ort_med else None
+        ratio_s = med / ort_s_med if ort_s_med else None
         hwm = wk.memory.get("vm_hwm_kib")
         lines.append(f"| {wk.label} | {wk.precision} | {wk.timed} | {fmt(med)} | {fmt(percentile(wk.samples, 10))} | "
                      f"{fmt(percentile(wk.samples, 90))} | {fmt_gflop(wk.gflop)} | {fmt(rate)} | {fmt(pct)} | "
-                     f"{fmt(ratio, 2)} | {fmt(hwm / 1024 if hwm else None, 0)} |")
+                     f"{fmt(ratio, 2)} | {fmt(ratio_s, 2)} | {fmt(hwm / 1024 if hwm else None, 0)} |")
     for s in result["skipped"]:
-        lines.append(f"| {s['label']} | {s['precision']} | | {s['status']} | | | | | | | |")
+        lines.append(f"| {s['label']} | {s['precision']} | | {s['status']} | | | | | | | | |")
     dvo = [wk for wk in result["workers"] if wk.key.startswith("dvo-") and wk.samples]
     if dvo:
         lines.append("")
@@ -287,7 +307,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--kernels", help="DVO_KERNELS for dvo_bench (default: the runtime's choice)")
     p.add_argument("--pause", type=float, default=0.3, help="seconds between runtimes")
-    p.add_argument("--dvo-precisions", default="fp32,fp16,int8",
+    p.add_argument("--dvo-precisions", default="fp32,fp16,int8,int8-dpt",
                    help="dvo precisions to time when their .dvo exists (comma list)")
     p.add_argument("--no-torch", action="store_true")
     p.add_argument("--no-ort-int8", action="store_true")

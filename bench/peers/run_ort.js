@@ -3,6 +3,12 @@
 //
 //   node run_ort.js --model M.onnx --res WxH [--threads 2] [--warmup 1]            serve mode
 //   node run_ort.js --model M.onnx --res WxH --check IN.bin --out OUT.bin           one run
+//   node run_ort.js --encoder E.onnx --decoder D.onnx --res WxH [...]               stream form
+//
+// Stream form (export_onnx.py export_stream): one timed iteration is one new frame: the encoder
+// graph on it, then the decoder graph on its tokens and hooks and the previous frame's tokens,
+// which the driver keeps (what a user of ONNX Runtime would build to encode once per frame). Check
+// mode encodes prev, then cur, then decodes.
 //
 // Session: intra-op threads 2 (--threads), inter-op 1, sequential execution, all graph
 // optimisations. Serve mode (bench/peers/run_bench.py): after loading and warm-up prints one JSON
@@ -31,6 +37,8 @@ function parseArgs(argv) {
     const k = argv[i];
     const v = argv[i + 1];
     if (k === '--model') a.model = v, ++i;
+    else if (k === '--encoder') a.encoder = v, ++i;
+    else if (k === '--decoder') a.decoder = v, ++i;
     else if (k === '--res') a.res = v, ++i;
     else if (k === '--threads') a.threads = parseInt(v, 10), ++i;
     else if (k === '--warmup') a.warmup = parseInt(v, 10), ++i;
@@ -38,7 +46,9 @@ function parseArgs(argv) {
     else if (k === '--out') a.out = v, ++i;
     else throw new Error('unknown option ' + k);
   }
-  if (!a.model || !a.res) throw new Error('--model and --res are required');
+  if (!(a.model || (a.encoder && a.decoder)) || !a.res) {
+    throw new Error('--model (or --encoder and --decoder) and --res are required');
+  }
   const m = /^(\d+)x(\d+)$/i.exec(a.res);
   if (!m) throw new Error('--res expects WxH');
   a.width = parseInt(m[1], 10);
@@ -69,18 +79,42 @@ async function main() {
     graphOptimizationLevel: 'all',
   };
   const t0 = performance.now();
-  const session = await ort.InferenceSession.create(a.model, options);
+  const session = a.model ? await ort.InferenceSession.create(a.model, options) : null;
+  const encoder = a.encoder ? await ort.InferenceSession.create(a.encoder, options) : null;
+  const decoder = a.decoder ? await ort.InferenceSession.create(a.decoder, options) : null;
   const loadMs = performance.now() - t0;
   const n = 3 * a.width * a.height;
   const dims = [1, 3, a.height, a.width];
+
+  // Stream form: encode one image, decode it against the previous frame's tokens.
+  let prevTokens = null;
+  async function encode(img) {
+    return encoder.run({img: new ort.Tensor('float32', img, dims)});
+  }
+  async function decodeWith(enc, prev) {
+    const feeds = {enc_cur: enc.tokens, enc_prev: prev};
+    for (const name of decoder.inputNames) if (name.startsWith('hook')) feeds[name] = enc[name];
+    return decoder.run(feeds);
+  }
+  async function pushFrame(img) {
+    const enc = await encode(img);
+    const out = await decodeWith(enc, prevTokens || enc.tokens);
+    prevTokens = enc.tokens;
+    return out;
+  }
 
   if (a.check) {
     const buf = fs.readFileSync(a.check);
     const all = new Float32Array(buf.buffer, buf.byteOffset, buf.byteLength / 4);
     if (all.length !== 2 * n) throw new Error(`${a.check}: ${all.length} floats, expected ${2 * n}`);
-    const feeds = {cur: new ort.Tensor('float32', all.slice(0, n), dims),
-                   prev: new ort.Tensor('float32', all.slice(n, 2 * n), dims)};
-    const out = await session.run(feeds);
+    let out;
+    if (session) {
+      out = await session.run({cur: new ort.Tensor('float32', all.slice(0, n), dims),
+                               prev: new ort.Tensor('float32', all.slice(n, 2 * n), dims)});
+    } else {
+      await pushFrame(all.slice(n, 2 * n));
+      out = await pushFrame(all.slice(0, n));
+    }
     const depth = out.depth.data, pose6 = out.pose6.data;
     const res = new Float32Array(depth.length + pose6.length);
     res.set(depth, 0);
@@ -98,7 +132,11 @@ async function main() {
     prev[i] = cur[i] * 0.9 + 0.05;
   }
   const feeds = {cur: new ort.Tensor('float32', cur, dims), prev: new ort.Tensor('float32', prev, dims)};
-  for (let i = 0; i < a.warmup; ++i) await session.run(feeds);
+  // Stream form: frames alternate between the two images, as a moving camera's would differ.
+  let frame = 0;
+  const runOnce = session ? () => session.run(feeds) : () => pushFrame((frame++ % 2) ? prev : cur);
+  if (!session) await pushFrame(prev);
+  for (let i = 0; i < a.warmup; ++i) await runOnce();
   emit({event: 'ready', runtime: 'onnxruntime-node', version: ort.env.versions ? ort.env.versions.node : '',
         model_load_ms: loadMs, threads: a.threads, options, memory: residentMemory()});
 
@@ -114,13 +152,13 @@ async function main() {
     const lat = [];
     for (let i = 0; i < parseInt(m[1], 10); ++i) {
       const t = performance.now();
-      await session.run(feeds);
+      await runOnce();
       lat.push(performance.now() - t);
     }
     emit({event: 'samples', samples: {latency_ms: lat}, memory: residentMemory()});
   }
   rl.close();
-  if (session.release) await session.release();
+  for (const x of [session, encoder, decoder]) if (x && x.release) await x.release();
 }
 
 main().catch((e) => {

@@ -180,3 +180,87 @@ def test_int8_graph_runs_close_to_float(exported, quantized, tmp_path):
     assert 0 < dd < 0.05, dd
     assert 0 < dp < 0.05, dp
     assert np.all(np.isfinite(d8)) and d8.min() >= cfg.min_depth * 0.999 and d8.max() <= cfg.max_depth * 1.001
+
+
+# ---- the Convs too, and the stream form ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def conv_quantized(exported, quantized):
+    """The MatMul rewrite, then every constant-weight Conv to ConvInteger (quantize_convs)."""
+    from quantize_onnx import float_weight_convs, quantize_convs
+
+    _, _, path, tmp = exported
+    m = onnx.load(str(path))
+    before = float_weight_convs(m)
+    q = onnx.load(str(quantized[3]))
+    q, rewritten = quantize_convs(q)
+    q_path = tmp / "tiny_int8_convs.onnx"
+    onnx.save(q, str(q_path))
+    return before, q, rewritten, q_path
+
+
+def test_conv_rewrite_leaves_no_float_weight_conv(exported, conv_quantized):
+    from quantize_onnx import float_weight_convs
+
+    cfg = exported[0]
+    before, q, rewritten, _ = conv_quantized
+    onnx.checker.check_model(q)
+    # The patch embedding (a 16x16 stride-16 Conv, once per frame) and the DPT head's convolutions
+    # (1x1 and 3x3): act_postprocess 4 + 1, layer_rn 4, the residual units 2 x 2 per refinenet
+    # (one unit in refinenet4: 14), out_conv 4, head 3.
+    assert before == 2 + 4 + 1 + 4 + 14 + 4 + 3
+    assert rewritten == before and float_weight_convs(q) == 0
+    inits = {t.name: t for t in q.graph.initializer}
+    ops = [n.op_type for n in q.graph.node]
+    assert ops.count("ConvInteger") == rewritten and ops.count("ConvTranspose") == 2
+    for n in q.graph.node:
+        if n.op_type == "ConvInteger":
+            w = numpy_helper.to_array(inits[n.input[1]])
+            assert w.dtype == np.int8 and w.ndim == 4
+            # Symmetric per output channel: each channel's largest |q| is the range's end.
+            assert (np.abs(w.reshape(w.shape[0], -1)).max(axis=1) == 127).all()
+            assert numpy_helper.to_array(inits[n.input[3]]).item() == 0
+
+
+def test_int8_conv_graph_runs_close_to_float(exported, conv_quantized, tmp_path):
+    ensure_onnxruntime_node()
+    cfg, model, path, _ = exported
+    w, h = cfg.img_width, cfg.img_height
+    cur, prev = peerlib.make_inputs(w, h, seed=6)
+    inputs = tmp_path / "inputs.bin"
+    peerlib.write_f32(str(inputs), cur.numpy(), prev.numpy())
+    d32, p32 = ort_outputs(path, w, h, inputs, tmp_path, "fp32")
+    d8, p8 = ort_outputs(conv_quantized[3], w, h, inputs, tmp_path, "int8c")
+    dd, dp = peerlib.rel_l2(d8, d32), peerlib.rel_l2(p8, p32)
+    assert 0 < dd < 0.05, dd
+    assert 0 < dp < 0.05, dp
+
+
+def test_stream_form_equals_the_pair_model(exported, tmp_path):
+    """The encoder graph and the decoder graph, run as a stream (prev encoded, then cur, then the
+    decoder on cur's tokens and hooks and prev's tokens), give the pair model's outputs."""
+    ensure_onnxruntime_node()
+    from export_onnx import encoder_hooks, export_stream
+    cfg, model, _, _ = exported
+    enc, dec = tmp_path / "enc.onnx", tmp_path / "dec.onnx"
+    export_stream(model, cfg, str(enc), str(dec))
+    names = [i.name for i in onnx.load(str(dec)).graph.input]
+    assert names == ["enc_cur", "enc_prev"] + [f"hook{i}" for i in encoder_hooks(cfg)]
+    w, h = cfg.img_width, cfg.img_height
+    cur, prev = peerlib.make_inputs(w, h, seed=7)
+    with torch.inference_mode():
+        ref = model(cur, prev)
+    inputs = tmp_path / "inputs.bin"
+    peerlib.write_f32(str(inputs), cur.numpy(), prev.numpy())
+    out = tmp_path / "stream.bin"
+    r = subprocess.run(["node", os.path.join(PEERS, "run_ort.js"), "--encoder", str(enc), "--decoder", str(dec),
+                        "--res", f"{w}x{h}", "--check", str(inputs), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    depth, pose6 = peerlib.read_f32(str(out), w * h, 6)
+    assert peerlib.rel_l2(depth, ref.depth.numpy()) < 1e-4
+    assert peerlib.rel_l2(pose6, ref.pose6.numpy()) < 1e-4
+    # The pose reads both frames: swapping them changes it (prev really is the first frame pushed).
+    with torch.inference_mode():
+        swapped = model(prev, cur)
+    assert peerlib.rel_l2(pose6, swapped.pose6.numpy()) > 1e-2
