@@ -85,6 +85,38 @@ def _constant_source(name: str, inits, producers):
     return name
 
 
+def _namer(graph, inits, producers):
+    """fresh(base): a tensor or node name not yet in the graph."""
+    names = set(inits) | set(producers) | {i.name for i in graph.input}
+
+    def fresh(base: str) -> str:
+        k, name = 0, base
+        while name in names:
+            k += 1
+            name = f"{base}_{k}"
+        names.add(name)
+        return name
+    return fresh
+
+
+def _finish(model, inits, new_nodes, new_inits) -> None:
+    """Installs a rewrite's nodes (the live ones) and the initializers they use."""
+    graph = model.graph
+    del graph.node[:]
+    graph.node.extend(_live_nodes(new_nodes, {o.name for o in graph.output}))
+    used = {i for n in graph.node for i in n.input}
+    kept = [t for t in list(graph.initializer) + new_inits if t.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    # Graph inputs that duplicate removed initializers (older exporters list them): drop them too.
+    for i in [i for i in graph.input if i.name in inits and i.name not in used]:
+        graph.input.remove(i)
+    # DynamicQuantizeLinear needs opset 11+ of the default domain.
+    for op in model.opset_import:
+        if op.domain in ("", "ai.onnx") and op.version < 11:
+            op.version = 11
+
+
 def quantize_matmuls(model, weight_range: int = None):
     """Rewrites `model` (an onnx.ModelProto) in place; returns (model, number of MatMuls rewritten).
 
@@ -97,15 +129,7 @@ def quantize_matmuls(model, weight_range: int = None):
     graph = model.graph
     inits = {t.name: t for t in graph.initializer}
     producers = {o: n for n in graph.node for o in n.output}
-    names = set(inits) | set(producers) | {i.name for i in graph.input}
-
-    def fresh(base: str) -> str:
-        k, name = 0, base
-        while name in names:
-            k += 1
-            name = f"{base}_{k}"
-        names.add(name)
-        return name
+    fresh = _namer(graph, inits, producers)
 
     new_nodes, new_inits = [], []
     quantized_acts: Dict[str, Tuple[str, str, str]] = {}
@@ -142,19 +166,7 @@ def quantize_matmuls(model, weight_range: int = None):
         ]
         rewritten += 1
 
-    del graph.node[:]
-    graph.node.extend(_live_nodes(new_nodes, {o.name for o in graph.output}))
-    used = {i for n in graph.node for i in n.input}
-    kept = [t for t in list(graph.initializer) + new_inits if t.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(kept)
-    # Graph inputs that duplicate removed initializers (older exporters list them): drop them too.
-    for i in [i for i in graph.input if i.name in inits and i.name not in used]:
-        graph.input.remove(i)
-    # DynamicQuantizeLinear needs opset 11+ of the default domain.
-    for op in model.opset_import:
-        if op.domain in ("", "ai.onnx") and op.version < 11:
-            op.version = 11
+    _finish(model, inits, new_nodes, new_inits)
     return model, rewritten
 
 
@@ -177,15 +189,7 @@ def quantize_convs(model, weight_range: int = None):
     graph = model.graph
     inits = {t.name: t for t in graph.initializer}
     producers = {o: n for n in graph.node for o in n.output}
-    names = set(inits) | set(producers) | {i.name for i in graph.input}
-
-    def fresh(base: str) -> str:
-        k, name = 0, base
-        while name in names:
-            k += 1
-            name = f"{base}_{k}"
-        names.add(name)
-        return name
+    fresh = _namer(graph, inits, producers)
 
     new_nodes, new_inits = [], []
     quantized_acts: Dict[str, Tuple[str, str, str]] = {}
@@ -229,17 +233,7 @@ def quantize_convs(model, weight_range: int = None):
             new_nodes.append(helper.make_node("Add", [scaled, bn], [node.output[0]], name=fresh(tag + "_bias")))
         rewritten += 1
 
-    del graph.node[:]
-    graph.node.extend(_live_nodes(new_nodes, {o.name for o in graph.output}))
-    used = {i for n in graph.node for i in n.input}
-    kept = [t for t in list(graph.initializer) + new_inits if t.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(kept)
-    for i in [i for i in graph.input if i.name in inits and i.name not in used]:
-        graph.input.remove(i)
-    for op in model.opset_import:
-        if op.domain in ("", "ai.onnx") and op.version < 11:
-            op.version = 11
+    _finish(model, inits, new_nodes, new_inits)
     return model, rewritten
 
 

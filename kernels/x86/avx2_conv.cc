@@ -39,6 +39,39 @@ inline __m256 relu8(__m256 v) { return _mm256_andnot_ps(_mm256_cmp_ps(v, _mm256_
 inline __m256 load8(const float* p) { return _mm256_load_ps(p); }
 inline __m256 load8(const uint16_t* p) { return _mm256_cvtph_ps(_mm_load_si128(reinterpret_cast<const __m128i*>(p))); }
 
+// The int8 tiles' epilogue for MR pixels x 16 channels of exact int32 sums: the reference's float
+// expression float(acc) * (in_scale * scale) + bias + residual, relu, one IEEE operation at a time.
+template <int MR>
+__attribute__((always_inline)) inline void s8_store(const __m256i* c0, const __m256i* c1, __m256i m0, __m256i m1,
+                                                    const TileS8& t, const Geometry& g) {
+  const __m256 sa = _mm256_set1_ps(g.in_scale);
+  const __m256 s0 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales, m0));
+  const __m256 s1 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales + 8, m1));
+  const __m256 bias0 = g.bias ? _mm256_maskload_ps(g.bias, m0) : _mm256_setzero_ps();
+  const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
+#pragma GCC unroll 8
+  for (int r = 0; r < MR; ++r) {
+    float* o = t.out0 + r * t.pix_out;
+    __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
+    __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
+    if (g.bias) {
+      v0 = _mm256_add_ps(v0, bias0);
+      v1 = _mm256_add_ps(v1, bias1);
+    }
+    if (t.res0) {
+      const float* q = t.res0 + r * t.pix_out;
+      v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
+      v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
+    }
+    if (g.relu) {
+      v0 = relu8(v0);
+      v1 = relu8(v1);
+    }
+    _mm256_maskstore_ps(o, m0, v0);
+    _mm256_maskstore_ps(o + 8, m1, v1);
+  }
+}
+
 struct Avx2ConvKernel {
   static constexpr int kNr = 16;  // output channels of a tile (2 ymm)
   static constexpr int kMr = 6;   // pixels of a tile
@@ -158,32 +191,7 @@ struct Avx2ConvS8Kernel {
     }
     const __m256i m0 = tail_mask(std::min(g.ncols, 8));
     const __m256i m1 = tail_mask(std::max(g.ncols - 8, 0));
-    const __m256 sa = _mm256_set1_ps(g.in_scale);
-    const __m256 s0 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales, m0));
-    const __m256 s1 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales + 8, m1));
-    const __m256 bias0 = g.bias ? _mm256_maskload_ps(g.bias, m0) : _mm256_setzero_ps();
-    const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
-#pragma GCC unroll 8
-    for (int r = 0; r < MR; ++r) {
-      float* o = t.out0 + r * t.pix_out;
-      __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
-      __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
-      if (g.bias) {
-        v0 = _mm256_add_ps(v0, bias0);
-        v1 = _mm256_add_ps(v1, bias1);
-      }
-      if (t.res0) {
-        const float* q = t.res0 + r * t.pix_out;
-        v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
-        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
-      }
-      if (g.relu) {
-        v0 = relu8(v0);
-        v1 = relu8(v1);
-      }
-      _mm256_maskstore_ps(o, m0, v0);
-      _mm256_maskstore_ps(o + 8, m1, v1);
-    }
+    s8_store<MR>(c0, c1, m0, m1, t, g);
   }
 };
 static_assert(Avx2ConvS8Kernel::kNr == kX86Avx2S8Layout.nr && kX86Avx2S8Layout.kb == 4,
@@ -192,7 +200,7 @@ static_assert(Avx2ConvS8Kernel::kNr == kX86Avx2S8Layout.nr && kX86Avx2S8Layout.k
 // x86_vnni's int8 tile on CPUs with AVX-VNNI and no AVX-512 (VEX vpdpbusd, ymm), over
 // kX86VnniConvS8Layout: a slice of 16 of the panel's 32 channels, up to 6 pixels, 12 ymm
 // accumulators. The activations are u8 (x86_u8_conv_run): a signed map arrives as q + 128 and its
-// sums lose 128 * col_sums. Epilogue as Avx2ConvS8Kernel's.
+// sums lose 128 * col_sums. Epilogue: s8_store.
 struct AvxVnniConvS8Kernel {
   static constexpr int kNr = 16;
   static constexpr int kMr = 6;
@@ -236,32 +244,7 @@ struct AvxVnniConvS8Kernel {
         c1[r] = _mm256_sub_epi32(c1[r], k1);
       }
     }
-    const __m256 sa = _mm256_set1_ps(g.in_scale);
-    const __m256 s0 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales, m0));
-    const __m256 s1 = _mm256_mul_ps(sa, _mm256_maskload_ps(g.scales + 8, m1));
-    const __m256 bias0 = g.bias ? _mm256_maskload_ps(g.bias, m0) : _mm256_setzero_ps();
-    const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
-#pragma GCC unroll 8
-    for (int r = 0; r < MR; ++r) {
-      float* o = t.out0 + r * t.pix_out;
-      __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
-      __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
-      if (g.bias) {
-        v0 = _mm256_add_ps(v0, bias0);
-        v1 = _mm256_add_ps(v1, bias1);
-      }
-      if (t.res0) {
-        const float* q = t.res0 + r * t.pix_out;
-        v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
-        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
-      }
-      if (g.relu) {
-        v0 = relu8(v0);
-        v1 = relu8(v1);
-      }
-      _mm256_maskstore_ps(o, m0, v0);
-      _mm256_maskstore_ps(o + 8, m1, v1);
-    }
+    s8_store<MR>(c0, c1, m0, m1, t, g);
   }
 };
 
