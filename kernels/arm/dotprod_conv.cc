@@ -58,9 +58,13 @@ struct DotprodConvS8Kernel {
         }
       }
     }
+    // The epilogue gets copies: passing acc's address would make GCC keep the accumulators in
+    // memory, stored on every turn of the loop above.
 #pragma GCC unroll 8
-    for (int r = 0; r < MR; ++r)
-      arm_conv_s8_epilogue(acc[r], g, t.res0 ? t.res0 + r * t.pix_out : nullptr, t.out0 + r * t.pix_out);
+    for (int r = 0; r < MR; ++r) {
+      const int32x4_t sums[4] = {acc[r][0], acc[r][1], acc[r][2], acc[r][3]};
+      arm_conv_s8_epilogue(sums, g, t.res0 ? t.res0 + r * t.pix_out : nullptr, t.out0 + r * t.pix_out);
+    }
   }
 };
 static_assert(DotprodConvS8Kernel::kNr == kArmConvS8Layout.nr && kArmConvS8Layout.kb == 4,
