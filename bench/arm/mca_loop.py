@@ -7,8 +7,8 @@ Disassembles OBJECT.o (aarch64-linux-gnu-objdump), takes the first function whos
 contains SYMBOL_PART, and in it the innermost loop (a backward branch and its body, enclosing no
 other) holding the most multiply instructions (sdot, smmla, smull/smlal, sadalp, fmla, fmul): the micro-kernel's inner
 loop. Prints its instruction count and, per -mcpu, llvm-mca's predicted cycles per iteration
-(its reciprocal throughput over 100 iterations; LLVM 14 models cortex-a55 in order and its big
-cores on the Neoverse N1 model). With --macs (the multiply-adds one iteration does), also
+(its reciprocal throughput over 100 iterations; LLVM 14 models cortex-a55 in order and schedules
+every big core, cortex-a76 and neoverse-n1 among them, on its Cortex-A57 model). With --macs (the multiply-adds one iteration does), also
 instructions and cycles per 1024 multiply-adds. A prediction, not a measurement: no cache misses,
 no branch mispredictions, the loop alone.
 """
