@@ -237,7 +237,7 @@ namespace detail {
 const FloatOps kReferenceFloatOps = {"reference",          ref::attention_f32,       reference_attention_scratch_floats,
                                      ref::layer_norm_f32,  ref::gelu_f32,            ref::pose_refine_rows,
                                      conv_input_absmax,    quantize_conv_input,
-                                     ref::resize_bilinear_nhwc_f32};
+                                     ref::conv_transpose2d_nhwc_f32, ref::resize_bilinear_nhwc_f32};
 std::size_t no_linear_scratch(const PackedLinear&, int) { return 0; }
 std::size_t no_conv_scratch(const PackedConv&, int) { return 0; }
 }  // namespace detail

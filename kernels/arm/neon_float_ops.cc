@@ -223,6 +223,6 @@ void gelu(float* x, std::size_t n) {
 
 extern const FloatOps kArmNeonFloatOps = {"arm_neon", attention, attention_scratch_floats, layer_norm, gelu,
                                            arm_neon_pose_refine_rows, conv_input_absmax, quantize_conv_input,
-                                           ref::resize_bilinear_nhwc_f32};
+                                           ref::conv_transpose2d_nhwc_f32, ref::resize_bilinear_nhwc_f32};
 
 }  // namespace dvo::kernels::detail

@@ -64,7 +64,9 @@ std::size_t x86_u8_conv_scratch(const PackedConv& w, int in_w);
 void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch,
                      U8ConvRowsFn rows);
 void x86_avxvnni_conv_s8_rows(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end);  // avx2_conv.cc
-// The AVX2 bilinear resize, shared by both x86 tables (kernels/x86/avx2_float_ops.cc).
+// The AVX2 transposed convolution and bilinear resize, shared by both x86 tables
+// (kernels/x86/avx2_float_ops.cc).
+void x86_avx2_conv_transpose(const ref::ConvTranspose2dArgs& args, int oy_begin, int oy_end);
 void x86_avx2_resize_bilinear(const float* in, int in_h, int in_w, int channels, float* out, int out_h, int out_w,
                               bool align_corners, int oy_begin, int oy_end);
 // The AVX2 pose refinement rows, shared by both x86 tables (kernels/x86/avx2_pose_refine.cc).

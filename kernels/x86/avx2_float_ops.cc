@@ -9,6 +9,7 @@
 // split of the rows across threads gives identical results.
 #include <immintrin.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -234,6 +235,46 @@ inline __m256 gelu8(__m256 x) {
 
 }  // namespace
 
+namespace {
+
+// Pixels [0, P) of one output row that read the same tap, channels co (and co + 1 when two): x is
+// the first pixel's input (pixels in_c apart), wc channel co's weights of the tap. The reference's
+// arithmetic per channel (DotBlock): input channel i into lane i % 4 as lane + x * w, the rest a
+// sequential tail from 0, then ((l0 + l1) + (l2 + l3)) + tail and bias + that. A ymm holds two
+// channels' four lanes; the P pixels share each weight load.
+template <int P>
+void conv_transpose_pixels(const ref::ConvTranspose2dArgs& g, const float* x, const float* wc, int co, int channels,
+                           float* out, std::ptrdiff_t pixel_step) {
+  const int cin = g.in_c, n4 = cin & ~3;
+  const float* w1 = channels == 2 ? wc + cin : wc;
+  __m256 acc[P];
+#pragma GCC unroll 4
+  for (int p = 0; p < P; ++p) acc[p] = _mm256_setzero_ps();
+  for (int i = 0; i < n4; i += 4) {
+    const __m256 wv = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(wc + i)), _mm_loadu_ps(w1 + i), 1);
+#pragma GCC unroll 4
+    for (int p = 0; p < P; ++p) {
+      const __m256 xv = _mm256_broadcast_ps(reinterpret_cast<const __m128*>(x + std::ptrdiff_t(p) * cin + i));
+      acc[p] = _mm256_add_ps(acc[p], _mm256_mul_ps(xv, wv));
+    }
+  }
+  for (int p = 0; p < P; ++p) {
+    alignas(32) float l[8];
+    _mm256_store_ps(l, acc[p]);
+    const float* xp = x + std::ptrdiff_t(p) * cin;
+    for (int h = 0; h < channels; ++h) {
+      const float* wh = h ? w1 : wc;
+      float tail = 0.0f;
+      for (int i = n4; i < cin; ++i) tail += xp[i] * wh[i];
+      float v = ((l[4 * h] + l[4 * h + 1]) + (l[4 * h + 2] + l[4 * h + 3])) + tail;
+      if (g.bias) v = g.bias[co + h] + v;
+      out[std::ptrdiff_t(p) * pixel_step + h] = v;
+    }
+  }
+}
+
+}  // namespace
+
 // The reference's per-element expression (a w0 + b w1) y0 + (c w0 + d w1) y1, one IEEE operation
 // at a time (no FMA), 8 channels a step: the same bits as ref::resize_bilinear_nhwc_f32.
 void x86_avx2_resize_bilinear(const float* in, int in_h, int in_w, int channels, float* out, int out_h, int out_w,
@@ -265,6 +306,40 @@ void x86_avx2_resize_bilinear(const float* in, int in_h, int in_w, int channels,
   }
 }
 
+// The DPT head's transposed convolutions have kernel == stride, so each output pixel (oy, ox) reads
+// one tap (oy % s, ox % s) of one input pixel (oy / s, ox / s); along an output row the pixels of
+// one kx read consecutive input pixels and the same weights. Other shapes run the reference.
+void x86_avx2_conv_transpose(const ref::ConvTranspose2dArgs& g, int oy_begin, int oy_end) {
+  if (g.kernel != g.stride || g.in_w <= 0 || g.out_c <= 0) {
+    ref::conv_transpose2d_nhwc_f32(g, oy_begin, oy_end);
+    return;
+  }
+  const int s = g.stride, out_w = g.in_w * s, cin = g.in_c;
+  const std::ptrdiff_t pixel_step = std::ptrdiff_t(s) * g.out_c;  // next pixel of the same kx
+  for (int oy = oy_begin; oy < oy_end; ++oy) {
+    const int ky = oy % s, iy = oy / s;
+    const float* xrow = g.in + std::ptrdiff_t(iy) * g.in_w * cin;
+    for (int kx = 0; kx < s; ++kx) {
+      const float* wt = g.w + std::ptrdiff_t(ky * s + kx) * g.out_c * cin;
+      for (int ix = 0; ix < g.in_w; ix += 4) {
+        const int n = std::min(4, g.in_w - ix);
+        const float* x = xrow + std::ptrdiff_t(ix) * cin;
+        float* o = g.out + (std::ptrdiff_t(oy) * out_w + ix * s + kx) * g.out_c;
+        for (int co = 0; co < g.out_c; co += 2) {
+          const int ch = std::min(2, g.out_c - co);
+          const float* wc = wt + std::ptrdiff_t(co) * cin;
+          switch (n) {
+            case 4: conv_transpose_pixels<4>(g, x, wc, co, ch, o + co, pixel_step); break;
+            case 3: conv_transpose_pixels<3>(g, x, wc, co, ch, o + co, pixel_step); break;
+            case 2: conv_transpose_pixels<2>(g, x, wc, co, ch, o + co, pixel_step); break;
+            default: conv_transpose_pixels<1>(g, x, wc, co, ch, o + co, pixel_step); break;
+          }
+        }
+      }
+    }
+  }
+}
+
 void x86_avx2_gelu(float* x, std::size_t n) {
   std::size_t i = 0;
   for (; i + 8 <= n; i += 8) _mm256_storeu_ps(x + i, gelu8(_mm256_loadu_ps(x + i)));
@@ -277,6 +352,6 @@ void x86_avx2_gelu(float* x, std::size_t n) {
 extern const FloatOps kX86Avx2FloatOps = {"x86_avx2",          attention,     attention_scratch_floats,
                                           x86_avx2_layer_norm, x86_avx2_gelu, x86_avx2_pose_refine_rows,
                                           x86_avx2_input_absmax, x86_avx2_quantize_input,
-                                          x86_avx2_resize_bilinear};
+                                          x86_avx2_conv_transpose, x86_avx2_resize_bilinear};
 
 }  // namespace dvo::kernels::detail

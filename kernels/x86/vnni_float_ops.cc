@@ -148,6 +148,6 @@ void weighted_value_rows(const float* s, int nkp, const float* v, int ldv, int n
 extern const FloatOps kX86VnniFloatOps = {"x86_vnni",          attention,     attention_scratch_floats,
                                           x86_avx2_layer_norm, x86_avx2_gelu, x86_avx2_pose_refine_rows,
                                           x86_avx2_input_absmax, x86_avx2_quantize_input,
-                                          x86_avx2_resize_bilinear};
+                                          x86_avx2_conv_transpose, x86_avx2_resize_bilinear};
 
 }  // namespace dvo::kernels::detail

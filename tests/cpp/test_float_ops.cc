@@ -257,6 +257,43 @@ TEST_P(FloatOpsTest, ResizeBilinearBitIdentical) {
   }
 }
 
+// The transposed convolution: the reference's bits for kernel == stride (the DPT head's k4s4 and
+// k2s2: the family's own loop) and other shapes (the reference), odd widths (pixel tails), odd
+// input channel counts (lane tails) and odd output channel counts, with and without bias, split rows.
+TEST_P(FloatOpsTest, ConvTransposeBitIdentical) {
+  const dk::FloatOps& ref = dk::float_ops(Family::kReference);
+  std::mt19937 rng(13);
+  struct Shape { int h, w, cin, cout, k, s; };
+  for (const Shape z : {Shape{3, 5, 8, 6, 2, 2}, Shape{2, 7, 13, 5, 4, 4}, Shape{4, 3, 3, 1, 2, 2},
+                        Shape{1, 9, 96, 7, 4, 4}, Shape{3, 4, 6, 5, 3, 2}, Shape{2, 2, 1, 3, 2, 2}}) {
+    for (bool bias : {false, true}) {
+      const std::vector<float> x = random_vec(std::size_t(z.h) * z.w * z.cin, rng, -2.0f, 2.0f);
+      const std::vector<float> w = random_vec(std::size_t(z.k) * z.k * z.cout * z.cin, rng, -1.0f, 1.0f);
+      const std::vector<float> b = random_vec(std::size_t(z.cout), rng, -1.0f, 1.0f);
+      const int oh = dk::ref::conv_transpose2d_out_size(z.h, z.k, z.s), ow = dk::ref::conv_transpose2d_out_size(z.w, z.k, z.s);
+      dk::ref::ConvTranspose2dArgs a;
+      a.in = x.data();
+      a.in_h = z.h;
+      a.in_w = z.w;
+      a.in_c = z.cin;
+      a.w = w.data();
+      a.bias = bias ? b.data() : nullptr;
+      a.out_c = z.cout;
+      a.kernel = z.k;
+      a.stride = z.s;
+      std::vector<float> want(std::size_t(oh) * ow * z.cout, 7.0f), got(want.size(), 5.0f);
+      a.out = want.data();
+      ref.conv_transpose(a, 0, oh);
+      a.out = got.data();
+      const int mid = oh / 2 + 1;
+      ops().conv_transpose(a, 0, mid);
+      ops().conv_transpose(a, mid, oh);
+      ASSERT_EQ(std::memcmp(want.data(), got.data(), want.size() * sizeof(float)), 0)
+          << z.h << "x" << z.w << " cin " << z.cin << " cout " << z.cout << " k" << z.k << " s" << z.s << " bias " << bias;
+    }
+  }
+}
+
 TEST_P(FloatOpsTest, GeluMatchesReference) {
   const dk::FloatOps& ref = dk::float_ops(Family::kReference);
   std::mt19937 rng(9);

@@ -264,7 +264,8 @@ inline void conv_transpose2d(ExecContext& ctx, const ConvTransposeW& c, const Ma
     a.kernel = c.kernel;
     a.stride = c.kernel;
     a.out = ctx.f32(out.buf);
-    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) { k::conv_transpose2d_nhwc_f32(a, b, e); });
+    const auto conv_transpose = ctx.float_ops().conv_transpose;
+    ctx.pool().parallel_for(out.h, 1, [&](int b, int e, int) { conv_transpose(a, b, e); });
   });
 }
 

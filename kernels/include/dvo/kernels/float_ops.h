@@ -8,7 +8,7 @@
 //   attention   float scores and softmax in another summation order, exp by a polynomial
 //               (<= 2 ulp): |out - ref| <= 2e-5 * max |v| for unit-scale q and k
 //   gelu        erf by Abramowitz-Stegun 7.1.26 (|error| <= 1.5e-7): |y - ref| <= 1e-6 * max(1, |x|)
-//   input_absmax, quantize_input, resize_bilinear  bit-identical
+//   input_absmax, quantize_input, conv_transpose, resize_bilinear  bit-identical
 //   pose_refine_rows  each pixel's terms bit-identical, a row's sums in another order (lane sums):
 //               the valid count exact, the cost within 1e-12 relative, H_ij within
 //               1e-12 sqrt(H_ii H_jj) and g_i within 1e-12 sqrt(2 cost H_ii)
@@ -40,6 +40,8 @@ struct FloatOps {
   float (*input_absmax)(const float* in, std::size_t begin, std::size_t end, bool relu);
   void (*quantize_input)(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
                          bool relu, int8_t* q);
+  // As ref::conv_transpose2d_nhwc_f32 (the DPT head's k4s4 / k2s2 upsampling); bit-identical to it.
+  void (*conv_transpose)(const ref::ConvTranspose2dArgs& args, int oy_begin, int oy_end);
   // As ref::resize_bilinear_nhwc_f32 (the DPT head's upsampling); bit-identical to it.
   void (*resize_bilinear)(const float* in, int in_h, int in_w, int channels, float* out, int out_h, int out_w,
                           bool align_corners, int oy_begin, int oy_end);
