@@ -417,6 +417,7 @@ std::vector<Row> run_conv_section(const Options& o, pthreadpool_t pool) {
                                             in_q.back().data());
           io.in_q = in_q.back().data();
           io.in_scale = in_scale.scale;
+          io.in_inv = in_scale.inv;
         }
         const char* type_name = t == WeightType::kF16 ? " f16" : t == WeightType::kS8 ? " s8" : " f32";
         impls.push_back({std::string(dvo::kernels::family_name(f)) + type_name,

@@ -51,6 +51,7 @@ struct ConvEntry {
   PanelLayout layout;  // over [out_c][kernel * kernel * in_c_pad]; kNoLayout: the reference's
   const ConvImpl* impl;
   int channel_multiple = 1;  // in_c_pad = in_c rounded up to it (int8: the kernel's k group)
+  bool quantizes_input = false;  // int8: the kernel quantises its float input itself (PackedConv)
 };
 
 struct FamilyEntry {
@@ -102,7 +103,7 @@ const FamilyEntry kFamilies[kNumFamilies] = {
       {kX86VnniS8Layout, DVO_X86_ONLY(kX86VnniLinearS8)}},
      {{kX86VnniConvF32Layout, DVO_X86_ONLY(kX86VnniConvF32)},
       {kX86VnniConvF16Layout, DVO_X86_ONLY(kX86VnniConvF16)},
-      {kX86VnniConvS8Layout, DVO_X86_ONLY(kX86VnniConvS8), 4}},
+      {kX86VnniConvS8Layout, DVO_X86_ONLY(kX86VnniConvS8), 4, true}},
      vnni_float_ops},
     {Family::kArmNeon, "arm_neon", 4, neon_cpu,
      {{kArmNeonF32Layout, DVO_ARM64_ONLY(kArmNeonLinearF32)},
@@ -200,6 +201,7 @@ void resolve(const ConvEntry& e, Family f, WeightType t, int out_c, int kernel, 
   r->kernel = kernel;
   r->in_c = in_c;
   r->in_c_pad = ceil_div(in_c, e.channel_multiple) * e.channel_multiple;
+  r->quantizes_input = e.quantizes_input;
   r->run = e.impl->run;
   r->scratch_bytes = e.impl->scratch_bytes;
 }

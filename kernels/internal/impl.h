@@ -54,11 +54,11 @@ void x86_avx2_quantize_input(const float* in, std::size_t begin, std::size_t end
 // x86_vnni's int8 code path: AVX-512 VNNI (zmm) or AVX-VNNI (ymm), by the CPU's features or the
 // test hook x86_vnni_s8_force_path (kernels/x86/vnni_s8.cc).
 bool x86_vnni_s8_use_zmm();
-// x86_vnni's int8 convolutions read their input as u8 (vpdpbusd). x86_u8_conv_run prepares it
-// and calls `rows`, the ISA's driver over kX86VnniConvS8Layout (kernels/x86/avx2_conv.cc):
-// a ReLU'd map (every q >= 0) is passed as it is; a signed map is copied, a few rows at a time,
-// into the thread's scratch as q + 128 with its zero padding written out (128: a real zero), and
-// `rows` then sees pad 0 and in_nonneg false, which tells its tile to subtract 128 * col_sums.
+// x86_vnni's int8 convolutions read their input as u8 (vpdpbusd). x86_u8_conv_run quantises the
+// float input map itself (PackedConv::quantizes_input), a few rows at a time, into the thread's
+// scratch as q + 128 with its zero padding written out (128: a real zero), and calls `rows`, the
+// ISA's driver over kX86VnniConvS8Layout (kernels/x86/avx2_conv.cc), which then sees pad 0 and
+// in_nonneg false: its tile subtracts 128 * col_sums.
 using U8ConvRowsFn = void (*)(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end);
 std::size_t x86_u8_conv_scratch(const PackedConv& w, int in_w);
 void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch,

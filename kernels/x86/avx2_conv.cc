@@ -199,8 +199,8 @@ static_assert(Avx2ConvS8Kernel::kNr == kX86Avx2S8Layout.nr && kX86Avx2S8Layout.k
 
 // x86_vnni's int8 tile on CPUs with AVX-VNNI and no AVX-512 (VEX vpdpbusd, ymm), over
 // kX86VnniConvS8Layout: a slice of 16 of the panel's 32 channels, up to 6 pixels, 12 ymm
-// accumulators. The activations are u8 (x86_u8_conv_run): a signed map arrives as q + 128 and its
-// sums lose 128 * col_sums. Epilogue: s8_store.
+// accumulators. The activations are u8, q + 128 (x86_u8_conv_run), so the sums lose 128 *
+// col_sums. Epilogue: s8_store.
 struct AvxVnniConvS8Kernel {
   static constexpr int kNr = 16;
   static constexpr int kMr = 6;
@@ -235,14 +235,12 @@ struct AvxVnniConvS8Kernel {
     }
     const __m256i m0 = tail_mask(std::min(g.ncols, 8));
     const __m256i m1 = tail_mask(std::max(g.ncols - 8, 0));
-    if (!g.in_nonneg) {
-      const __m256i k0 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums, m0), 7);
-      const __m256i k1 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums + 8, m1), 7);
+    const __m256i k0 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums, m0), 7);
+    const __m256i k1 = _mm256_slli_epi32(_mm256_maskload_epi32(g.col_sums + 8, m1), 7);
 #pragma GCC unroll 8
-      for (int r = 0; r < MR; ++r) {
-        c0[r] = _mm256_sub_epi32(c0[r], k0);
-        c1[r] = _mm256_sub_epi32(c1[r], k1);
-      }
+    for (int r = 0; r < MR; ++r) {
+      c0[r] = _mm256_sub_epi32(c0[r], k0);
+      c1[r] = _mm256_sub_epi32(c1[r], k1);
     }
     s8_store<MR>(c0, c1, m0, m1, t, g);
   }
@@ -252,14 +250,14 @@ struct AvxVnniConvS8Kernel {
 // convolution per 8 rows copied).
 int u8_chunk_rows(int kernel) { return 2 * kernel + 2; }
 
-// n bytes of q + 128 (as u8: q ^ 0x80).
-void copy_offset(const int8_t* src, std::size_t n, uint8_t* dst) {
+// n bytes q -> q + 128 in place (as u8: q ^ 0x80).
+void add_offset(uint8_t* q, std::size_t n) {
   const __m256i flip = _mm256_set1_epi8(char(0x80));
   std::size_t i = 0;
   for (; i + 32 <= n; i += 32)
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst + i),
-                        _mm256_xor_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(src + i)), flip));
-  for (; i < n; ++i) dst[i] = uint8_t(src[i]) ^ 0x80u;
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(q + i),
+                        _mm256_xor_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q + i)), flip));
+  for (; i < n; ++i) q[i] ^= 0x80u;
 }
 
 void run_f32(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void*) {
@@ -291,10 +289,6 @@ std::size_t x86_u8_conv_scratch(const PackedConv& w, int in_w) {
 
 void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, void* scratch,
                      U8ConvRowsFn rows) {
-  if (io.in_nonneg) {  // q in [0, 127]: the same bytes as u8
-    rows(w, io, oy_begin, oy_end);
-    return;
-  }
   const int k = w.kernel, s = io.stride, p = io.pad;
   const std::size_t c = std::size_t(w.in_c_pad), row_bytes = std::size_t(io.in_w + 2 * p) * c;
   const int chunk = (u8_chunk_rows(k) - k) / s + 1;  // output rows per chunk
@@ -308,8 +302,12 @@ void x86_u8_conv_run(const PackedConv& w, const ConvIo& io, int oy_begin, int oy
         std::memset(dst, 0x80, row_bytes);
         continue;
       }
+      // The row quantised as quantize_conv_input quantises the map (relu first when in_nonneg).
+      uint8_t* q = dst + p * c;
+      x86_avx2_quantize_input(io.in + std::size_t(iy) * io.in_w * w.in_c, 0, std::size_t(io.in_w), w.in_c, w.in_c_pad,
+                              io.in_inv, io.in_nonneg, reinterpret_cast<int8_t*>(q));
+      add_offset(q, std::size_t(io.in_w) * c);
       std::memset(dst, 0x80, p * c);
-      copy_offset(io.in_q + std::size_t(iy) * io.in_w * c, std::size_t(io.in_w) * c, dst + p * c);
       std::memset(dst + (p + io.in_w) * c, 0x80, p * c);
     }
     ConvIo sub = io;

@@ -103,8 +103,8 @@ static_assert(VnniConvKernel::kNr == kX86VnniConvF32Layout.nr && VnniConvKernel:
 
 // int8 (kX86VnniConvS8Layout: panels of 32 channels, [ky][kx][ci / 4][32][4] bytes, then the
 // column sums and the scales): vpdpbusd of u8 activations and s8 weights into exact int32 sums.
-// The activations come from x86_u8_conv_run (avx2_conv.cc): a ReLU'd map as it is, a signed map as
-// q + 128 with its padding written out, whose sums lose 128 * col_sums here. Epilogue: the
+// The activations come from x86_u8_conv_run (avx2_conv.cc), which quantises the float map a few
+// rows at a time as q + 128 with its padding written out: the sums lose 128 * col_sums here. Epilogue: the
 // reference's float(acc) * (in_scale * scale) + bias + residual, relu, one IEEE operation at a
 // time. Up to 14 pixels x 32 channels: 28 zmm accumulators.
 struct VnniConvS8Kernel {
@@ -141,14 +141,12 @@ struct VnniConvS8Kernel {
     }
     const __mmask16 m0 = tail_mask(std::min(g.ncols, 16));
     const __mmask16 m1 = tail_mask(std::max(g.ncols - 16, 0));
-    if (!g.in_nonneg) {
-      const __m512i k0 = _mm512_slli_epi32(_mm512_maskz_loadu_epi32(m0, g.col_sums), 7);
-      const __m512i k1 = _mm512_slli_epi32(_mm512_maskz_loadu_epi32(m1, g.col_sums + 16), 7);
+    const __m512i k0 = _mm512_slli_epi32(_mm512_maskz_loadu_epi32(m0, g.col_sums), 7);
+    const __m512i k1 = _mm512_slli_epi32(_mm512_maskz_loadu_epi32(m1, g.col_sums + 16), 7);
 #pragma GCC unroll 16
-      for (int r = 0; r < MR; ++r) {
-        c0[r] = _mm512_sub_epi32(c0[r], k0);
-        c1[r] = _mm512_sub_epi32(c1[r], k1);
-      }
+    for (int r = 0; r < MR; ++r) {
+      c0[r] = _mm512_sub_epi32(c0[r], k0);
+      c1[r] = _mm512_sub_epi32(c1[r], k1);
     }
     const __m512 sa = _mm512_set1_ps(g.in_scale);
     const __m512 s0 = _mm512_mul_ps(sa, _mm512_maskz_loadu_ps(m0, g.scales));

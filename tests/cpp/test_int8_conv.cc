@@ -90,7 +90,7 @@ Data make(const Case& c) {
 // The quantised input for a layer that reads in_c_pad channels per pixel.
 struct Input {
   std::vector<int8_t> q;
-  float scale = 0;
+  float scale = 0, inv = 1;
 };
 
 Input quantise(const Data& d, int in_c_pad) {
@@ -98,6 +98,7 @@ Input quantise(const Data& d, int in_c_pad) {
   const dk::InputScale s = dk::dynamic_input_scale(dk::conv_input_absmax(d.in.data(), 0, d.in.size(), d.c.nonneg_input));
   Input in;
   in.scale = s.scale;
+  in.inv = s.inv;
   in.q.assign(pixels * in_c_pad, 99);  // the padding must be overwritten with zeros
   dk::quantize_conv_input(d.in.data(), 0, pixels, d.c.in_c, in_c_pad, s.inv, d.c.nonneg_input, in.q.data());
   return in;
@@ -154,8 +155,12 @@ std::vector<float> run(const Packed& p, const Data& d, const Input& in, int b, i
   io.pad = d.c.pad;
   io.residual = d.c.residual ? d.residual.data() : nullptr;
   io.relu = d.c.relu;
+  // Both forms of the input: the quantised map, and the float map with the quantisation's
+  // multiplier for a kernel that quantizes_input.
+  io.in = d.in.data();
   io.in_q = in.q.data();
   io.in_scale = in.scale;
+  io.in_inv = in.inv;
   io.in_nonneg = d.c.nonneg_input;
   // The kernel's scratch, then a guard it must leave as it is.
   const std::size_t bytes = dk::conv_scratch_bytes(p.w, d.c.in_w);

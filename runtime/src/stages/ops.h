@@ -211,15 +211,17 @@ inline float map_absmax(const ExecContext& ctx, const Map& m, const float* x, bo
 }
 
 // NHWC k x k convolution through the layer's kernel family; residual (same shape as out) is
-// added when given. An int8 layer (kS8) first quantises its input per tensor into a scratch map
-// of in_c_pad channels (linear.h, quantize_conv_input): max |x| over the map, then the integers,
-// both split over the threads, then the convolution, in one op.
+// added when given. An int8 layer (kS8) first takes max |x| over its input map (split over the
+// threads) for the per-tensor scale, then quantises the map into a scratch map of in_c_pad channels
+// (linear.h, quantize_conv_input), unless its kernel quantises its input itself
+// (PackedConv::quantizes_input: x86_vnni, a few rows at a time), then the convolution, in one op.
 inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& out, int stride, int pad,
                    const Map* residual = nullptr, ConvFusion fuse = {}) {
   const Buffer res = residual ? residual->buf : in.buf;
   const bool int8 = c.packed.type == kernels::WeightType::kS8;
+  const bool map_q = int8 && !c.packed.quantizes_input;
   const std::size_t pixels = std::size_t(in.h) * in.w;
-  const Buffer q = int8 ? ctx.scratch((pixels * c.packed.in_c_pad + 3) / 4, "conv.input_q") : in.buf;
+  const Buffer q = map_q ? ctx.scratch((pixels * c.packed.in_c_pad + 3) / 4, "conv.input_q") : in.buf;
   ctx.op({in.buf, out.buf, res, q}, [&] {
     kernels::ConvIo io;
     io.in = ctx.f32(in.buf);
@@ -236,13 +238,16 @@ inline void conv2d(ExecContext& ctx, const ConvW& c, const Map& in, const Map& o
     if (int8) {
       const kernels::InputScale s = c.input_scale > 0 ? kernels::InputScale{c.input_scale, 1.0f / c.input_scale}
                                                       : kernels::dynamic_input_scale(map_absmax(ctx, in, io.in, fuse.relu_in));
-      int8_t* qmap = ctx.as<int8_t>(q);
-      const auto quantize = ctx.float_ops().quantize_input;
-      pool.parallel_for(in.h, 1, [&](int b, int e, int) {
-        quantize(io.in, std::size_t(b) * in.w, std::size_t(e) * in.w, in.c, c.packed.in_c_pad, s.inv, fuse.relu_in, qmap);
-      });
-      io.in_q = qmap;
+      if (map_q) {
+        int8_t* qmap = ctx.as<int8_t>(q);
+        const auto quantize = ctx.float_ops().quantize_input;
+        pool.parallel_for(in.h, 1, [&](int b, int e, int) {
+          quantize(io.in, std::size_t(b) * in.w, std::size_t(e) * in.w, in.c, c.packed.in_c_pad, s.inv, fuse.relu_in, qmap);
+        });
+        io.in_q = qmap;
+      }
       io.in_scale = s.scale;
+      io.in_inv = s.inv;
       io.in_nonneg = fuse.relu_in;
     }
     pool.parallel_for(out.h, 1, [&](int b, int e, int t) {

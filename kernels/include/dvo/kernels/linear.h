@@ -125,7 +125,8 @@ inline void linear_run(const PackedLinear& w, const float* a, int lda, float* c,
 // ---- 3x3 / strided convolutions of the DPT head (NHWC, OHWI weights) ----------------------------
 // out[oy][ox][co] = relu?(sum_taps in . w[co] (+ bias[co]) (+ residual[oy][ox][co])).
 // kF32 / kF16 layers read `in`. kS8 layers read the input quantised per tensor, `in_q` =
-// q [in_h][in_w][in_c_pad] with real = in_scale * q (quantize_conv_input), and compute
+// q [in_h][in_w][in_c_pad] with real = in_scale * q (quantize_conv_input; a layer that
+// quantizes_input makes the same q from `in` itself), and compute
 //   v = float(acc) * (in_scale * scales[co]); v += bias[co]; v += residual; relu
 // with acc the exact int32 sum over the valid taps: every family gives the same bits.
 struct ConvIo {
@@ -136,9 +137,11 @@ struct ConvIo {
   int stride = 1, pad = 0;
   const float* residual = nullptr;  // [out_h][out_w][out_c], added when not null
   bool relu = false;                // v < 0 ? 0 : v after the residual (torch.relu: NaN and -0 pass)
-  const int8_t* in_q = nullptr;     // kS8 only
+  const int8_t* in_q = nullptr;     // kS8 only; unused by a layer that quantizes_input
   float in_scale = 0.0f;
-  bool in_nonneg = false;           // kS8: every q >= 0 (a ReLU'd input): kernels may skip sign handling
+  float in_inv = 1.0f;              // kS8: the quantisation's multiplier (InputScale::inv)
+  bool in_nonneg = false;           // kS8: every q >= 0 (a ReLU'd input): kernels may skip sign handling;
+                                    // a layer that quantizes_input reads relu(in)
 };
 // Every family takes pad <= kernel (the DPT head's convolutions: pad = kernel / 2), and maps no
 // wider than the in_w that conv_scratch_bytes was given.
@@ -156,6 +159,9 @@ struct PackedConv {
   const float* bias = nullptr;
   const float* scales = nullptr;   // [out_c], kS8 only
   const int32_t* col_sums = nullptr;  // [out_c] sum of q over every tap, kS8 families that need it (u8 x s8)
+  // kS8: the kernel quantises ConvIo::in itself, a few rows at a time, exactly as
+  // quantize_conv_input would (in_inv, relu when in_nonneg): the caller computes only the scale.
+  bool quantizes_input = false;
   ConvRunFn run = nullptr;
   ConvScratchFn scratch_bytes = nullptr;
 };
