@@ -39,6 +39,24 @@ inline __m256 relu8(__m256 v) { return _mm256_andnot_ps(_mm256_cmp_ps(v, _mm256_
 inline __m256 load8(const float* p) { return _mm256_load_ps(p); }
 inline __m256 load8(const uint16_t* p) { return _mm256_cvtph_ps(_mm_load_si128(reinterpret_cast<const __m128i*>(p))); }
 
+// The end of every tile's epilogue for pixel r: + residual, relu, the valid channels stored.
+template <typename TileT>
+__attribute__((always_inline)) inline void store_pixel(__m256 v0, __m256 v1, const TileT& t, int r, const Geometry& g,
+                                                       __m256i m0, __m256i m1) {
+  float* o = t.out0 + r * t.pix_out;
+  if (t.res0) {
+    const float* q = t.res0 + r * t.pix_out;
+    v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
+    v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
+  }
+  if (g.relu) {
+    v0 = relu8(v0);
+    v1 = relu8(v1);
+  }
+  _mm256_maskstore_ps(o, m0, v0);
+  _mm256_maskstore_ps(o + 8, m1, v1);
+}
+
 // The int8 tiles' epilogue for MR pixels x 16 channels of exact int32 sums: the reference's float
 // expression float(acc) * (in_scale * scale) + bias + residual, relu, one IEEE operation at a time.
 template <int MR>
@@ -51,24 +69,13 @@ __attribute__((always_inline)) inline void s8_store(const __m256i* c0, const __m
   const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
 #pragma GCC unroll 8
   for (int r = 0; r < MR; ++r) {
-    float* o = t.out0 + r * t.pix_out;
     __m256 v0 = _mm256_mul_ps(_mm256_cvtepi32_ps(c0[r]), s0);
     __m256 v1 = _mm256_mul_ps(_mm256_cvtepi32_ps(c1[r]), s1);
     if (g.bias) {
       v0 = _mm256_add_ps(v0, bias0);
       v1 = _mm256_add_ps(v1, bias1);
     }
-    if (t.res0) {
-      const float* q = t.res0 + r * t.pix_out;
-      v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
-      v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
-    }
-    if (g.relu) {
-      v0 = relu8(v0);
-      v1 = relu8(v1);
-    }
-    _mm256_maskstore_ps(o, m0, v0);
-    _mm256_maskstore_ps(o + 8, m1, v1);
+    store_pixel(v0, v1, t, r, g, m0, m1);
   }
 }
 
@@ -111,20 +118,9 @@ struct Avx2ConvKernel {
     const __m256 bias1 = g.bias ? _mm256_maskload_ps(g.bias + 8, m1) : _mm256_setzero_ps();
 #pragma GCC unroll 16
     for (int r = 0; r < MR; ++r) {
-      float* o = t.out0 + r * t.pix_out;
       __m256 v0 = _mm256_add_ps(c0[r], bias0);
       __m256 v1 = _mm256_add_ps(c1[r], bias1);
-      if (t.res0) {
-        const float* q = t.res0 + r * t.pix_out;
-        v0 = _mm256_add_ps(v0, _mm256_maskload_ps(q, m0));
-        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(q + 8, m1));
-      }
-      if (g.relu) {
-        v0 = relu8(v0);
-        v1 = relu8(v1);
-      }
-      _mm256_maskstore_ps(o, m0, v0);
-      _mm256_maskstore_ps(o + 8, m1, v1);
+      store_pixel(v0, v1, t, r, g, m0, m1);
     }
   }
 };

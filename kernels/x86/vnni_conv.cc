@@ -42,6 +42,23 @@ inline __m512 load16(const uint16_t* p) {
   return _mm512_cvtph_ps(_mm256_load_si256(reinterpret_cast<const __m256i*>(p)));
 }
 
+// The end of every tile's epilogue for pixel r: + residual, relu, the valid channels stored.
+template <typename TileT>
+__attribute__((always_inline)) inline void store_pixel(__m512 v0, __m512 v1, const TileT& t, int r, const Geometry& g, __mmask16 m0, __mmask16 m1) {
+  float* o = t.out0 + r * t.pix_out;
+  if (t.res0) {
+    const float* q = t.res0 + r * t.pix_out;
+    v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, q));
+    v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, q + 16));
+  }
+  if (g.relu) {
+    v0 = relu16(v0);
+    v1 = relu16(v1);
+  }
+  _mm512_mask_storeu_ps(o, m0, v0);
+  _mm512_mask_storeu_ps(o + 16, m1, v1);
+}
+
 struct VnniConvKernel {
   static constexpr int kNr = 32;  // output channels of a tile (2 zmm)
   static constexpr int kMr = 14;  // pixels of a tile
@@ -81,20 +98,9 @@ struct VnniConvKernel {
     const __m512 bias1 = g.bias ? _mm512_maskz_loadu_ps(m1, g.bias + 16) : _mm512_setzero_ps();
 #pragma GCC unroll 16
     for (int r = 0; r < MR; ++r) {
-      float* o = t.out0 + r * t.pix_out;
       __m512 v0 = _mm512_add_ps(c0[r], bias0);
       __m512 v1 = _mm512_add_ps(c1[r], bias1);
-      if (t.res0) {
-        const float* q = t.res0 + r * t.pix_out;
-        v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, q));
-        v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, q + 16));
-      }
-      if (g.relu) {
-        v0 = relu16(v0);
-        v1 = relu16(v1);
-      }
-      _mm512_mask_storeu_ps(o, m0, v0);
-      _mm512_mask_storeu_ps(o + 16, m1, v1);
+      store_pixel(v0, v1, t, r, g, m0, m1);
     }
   }
 };
@@ -155,24 +161,13 @@ struct VnniConvS8Kernel {
     const __m512 bias1 = g.bias ? _mm512_maskz_loadu_ps(m1, g.bias + 16) : _mm512_setzero_ps();
 #pragma GCC unroll 16
     for (int r = 0; r < MR; ++r) {
-      float* o = t.out0 + r * t.pix_out;
       __m512 v0 = _mm512_mul_ps(_mm512_cvtepi32_ps(c0[r]), s0);
       __m512 v1 = _mm512_mul_ps(_mm512_cvtepi32_ps(c1[r]), s1);
       if (g.bias) {
         v0 = _mm512_add_ps(v0, bias0);
         v1 = _mm512_add_ps(v1, bias1);
       }
-      if (t.res0) {
-        const float* q = t.res0 + r * t.pix_out;
-        v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, q));
-        v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, q + 16));
-      }
-      if (g.relu) {
-        v0 = relu16(v0);
-        v1 = relu16(v1);
-      }
-      _mm512_mask_storeu_ps(o, m0, v0);
-      _mm512_mask_storeu_ps(o + 16, m1, v1);
+      store_pixel(v0, v1, t, r, g, m0, m1);
     }
   }
 };
