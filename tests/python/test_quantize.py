@@ -150,39 +150,32 @@ def _formula_pack(family: str, dtype: str, w: np.ndarray, scales: Optional[np.nd
 
         def index(pj, c, i):
             return ((pj * blocks + i // 8) * 16 + c) * 8 + i % 8
-    else:
-        cols = 16
-        p = (n + 15) // 16
-        groups = (k + 3) // 4 if family in ("x86_avx2", "x86_vnni") else (k + 15) // 16 * 4
-        wbytes = p * groups * 64
-
-        def index(pj, c, i):
-            return (pj * groups + i // 4) * 64 + c * 4 + i % 4
+    else:   # 16-column panels of 4-byte k groups (arm_dotprod: a multiple of 4 groups)
+        return _formula_s8_groups(w, scales, 16, col_sums=family == "x86_vnni",
+                                  group_multiple=1 if family in ("x86_avx2", "x86_vnni") else 4)
     side = a64(p * cols * 4)
-    out = bytearray(a64(wbytes) + side * (2 if family == "x86_vnni" else 1))
+    out = bytearray(a64(wbytes) + side)
     for j in range(n):
         pj, c = divmod(j, cols)
         for i in range(k):
             out[index(pj, c, i)] = int(q[j, i]) & 0xFF
     off = a64(wbytes)
-    if family == "x86_vnni":   # column sums sum_k q, then the scales
-        for j in range(n):
-            out[off + 4 * j:off + 4 * j + 4] = int(q[j].astype(np.int64).sum()).to_bytes(4, "little", signed=True)
-        off += side
     for j in range(n):
         out[off + 4 * j:off + 4 * j + 4] = np.float32(scales[j]).tobytes()
     return bytes(out)
 
 
-def _formula_s8_groups(w: np.ndarray, scales: np.ndarray, cols: int, col_sums: bool) -> bytes:
+def _formula_s8_groups(w: np.ndarray, scales: np.ndarray, cols: int, col_sums: bool, group_multiple: int = 1) -> bytes:
     """int8 in panels of `cols` columns of 4-byte k groups, element (p, g, c, t) = W[p * cols + c][4 g + t]
-    (kernels/x86/vnni_conv.cc), then the column sums sum_k q when the kernel reads u8 activations,
-    then the scales."""
+    (kernels/x86/avx2_s8.cc, vnni_conv.cc, kernels/arm/dotprod_s8.cc, dotprod_conv.cc), the groups
+    zero-padded to a multiple of `group_multiple`, then the column sums sum_k q when the kernel reads
+    u8 activations, then the scales."""
     def a64(x):
         return (x + 63) // 64 * 64
     n, k = w.shape
     q = np.asarray(w, dtype=np.int8)
-    p, groups = (n + cols - 1) // cols, (k + 3) // 4
+    p = (n + cols - 1) // cols
+    groups = ((k + 3) // 4 + group_multiple - 1) // group_multiple * group_multiple
     wbytes, side = a64(p * groups * cols * 4), a64(p * cols * 4)
     out = bytearray(wbytes + side * (2 if col_sums else 1))
     for j in range(n):
