@@ -155,10 +155,10 @@ std::vector<float> run(const Packed& p, const Data& d, const Input& in, int b, i
   io.pad = d.c.pad;
   io.residual = d.c.residual ? d.residual.data() : nullptr;
   io.relu = d.c.relu;
-  // Both forms of the input: the quantised map, and the float map with the quantisation's
-  // multiplier for a kernel that quantizes_input.
+  // The form of the input the layer reads: the quantised map, or (quantizes_input) the float map
+  // and the quantisation's multiplier alone.
   io.in = d.in.data();
-  io.in_q = in.q.data();
+  io.in_q = p.w.quantizes_input ? nullptr : in.q.data();
   io.in_scale = in.scale;
   io.in_inv = in.inv;
   io.in_nonneg = d.c.nonneg_input;
