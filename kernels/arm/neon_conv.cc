@@ -199,22 +199,31 @@ void run_s8(const PackedConv& w, const ConvIo& io, int oy_begin, int oy_end, voi
 }  // namespace
 
 void arm_conv_s8_epilogue(const int32x4_t acc[4], const conv::Geometry& g, const float* residual, float* out) {
+  // A full slice reads and writes in place; a tail slice (ncols < 16) goes through 16-float copies
+  // so no lane outside the valid channels is touched.
   const int nc = g.ncols;
+  const bool full = nc == 16;
   float scale_t[16] = {0.0f}, bias_t[16] = {0.0f}, res_t[16] = {0.0f}, v[16];
-  std::memcpy(scale_t, g.scales, nc * sizeof(float));
-  if (g.bias) std::memcpy(bias_t, g.bias, nc * sizeof(float));
-  if (residual) std::memcpy(res_t, residual, nc * sizeof(float));
+  if (!full) {
+    std::memcpy(scale_t, g.scales, nc * sizeof(float));
+    if (g.bias) std::memcpy(bias_t, g.bias, nc * sizeof(float));
+    if (residual) std::memcpy(res_t, residual, nc * sizeof(float));
+  }
+  const float* scales = full ? g.scales : scale_t;
+  const float* bias = full ? g.bias : bias_t;
+  const float* res = full ? residual : res_t;
+  float* dst = full ? out : v;
   const float32x4_t sa = vdupq_n_f32(g.in_scale);
 #pragma GCC unroll 4
   for (int j = 0; j < 4; ++j) {
-    float32x4_t x = vmulq_f32(vcvtq_f32_s32(acc[j]), vmulq_f32(sa, vld1q_f32(scale_t + 4 * j)));
-    if (g.bias) x = vaddq_f32(x, vld1q_f32(bias_t + 4 * j));
-    if (residual) x = vaddq_f32(x, vld1q_f32(res_t + 4 * j));
+    float32x4_t x = vmulq_f32(vcvtq_f32_s32(acc[j]), vmulq_f32(sa, vld1q_f32(scales + 4 * j)));
+    if (g.bias) x = vaddq_f32(x, vld1q_f32(bias + 4 * j));
+    if (residual) x = vaddq_f32(x, vld1q_f32(res + 4 * j));
     // torch.relu: v < 0 ? 0 : v (NaN and -0 pass).
     if (g.relu) x = vreinterpretq_f32_u32(vbicq_u32(vreinterpretq_u32_f32(x), vcltq_f32(x, vdupq_n_f32(0.0f))));
-    vst1q_f32(v + 4 * j, x);
+    vst1q_f32(dst + 4 * j, x);
   }
-  std::memcpy(out, v, nc * sizeof(float));
+  if (!full) std::memcpy(out, v, nc * sizeof(float));
 }
 
 extern const ConvImpl kArmNeonConvF32{no_conv_scratch, run_rows<float>};
