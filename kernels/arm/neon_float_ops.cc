@@ -1,7 +1,8 @@
-// NEON float ops (float_ops.h) for both Arm families: attention, LayerNorm, GELU. The same
-// algorithms as kernels/x86/avx2_float_ops.cc on 4-lane vectors (see there): transposed keys in
-// scratch, 4 query rows x 16 keys score tiles, unnormalised softmax scaled at the end, 4 rows x
-// 16 channels value tiles; LayerNorm bit-identical to the reference; GELU through A&S 7.1.26.
+// NEON float ops (float_ops.h) for both Arm families: attention, LayerNorm, GELU, the int8
+// convolution's input. The same algorithms as kernels/x86/avx2_float_ops.cc on 4-lane vectors (see
+// there): transposed keys in scratch, 4 query rows x 16 keys score tiles, unnormalised softmax
+// scaled at the end, 4 rows x 16 channels value tiles; LayerNorm bit-identical to the reference;
+// GELU through A&S 7.1.26; the conv input's max and integers bit-identical to the reference.
 #include <arm_neon.h>
 
 #include <cmath>
@@ -65,6 +66,9 @@ void score_rows(const float* const* q, const float* kt, int nkp, int hd, float s
   }
 }
 
+// exp(s - max) four vectors at a time: the polynomial is a chain of dependent FMAs, and four
+// independent chains keep an in-order core (Cortex-A55) issuing where one would stall on each
+// FMA's latency (bench/arm/predict.py: 61 cycles per vector on the A55 model with one chain).
 float softmax_unnormalised(float* s, int n) {
   float32x4_t mx = vdupq_n_f32(s[0]);
   int t = 0;
@@ -72,19 +76,29 @@ float softmax_unnormalised(float* s, int n) {
   float m = vmaxvq_f32(mx);
   for (; t < n; ++t) m = s[t] > m ? s[t] : m;
   const float32x4_t mv = vdupq_n_f32(m);
-  float32x4_t sum = vdupq_n_f32(0.0f);
+  float32x4_t sum[4] = {vdupq_n_f32(0.0f), vdupq_n_f32(0.0f), vdupq_n_f32(0.0f), vdupq_n_f32(0.0f)};
   t = 0;
+  for (; t + 16 <= n; t += 16) {
+    float32x4_t e[4];
+    #pragma GCC unroll 4
+    for (int k = 0; k < 4; ++k) e[k] = exp_nonpositive(vsubq_f32(vld1q_f32(s + t + 4 * k), mv));
+    #pragma GCC unroll 4
+    for (int k = 0; k < 4; ++k) {
+      vst1q_f32(s + t + 4 * k, e[k]);
+      sum[k] = vaddq_f32(sum[k], e[k]);
+    }
+  }
   for (; t + 4 <= n; t += 4) {
     const float32x4_t e = exp_nonpositive(vsubq_f32(vld1q_f32(s + t), mv));
     vst1q_f32(s + t, e);
-    sum = vaddq_f32(sum, e);
+    sum[0] = vaddq_f32(sum[0], e);
   }
   float tail = 0.0f;
   for (; t < n; ++t) {
     s[t] = exp_nonpositive1(s[t] - m);
     tail += s[t];
   }
-  return 1.0f / (vaddvq_f32(sum) + tail);
+  return 1.0f / (vaddvq_f32(vaddq_f32(vaddq_f32(sum[0], sum[1]), vaddq_f32(sum[2], sum[3]))) + tail);
 }
 
 // out_r[j0 .. j0 + 4W) = inv_r * sum_t p[r][t] v[t][...].
@@ -213,16 +227,73 @@ inline float32x4_t gelu4(float32x4_t x) {
   return vmulq_f32(vmulq_n_f32(x, 0.5f), vaddq_f32(vdupq_n_f32(1.0f), erf));
 }
 
+// Four vectors at a time for the same reason as the softmax: independent polynomial chains.
 void gelu(float* x, std::size_t n) {
   std::size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    float32x4_t y[4];
+    #pragma GCC unroll 4
+    for (int k = 0; k < 4; ++k) y[k] = gelu4(vld1q_f32(x + i + 4 * k));
+    #pragma GCC unroll 4
+    for (int k = 0; k < 4; ++k) vst1q_f32(x + i + 4 * k, y[k]);
+  }
   for (; i + 4 <= n; i += 4) vst1q_f32(x + i, gelu4(vld1q_f32(x + i)));
   for (; i < n; ++i) x[i] = vgetq_lane_f32(gelu4(vdupq_n_f32(x[i])), 0);
+}
+
+// The int8 convolution's input, bit-identical to kernels/reference/quant.cc: maxnm / minnm are
+// fmax / fmin (a NaN loses), vrndnq is nearbyint in the default rounding mode.
+float input_absmax(const float* in, std::size_t begin, std::size_t end, bool relu) {
+  float32x4_t acc = vdupq_n_f32(0.0f);
+  const float32x4_t zero = vdupq_n_f32(0.0f);
+  std::size_t i = begin;
+  for (; i + 4 <= end; i += 4) {
+    const float32x4_t x = vld1q_f32(in + i);
+    acc = vmaxnmq_f32(acc, relu ? vmaxnmq_f32(x, zero) : vabsq_f32(x));
+  }
+  float amax = vmaxnmvq_f32(acc);
+  for (; i < end; ++i) amax = std::fmax(amax, relu ? std::fmax(in[i], 0.0f) : std::fabs(in[i]));
+  return amax;
+}
+
+inline int32x4_t quantize4(float32x4_t x, float32x4_t inv, bool relu) {
+  if (relu) x = vmaxnmq_f32(x, vdupq_n_f32(0.0f));
+  const float32x4_t r = vrndnq_f32(vmulq_f32(x, inv));
+  return vcvtq_s32_f32(vminnmq_f32(vdupq_n_f32(127.0f), vmaxnmq_f32(vdupq_n_f32(-127.0f), r)));
+}
+
+void quantize_input(const float* in, std::size_t begin, std::size_t end, int in_c, int in_c_pad, float inv,
+                    bool relu, int8_t* q) {
+  const float32x4_t iv = vdupq_n_f32(inv);
+  for (std::size_t p = begin; p < end; ++p) {
+    const float* x = in + p * std::size_t(in_c);
+    int8_t* o = q + p * std::size_t(in_c_pad);
+    int c = 0;
+    for (; c + 16 <= in_c; c += 16) {
+      const int16x8_t lo = vcombine_s16(vmovn_s32(quantize4(vld1q_f32(x + c), iv, relu)),
+                                        vmovn_s32(quantize4(vld1q_f32(x + c + 4), iv, relu)));
+      const int16x8_t hi = vcombine_s16(vmovn_s32(quantize4(vld1q_f32(x + c + 8), iv, relu)),
+                                        vmovn_s32(quantize4(vld1q_f32(x + c + 12), iv, relu)));
+      vst1q_s8(o + c, vcombine_s8(vmovn_s16(lo), vmovn_s16(hi)));
+    }
+    // Four at a time too: the small models' heads have 12 and 24 channels.
+    for (; c + 4 <= in_c; c += 4) {
+      const int16x4_t h = vmovn_s32(quantize4(vld1q_f32(x + c), iv, relu));
+      const int8x8_t b = vmovn_s16(vcombine_s16(h, h));
+      vst1_lane_s32(reinterpret_cast<int32_t*>(o + c), vreinterpret_s32_s8(b), 0);
+    }
+    for (; c < in_c; ++c) {
+      const float v = relu ? std::fmax(x[c], 0.0f) : x[c];
+      o[c] = static_cast<int8_t>(std::fmin(127.0f, std::fmax(-127.0f, std::nearbyint(v * inv))));
+    }
+    for (; c < in_c_pad; ++c) o[c] = 0;
+  }
 }
 
 }  // namespace
 
 extern const FloatOps kArmNeonFloatOps = {"arm_neon", attention, attention_scratch_floats, layer_norm, gelu,
-                                           arm_neon_pose_refine_rows, conv_input_absmax, quantize_conv_input,
+                                           arm_neon_pose_refine_rows, input_absmax, quantize_input,
                                            ref::conv_transpose2d_nhwc_f32, ref::resize_bilinear_nhwc_f32};
 
 }  // namespace dvo::kernels::detail
