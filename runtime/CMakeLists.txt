@@ -9,6 +9,7 @@ add_library(dvo
   src/session.cc
   src/stages/blocks.cc
   src/thread_pool.cc
+  src/trace_markers.cc
   src/weights.cc
   src/stages/decoder.cc
   src/stages/dpt_head.cc

@@ -50,6 +50,7 @@
 #
 # Installs its own packages (the cross toolchain is not part of scripts/setup.sh, which stays lean
 # for the demo and the native tests). Idempotent; builds into build/aarch64 (DVO_ARM_BUILD_DIR).
+# DVO_ARM_BUILD_ONLY=1 stops after the build (bench/arm/predict.sh uses it).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -105,6 +106,7 @@ cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
 t_build=$(date +%s)
 nice cmake --build "$build" -j "$jobs"
 say "aarch64 build done ($(( $(date +%s) - t_build ))s)"
+[ "${DVO_ARM_BUILD_ONLY:-0}" = 1 ] && exit 0
 
 # ---- the suite under each CPU model ------------------------------------------------------------
 # Which family AUTO must pick on a CPU model: the Armv8.0 cores qemu models lack dotprod and fp16;
@@ -262,6 +264,15 @@ if [ "${DVO_ARM_VS_X86:-1}" = 1 ]; then
     echo "ci_arm: FAIL: the x86-64 side of the aarch64 vs x86-64 comparison could not be prepared"
     status=1
   fi
+fi
+
+# ---- the instruction counter of the Arm speed prediction (bench/arm/predict.py) ------------------
+# Its QEMU plugin on aarch64 loops of known length, per stage and thread (docs/DEPLOYMENT.md,
+# "Arm speed"; a few seconds).
+if /usr/bin/python3 -m pytest -q -p no:cacheprovider "$root/tests/arm/test_tb_profile.py"; then
+  summary+=("instruction counter (tests/arm/test_tb_profile.py): pass")
+else
+  summary+=("instruction counter (tests/arm/test_tb_profile.py): FAILED"); status=1
 fi
 
 # ---- what ships --------------------------------------------------------------------------------

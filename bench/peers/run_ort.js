@@ -4,6 +4,7 @@
 //   node run_ort.js --model M.onnx --res WxH [--threads 2] [--warmup 1]            serve mode
 //   node run_ort.js --model M.onnx --res WxH --check IN.bin --out OUT.bin           one run
 //   node run_ort.js --encoder E.onnx --decoder D.onnx --res WxH [...]               stream form
+//   node run_ort.js ... --frames N [--no-spin]                                       N frames, exit
 //
 // Stream form (export_onnx.py export_stream): one timed iteration is one new frame: the encoder
 // graph on it, then the decoder graph on its tokens and hooks and the previous frame's tokens,
@@ -11,10 +12,13 @@
 // mode encodes prev, then cur, then decodes.
 //
 // Session: intra-op threads 2 (--threads), inter-op 1, sequential execution, all graph
-// optimisations. Serve mode (bench/peers/run_bench.py): after loading and warm-up prints one JSON
-// line {"event": "ready", ...}, then answers "run N" on stdin with one line of N latencies (ms)
-// and "quit" by exiting. Check mode: IN.bin holds cur then prev (float32 [1,3,H,W] each, raw
-// little-endian); OUT.bin receives depth then pose6.
+// optimisations; --no-spin stops idle intra-op threads from spinning (for bench/arm/predict.py,
+// which counts the instructions each thread runs: a spinning thread would count its waits).
+// --frames N runs N iterations after the warm-up and exits, printing nothing. Serve mode
+// (bench/peers/run_bench.py): after loading and warm-up prints one JSON line {"event": "ready",
+// ...}, then answers "run N" on stdin with one line of N latencies (ms) and "quit" by exiting.
+// Check mode: IN.bin holds cur then prev (float32 [1,3,H,W] each, raw little-endian); OUT.bin
+// receives depth then pose6.
 'use strict';
 
 const fs = require('fs');
@@ -44,6 +48,8 @@ function parseArgs(argv) {
     else if (k === '--warmup') a.warmup = parseInt(v, 10), ++i;
     else if (k === '--check') a.check = v, ++i;
     else if (k === '--out') a.out = v, ++i;
+    else if (k === '--frames') a.frames = parseInt(v, 10), ++i;
+    else if (k === '--no-spin') a.noSpin = true;
     else throw new Error('unknown option ' + k);
   }
   if (!(a.model || (a.encoder && a.decoder)) || !a.res) {
@@ -78,6 +84,7 @@ async function main() {
     executionMode: 'sequential',
     graphOptimizationLevel: 'all',
   };
+  if (a.noSpin) options.extra = {session: {intra_op: {allow_spinning: '0'}}};
   const t0 = performance.now();
   const session = a.model ? await ort.InferenceSession.create(a.model, options) : null;
   const encoder = a.encoder ? await ort.InferenceSession.create(a.encoder, options) : null;
@@ -137,6 +144,11 @@ async function main() {
   const runOnce = session ? () => session.run(feeds) : () => pushFrame((frame++ % 2) ? prev : cur);
   if (!session) await pushFrame(prev);
   for (let i = 0; i < a.warmup; ++i) await runOnce();
+  if (a.frames !== undefined) {
+    for (let i = 0; i < a.frames; ++i) await runOnce();
+    for (const x of [session, encoder, decoder]) if (x && x.release) await x.release();
+    return;
+  }
   emit({event: 'ready', runtime: 'onnxruntime-node', version: ort.env.versions ? ort.env.versions.node : '',
         model_load_ms: loadMs, threads: a.threads, options, memory: residentMemory()});
 

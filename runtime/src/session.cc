@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "errors.h"
+#include "trace_markers.h"
 
 namespace dvo {
 namespace {
@@ -15,14 +16,22 @@ constexpr int kMaxInputSide = 16384;
 
 enum Stage { kPreprocess, kEncoder, kDecoder, kDepthHead, kPoseHead, kPoseRefine };
 
+void (*const kStageMarkers[])(void) = {dvo_trace_stage_preprocess, dvo_trace_stage_encoder,
+                                       dvo_trace_stage_decoder,    dvo_trace_stage_depth_head,
+                                       dvo_trace_stage_pose_head,  dvo_trace_stage_pose_refine};
+
+// Times one stage into its slot and marks its start and end for an instruction-stream profiler.
 class StageTimer {
  public:
-  StageTimer(bool enabled, double* slot) : enabled_(enabled), slot_(slot) {
-    if (enabled_) start_ = std::chrono::steady_clock::now();
+  StageTimer(bool enabled, double* slot, Stage stage) : enabled_(enabled), slot_(slot) {
+    if (!enabled_) return;
+    kStageMarkers[stage]();
+    start_ = std::chrono::steady_clock::now();
   }
   ~StageTimer() {
-    if (enabled_)
-      *slot_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
+    if (!enabled_) return;
+    *slot_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
+    dvo_trace_stage_other();
   }
 
  private:
@@ -211,20 +220,21 @@ void Session::run_program(ExecContext& ctx) {
   stages::Hooks hooks;
   ctx.set_kernel_scratch(p_.kernel_scratch, kernel_scratch_bytes_);
   ctx.set_float_ops(&model_->float_ops());
+  if (running) dvo_trace_stage_other();
 
   const ops::Mat patches = ops::new_mat(ctx, n, hp.patch_values(), "input.patches");
   {
-    StageTimer t(running, &stage_ms_[kPreprocess]);
+    StageTimer t(running, &stage_ms_[kPreprocess], kPreprocess);
     stages::preprocess(ctx, *model_, image_, patches);
   }
   {
-    StageTimer t(running, &stage_ms_[kEncoder]);
+    StageTimer t(running, &stage_ms_[kEncoder], kEncoder);
     stages::encoder(ctx, *model_, enc_rope, patches, p_.enc_tokens[cur_], &hooks);
     if (running) ++encoder_runs_;
   }
   ops::Mat dec_tokens;
   if (model_->depth_uses_decoder()) {
-    StageTimer t(running, &stage_ms_[kDecoder]);
+    StageTimer t(running, &stage_ms_[kDecoder], kDecoder);
     stages::decoder_embed(ctx, *model_, p_.enc_tokens[cur_], p_.dec_embed[cur_]);
     dec_tokens = ops::new_mat(ctx, n, hp.dec_dim, "dec.tokens");
     ops::copy(ctx, p_.dec_embed[cur_], dec_tokens);
@@ -233,7 +243,7 @@ void Session::run_program(ExecContext& ctx) {
     stage_ms_[kDecoder] = 0;
   }
   {
-    StageTimer t(running, &stage_ms_[kDepthHead]);
+    StageTimer t(running, &stage_ms_[kDepthHead], kDepthHead);
     if (hp.dpt)
       stages::dpt_depth_head(ctx, *model_, hooks, p_.depth);
     else
@@ -242,7 +252,7 @@ void Session::run_program(ExecContext& ctx) {
   {
     // Runs on the first frame too (against itself) so every frame executes the planned program;
     // its result is replaced by the identity there.
-    StageTimer t(running, &stage_ms_[kPoseHead]);
+    StageTimer t(running, &stage_ms_[kPoseHead], kPoseHead);
     stages::pose_head(ctx, *model_, p_.enc_tokens[prev], p_.enc_tokens[cur_], p_.pose);
     if (options_.pose_symmetric)
       stages::pose_head(ctx, *model_, p_.enc_tokens[cur_], p_.enc_tokens[prev], p_.pose_reverse);
@@ -252,13 +262,14 @@ void Session::run_program(ExecContext& ctx) {
   if (options_.self_check || options_.pose_refine) stages::grey_frame(ctx, *model_, image_, p_.grey[cur_]);
   if (running) stage_ms_[kPoseRefine] = 0;
   if (options_.pose_refine) {
-    StageTimer t(running && !first_, &stage_ms_[kPoseRefine]);
+    StageTimer t(running && !first_, &stage_ms_[kPoseRefine], kPoseRefine);
     stages::pose_refine(ctx, *model_, intrinsics, !first_, p_.grey[cur_], p_.grey[prev], p_.depth, p_.pose_T,
                         p_.refine_velocity, p_.refine_confidence);
   }
   if (options_.self_check)
     stages::self_check(ctx, *model_, intrinsics, !first_, p_.depth, p_.pose_T, p_.grey[cur_], p_.grey[prev],
                        p_.sc_prev_depth, p_.sc_confidence, p_.sc_score);
+  if (running) dvo_trace_stage_none();
 }
 
 void Session::pose_to_matrix(ExecContext& ctx) {
