@@ -49,6 +49,12 @@ if(DVO_ARCH_ARM64)
   target_sources(dvo_kernels PRIVATE ${DVO_ARM_NEON_SOURCES} ${DVO_ARM_DOT_SOURCES} ${DVO_ARM_I8MM_SOURCES})
   set_source_files_properties(${DVO_ARM_DOT_SOURCES} PROPERTIES COMPILE_OPTIONS "-march=armv8.2-a+dotprod+fp16")
   set_source_files_properties(${DVO_ARM_I8MM_SOURCES} PROPERTIES COMPILE_OPTIONS "-march=armv8.2-a+dotprod+fp16+i8mm")
+  # The int8 GEMM tiles without GCC's pre-allocation scheduling: hoisting every weight load of a
+  # turn above the multiplies needs more than 32 vector registers (dot_tile spills). Per 1024
+  # multiply-adds (bench/arm/mca_loop.py): sdot 176 -> 135 cycles on the A55 model, 40 -> 37 on
+  # the A57 model; smmla 60 -> 28 on the A55, 18 -> 16 on the N2. The fp16 and conv tiles are
+  # faster with it, so they keep it.
+  set_property(SOURCE arm/dotprod_s8.cc arm/i8mm_s8.cc APPEND PROPERTY COMPILE_OPTIONS -fno-schedule-insns)
 endif()
 
 target_include_directories(dvo_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
