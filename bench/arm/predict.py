@@ -10,13 +10,13 @@ The method, in four steps:
 1. Count. dvo_bench runs the model under qemu-user (aarch64: -cpu neoverse-n1 unless --qemu-cpu)
    with the tb_profile plugin (bench/arm/tb_profile.c): every translated block's bytes and how
    often each thread ran it in each stage (the runtime marks its stages, runtime/src/trace_markers.h).
-2. Price. The blocks that make up 99.5 % of the frame's instructions (at most 5000 blocks) go
-   through llvm-mca, one region each, per -mcpu: a block's cost is its cycles per run with the block repeated (for a
-   loop body, its steady-state throughput). The remaining blocks cost their stage's mean cycles per
-   instruction.
+2. Price. The blocks that make up 99.5 % of each stage's instructions (at most 5000 blocks) go
+   through llvm-mca, one region each, per -mcpu: a block's cost is its cycles per run with the
+   block repeated (for a loop body, its steady-state throughput). The remaining blocks cost their
+   stage's mean cycles per instruction.
 3. Sum. Cycles per stage and thread = sum over blocks of runs per frame x cost. A stage's time on
-   N cores is its busiest thread's cycles / the clock (the pool's threads block while idle, so an
-   idle thread counts no instructions).
+   N cores is its busiest thread's cycles / the clock. The pool's polling while it waits is not
+   counted (POOL_POLLING: how long it polls depends on the host's scheduling of qemu's threads).
 4. Report. Stage, instructions per frame (all threads), predicted cycles (busiest thread), and ms
    at the stated clock.
 
@@ -109,10 +109,19 @@ def read_profile(path: str) -> Profile:
     return Profile(entries, list(blocks.values()))
 
 
+# The runtime's pool (runtime/src/thread_pool.cc) polls up to 20,000 times before it sleeps, in
+# these two functions. How many polls run depends on how the host schedules qemu's threads, not on
+# the program, so their blocks are not counted: a waiting thread does no work.
+POOL_POLLING = ("_ZN3dvo10ThreadPool11worker_main", "_ZN3dvo10ThreadPool12parallel_for")
+
+
 def per_frame_runs(prof: Profile, frames_by_stage: dict) -> list:
-    """(block, {(thread, stage): runs per frame}) for the stages in frames_by_stage."""
+    """(block, {(thread, stage): runs per frame}) for the stages in frames_by_stage, the pool's
+    polling left out."""
     out = []
     for b in prof.blocks:
+        if b.symbol.startswith(POOL_POLLING):
+            continue
         rf = {k: v / frames_by_stage[k[1]] for k, v in b.runs.items() if k[1] in frames_by_stage}
         if rf:
             out.append((b, rf))
@@ -195,16 +204,24 @@ def mca_costs(asm_by_block: dict, arch: str, mcpu: str, mca: str) -> dict:
 def predict(frame_runs: list, arch: str, mcpus: list, stages: list) -> dict:
     """{mcpu: {stage: {thread: cycles}}} and the instruction counts, from per-frame block runs."""
     mc, mca = tool("llvm-mc-16", "llvm-mc"), tool("llvm-mca-16", "llvm-mca")
-    weight = [sum(abs(r) for r in rf.values()) * b.n_insns for b, rf in frame_runs]
-    order = sorted(range(len(frame_runs)), key=lambda i: -weight[i])
-    total = sum(weight) or 1.0
-    hot, acc = [], 0.0
-    for i in order:
-        if acc >= COVERAGE * total or len(hot) == MAX_PRICED_BLOCKS:
-            break
-        if frame_runs[i][0].code != "-":
-            hot.append(i)
-        acc += weight[i]
+    # Per stage, the blocks that make up COVERAGE of its instructions (a short stage is priced as
+    # carefully as a long one), MAX_PRICED_BLOCKS in all.
+    hot_set: set = set()
+    total = acc = 0.0
+    for s in stages:
+        weight = {i: sum(abs(r) for (t, st), r in rf.items() if st == s) * b.n_insns
+                  for i, (b, rf) in enumerate(frame_runs)}
+        stage_total = sum(weight.values()) or 1.0
+        stage_acc = 0.0
+        for i in sorted(weight, key=lambda i: -weight[i]):
+            if stage_acc >= COVERAGE * stage_total or len(hot_set) >= MAX_PRICED_BLOCKS:
+                break
+            if frame_runs[i][0].code != "-":
+                hot_set.add(i)
+                acc += weight[i]
+            stage_acc += weight[i]
+        total += stage_total
+    hot = sorted(hot_set)
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
         asm = dict(zip(hot, pool.map(lambda i: disassemble(frame_runs[i][0].code, arch, mc), hot)))
     asm = {k: v for k, v in asm.items() if v}
@@ -212,7 +229,7 @@ def predict(frame_runs: list, arch: str, mcpus: list, stages: list) -> dict:
     for (b, rf) in frame_runs:
         for (t, s), r in rf.items():
             insns[s][t] = insns[s].get(t, 0.0) + r * b.n_insns
-    result = {"instructions": insns, "coverage": acc / total, "cycles": {}, "functions": {}}
+    result = {"instructions": insns, "coverage": acc / (total or 1.0), "cycles": {}, "functions": {}}
     for cpu in mcpus:
         cost = mca_costs(asm, arch, cpu, mca)
         priced_insn = {s: 0.0 for s in stages}

@@ -3,17 +3,18 @@
  *   qemu-aarch64 -plugin build/predict/tb_profile.so,out=FILE[,marker=PREFIX] PROGRAM ...
  *
  * A stage is entered when a block of a function whose name starts with PREFIX runs (default
- * "dvo_trace_stage_": the runtime calls dvo_trace_stage_encoder() and the like as a stage starts
- * and dvo_trace_stage_none() as it ends). Blocks that run before any marker count in stage
- * "none". At exit FILE gets, per block that ran: its address, instruction count, bytes (hex), the
+ * "dvo_trace_stage_": the runtime calls dvo_trace_stage_encoder() and the like as a stage starts,
+ * dvo_trace_stage_other() as it ends, dvo_trace_stage_none() as the frame ends). Blocks that run
+ * before any marker count in stage "none". At exit FILE gets, per block that ran: its address, instruction count, bytes (hex), the
  * function it is in, and its run count per stage on each thread (QEMU's vCPU index); and per
  * stage, how often it was entered. That is the dynamic instruction count per stage and thread,
  * and the code to hand llvm-mca (bench/arm/predict.py).
  *
  * Each thread counts into its own slots (threads past kMaxThreads share the last); the current
  * stage is the one the marking thread last entered, which is right for workers that run a
- * stage's parallel loops and block while idle (the runtime's pool does). The declarations below are
- * QEMU's documented plugin API (version 1, QEMU 7.2), written out because Debian ships no header.
+ * stage's parallel loops and then wait (the runtime's pool polls briefly, then sleeps). The
+ * declarations below are QEMU's documented plugin API (version 1, QEMU 7.2), written out because
+ * Debian ships no header.
  */
 #include <inttypes.h>
 #include <stddef.h>
