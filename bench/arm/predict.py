@@ -15,8 +15,10 @@ The method, in four steps:
    block repeated (for a loop body, its steady-state throughput). The remaining blocks cost their
    stage's mean cycles per instruction.
 3. Sum. Cycles per stage and thread = sum over blocks of runs per frame x cost. A stage's time on
-   N cores is its busiest thread's cycles / the clock. The pool's polling while it waits is not
-   counted (POOL_POLLING: how long it polls depends on the host's scheduling of qemu's threads).
+   N cores is its busiest thread's cycles / the clock. Waiting is not counted: the runtime pool's
+   polling (POOL_POLLING) and any block with a spin-wait hint (SPIN_HINTS: how ONNX Runtime's
+   caller waits for its workers); how long a thread waits under qemu depends on the host's
+   scheduling of qemu's threads, not on the program.
 4. Report. Stage, instructions per frame (all threads), predicted cycles (busiest thread), and ms
    at the stated clock.
 
@@ -113,6 +115,7 @@ def read_profile(path: str) -> Profile:
 # these two functions. How many polls run depends on how the host schedules qemu's threads, not on
 # the program, so their blocks are not counted: a waiting thread does no work.
 POOL_POLLING = ("_ZN3dvo10ThreadPool11worker_main", "_ZN3dvo10ThreadPool12parallel_for")
+SPIN_HINTS = {"yield", "isb", "wfe", "pause"}
 
 
 def per_frame_runs(prof: Profile, frames_by_stage: dict) -> list:
@@ -225,11 +228,17 @@ def predict(frame_runs: list, arch: str, mcpus: list, stages: list) -> dict:
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
         asm = dict(zip(hot, pool.map(lambda i: disassemble(frame_runs[i][0].code, arch, mc), hot)))
     asm = {k: v for k, v in asm.items() if v}
+    # A block with a spin-wait hint is a thread waiting for another (ONNX Runtime's caller waits
+    # for its workers that way): not counted, like the runtime's own polling (POOL_POLLING).
+    waiting = {k for k, v in asm.items() if any(line.split()[0] in SPIN_HINTS for line in v)}
+    frame_runs = [br if i not in waiting else (br[0], {}) for i, br in enumerate(frame_runs)]
+    asm = {k: v for k, v in asm.items() if k not in waiting}
     insns = {s: {} for s in stages}
     for (b, rf) in frame_runs:
         for (t, s), r in rf.items():
             insns[s][t] = insns[s].get(t, 0.0) + r * b.n_insns
-    result = {"instructions": insns, "coverage": acc / (total or 1.0), "cycles": {}, "functions": {}}
+    result = {"instructions": insns, "coverage": acc / (total or 1.0), "cycles": {}, "functions": {},
+              "waiting_blocks": len(waiting)}
     for cpu in mcpus:
         cost = mca_costs(asm, arch, cpu, mca)
         priced_insn = {s: 0.0 for s in stages}
