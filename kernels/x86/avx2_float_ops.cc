@@ -233,10 +233,6 @@ inline __m256 gelu8(__m256 x) {
   return _mm256_mul_ps(_mm256_mul_ps(x, _mm256_set1_ps(0.5f)), _mm256_add_ps(_mm256_set1_ps(1.0f), erf));
 }
 
-}  // namespace
-
-namespace {
-
 // Pixels [0, P) of one output row that read the same tap, channels co (and co + 1 when two): x is
 // the first pixel's input (pixels in_c apart), wc channel co's weights of the tap. The reference's
 // arithmetic per channel (DotBlock): input channel i into lane i % 4 as lane + x * w, the rest a
